@@ -1,0 +1,50 @@
+"""The ``micromanip`` command line.
+
+Each package contributes its commands through a ``register(commands, bench)`` function in its
+``commands`` module: ``commands`` is the top-level sub-parser collection, ``bench`` the one under
+``micromanip bench``. Heavy imports happen inside the command handlers, so ``micromanip --help``
+and the model commands work without the optional extras.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+_COMMAND_MODULES = ("micromanip_env.commands", "planner.commands", "agents.commands")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="micromanip",
+        description="MicroHand: planar in-hand micro-manipulation — model, planners, env, agents.",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    bench_parser = commands.add_parser("bench", help="benchmarks that print figures and write tables")
+    bench = bench_parser.add_subparsers(dest="bench", metavar="WHAT", required=True)
+    for name in _COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:  # that package has no commands yet
+                continue
+            raise
+        module.register(commands, bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args.handler(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return int(result or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

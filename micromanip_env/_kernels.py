@@ -1,0 +1,363 @@
+"""numba kernels of the contact model (private).
+
+Wrench triangles, the exact support-function ε-metric, wrench-set membership and the parallel
+stability-table kernels. Public code validates its input and calls these; each kernel has a
+plain numpy/scipy reference twin in the tests.
+
+A wrench triangle is a ``(3, 3)`` array of its vertices ``[v_po, v_+, v_-]`` in wrench space
+``(f_x, f_y, m_z/ρ)``. A grasp is given by indices into an ``(l, 3, 3)`` array of triangles.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: One policy for every kernel: cached on disk, IEEE semantics (no fastmath, so the kernels
+#: agree with their reference twins to rounding).
+JIT = {"cache": True, "fastmath": False, "nogil": True}
+njit = numba.njit(**JIT)
+njit_parallel = numba.njit(parallel=True, **JIT)
+
+_REL_TOL = 1e-9
+
+
+@njit
+def wrench_triangles(points, normals, mu, f_po, f_max, rho):
+    """``(k, 3, 3)`` wrench triangles ``[v_po, v_+, v_-]`` of contacts at ``points`` (µm) with
+    outward unit ``normals``, friction ``mu``, pull-off ``f_po`` and push ``f_max`` (µN)."""
+    k = points.shape[0]
+    out = np.empty((k, 3, 3))
+    side = mu * (f_max + f_po)
+    for i in range(k):
+        nx, ny = normals[i, 0], normals[i, 1]
+        tx, ty = -ny, nx
+        px, py = points[i, 0], points[i, 1]
+        fx = np.empty(3)
+        fy = np.empty(3)
+        fx[0], fy[0] = f_po * nx, f_po * ny
+        fx[1], fy[1] = -f_max * nx + side * tx, -f_max * ny + side * ty
+        fx[2], fy[2] = -f_max * nx - side * tx, -f_max * ny - side * ty
+        for v in range(3):
+            out[i, v, 0] = fx[v]
+            out[i, v, 1] = fy[v]
+            out[i, v, 2] = (px * fy[v] - py * fx[v]) / rho
+    return out
+
+
+@njit
+def point_wrench(point, force, rho):
+    """Wrench ``(f_x, f_y, (p × f)/ρ)`` of ``force`` (µN) applied at ``point`` (µm)."""
+    return np.array(
+        [force[0], force[1], (point[0] * force[1] - point[1] * force[0]) / rho]
+    )
+
+
+@njit
+def _dot(u0, u1, u2, w):
+    return u0 * w[0] + u1 * w[1] + u2 * w[2]
+
+
+@njit
+def _support(tri, ids, k, u0, u1, u2):
+    """Support function ``h(u) = Σ_i max_v ⟨u, w_{i,v}⟩`` of the grasp's wrench set."""
+    h = 0.0
+    for a in range(k):
+        t = tri[ids[a]]
+        m = _dot(u0, u1, u2, t[0])
+        d = _dot(u0, u1, u2, t[1])
+        if d > m:
+            m = d
+        d = _dot(u0, u1, u2, t[2])
+        if d > m:
+            m = d
+        h += m
+    return h
+
+
+@njit
+def _scale(tri, ids, k):
+    s = 0.0
+    for a in range(k):
+        for v in range(3):
+            for c in range(3):
+                x = abs(tri[ids[a], v, c])
+                if x > s:
+                    s = x
+    return s
+
+
+@njit
+def _degenerate_distance(tri, ids, k, x):
+    """Distance from ``x`` to a wrench set of dimension ≤ 1 (a segment or a point)."""
+    n = 3**k
+    pts = np.zeros((n, 3))
+    for m in range(n):
+        code = m
+        for a in range(k):
+            v = code % 3
+            code //= 3
+            for c in range(3):
+                pts[m, c] += tri[ids[a], v, c]
+    best = -1.0
+    p_lo = 0
+    p_hi = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = 0.0
+            for c in range(3):
+                d += (pts[i, c] - pts[j, c]) ** 2
+            if d > best:
+                best, p_lo, p_hi = d, i, j
+    seg = pts[p_hi] - pts[p_lo]
+    rel = x - pts[p_lo]
+    length2 = seg[0] ** 2 + seg[1] ** 2 + seg[2] ** 2
+    t = 0.0
+    if length2 > 0.0:
+        t = min(1.0, max(0.0, (rel[0] * seg[0] + rel[1] * seg[1] + rel[2] * seg[2]) / length2))
+    r0 = rel[0] - t * seg[0]
+    r1 = rel[1] - t * seg[1]
+    r2 = rel[2] - t * seg[2]
+    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+
+
+@njit
+def _directions_test(tri, ids, k, x, facets_only):
+    """Loop over the candidate directions ``U``.
+
+    With ``facets_only`` returns ``min_u h(u) − ⟨u, x⟩`` over the facet normals of the wrench
+    set (the signed distance of ``x`` to the boundary for a full-dimensional set); otherwise the
+    same minimum over every candidate direction (its sign is the membership test). Returns
+    ``nan`` when the set has no facet direction (dimension ≤ 1).
+    """
+    scale = _scale(tri, ids, k)
+    tol = _REL_TOL * max(scale, 1e-300)
+    best = np.inf
+    found = False
+    # 1. normals of each contact's triangle plane: always facet normals of the sum
+    for a in range(k):
+        t = tri[ids[a]]
+        e1 = t[1] - t[0]
+        e2 = t[2] - t[0]
+        c0 = e1[1] * e2[2] - e1[2] * e2[1]
+        c1 = e1[2] * e2[0] - e1[0] * e2[2]
+        c2 = e1[0] * e2[1] - e1[1] * e2[0]
+        nrm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        l1 = math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
+        l2 = math.sqrt(e2[0] ** 2 + e2[1] ** 2 + e2[2] ** 2)
+        if nrm <= 1e-12 * l1 * l2 or nrm == 0.0:
+            continue
+        for sign in (1.0, -1.0):
+            u0, u1, u2 = sign * c0 / nrm, sign * c1 / nrm, sign * c2 / nrm
+            val = _support(tri, ids, k, u0, u1, u2) - _dot(u0, u1, u2, x)
+            found = True
+            if val < best:
+                best = val
+    # 2. cross products of an edge of one triangle with an edge of another
+    for a in range(k):
+        ta = tri[ids[a]]
+        for b in range(a + 1, k):
+            tb = tri[ids[b]]
+            for ea in range(3):
+                a1 = ta[ea]
+                a2 = ta[(ea + 1) % 3]
+                a3 = ta[(ea + 2) % 3]
+                da = a2 - a1
+                la = math.sqrt(da[0] ** 2 + da[1] ** 2 + da[2] ** 2)
+                if la <= tol:
+                    continue
+                for eb in range(3):
+                    b1 = tb[eb]
+                    b2 = tb[(eb + 1) % 3]
+                    b3 = tb[(eb + 2) % 3]
+                    db = b2 - b1
+                    lb = math.sqrt(db[0] ** 2 + db[1] ** 2 + db[2] ** 2)
+                    if lb <= tol:
+                        continue
+                    c0 = da[1] * db[2] - da[2] * db[1]
+                    c1 = da[2] * db[0] - da[0] * db[2]
+                    c2 = da[0] * db[1] - da[1] * db[0]
+                    nrm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+                    if nrm <= 1e-12 * la * lb:
+                        continue
+                    for sign in (1.0, -1.0):
+                        u0, u1, u2 = sign * c0 / nrm, sign * c1 / nrm, sign * c2 / nrm
+                        if facets_only:
+                            # a facet normal iff both edges are the faces of their triangles
+                            # in direction u
+                            if _dot(u0, u1, u2, a3) > _dot(u0, u1, u2, a1) + tol:
+                                continue
+                            if _dot(u0, u1, u2, b3) > _dot(u0, u1, u2, b1) + tol:
+                                continue
+                        val = _support(tri, ids, k, u0, u1, u2) - _dot(u0, u1, u2, x)
+                        found = True
+                        if val < best:
+                            best = val
+    if not found:
+        return np.nan
+    return best
+
+
+@njit
+def quality_ids(tri, ids, k):
+    """ε-quality of the grasp made of triangles ``tri[ids[:k]]``: ``min_{u ∈ U} h(u)`` over the
+    facet normals of its wrench set. Flat sets give ``−|distance to their plane|``; sets of
+    dimension ≤ 1 give ``−distance`` to the segment. Fewer than two contacts give ``−inf``."""
+    if k < 2:
+        return -np.inf
+    zero = np.zeros(3)
+    q = _directions_test(tri, ids, k, zero, True)
+    if np.isnan(q):
+        return -_degenerate_distance(tri, ids, k, zero)
+    return q
+
+
+@njit
+def contains_ids(tri, ids, k, x):
+    """Whether wrench ``x`` lies in the grasp's wrench set (tolerance 1e-9 relative)."""
+    margin = _directions_test(tri, ids, k, x, False)
+    scale = max(_scale(tri, ids, k), 1e-300)
+    if np.isnan(margin):
+        return _degenerate_distance(tri, ids, k, x) <= _REL_TOL * scale
+    return margin >= -_REL_TOL * scale
+
+
+@njit
+def grasp_quality(tri):
+    """ε-quality of the grasp whose contacts have the ``(k, 3, 3)`` triangles ``tri``."""
+    k = tri.shape[0]
+    ids = np.arange(k)
+    return quality_ids(tri, ids, k)
+
+
+@njit
+def contains(tri, x):
+    """Whether wrench ``x`` lies in the wrench set of the triangles ``tri``."""
+    k = tri.shape[0]
+    ids = np.arange(k)
+    return contains_ids(tri, ids, k, x)
+
+
+@njit
+def batch_quality(tri, grasps):
+    """Quality of many grasps: ``grasps`` is ``(m, k)`` of indices into ``tri``, ``-1`` = free."""
+    m = grasps.shape[0]
+    out = np.empty(m)
+    ids = np.empty(3, np.int64)
+    for g in range(m):
+        k = 0
+        for c in range(grasps.shape[1]):
+            if grasps[g, c] >= 0:
+                ids[k] = grasps[g, c]
+                k += 1
+        out[g] = quality_ids(tri, ids, k)
+    return out
+
+
+# -- stability tables ---------------------------------------------------------------------------
+@njit
+def _separated(centres, i, j, min_sep2):
+    dx = centres[i, 0] - centres[j, 0]
+    dy = centres[i, 1] - centres[j, 1]
+    return dx * dx + dy * dy >= min_sep2
+
+
+@njit_parallel
+def pair_tables(tri, admissible, centres, min_sep, w_hold, q2, stable2):
+    """Fill the 2-finger quality and stability tables (symmetric ``(l, l)``)."""
+    n = tri.shape[0]
+    min_sep2 = min_sep * min_sep
+    for i in numba.prange(n):
+        ids = np.empty(3, np.int64)
+        ids[0] = i
+        for j in range(n):
+            if j == i or not (admissible[i] and admissible[j]):
+                q2[i, j] = np.nan
+                stable2[i, j] = False
+                continue
+            if not _separated(centres, i, j, min_sep2):
+                q2[i, j] = np.nan
+                stable2[i, j] = False
+                continue
+            ids[1] = j
+            q = quality_ids(tri, ids, 2)
+            q2[i, j] = q
+            stable2[i, j] = q >= w_hold
+
+
+@njit_parallel
+def triple_tables(tri, admissible, centres, min_sep, w_hold, q3, stable3, rows):
+    """Fill the 3-finger tables for the sorted triples whose smallest index is in ``rows``;
+    every permutation of a triple gets the same value."""
+    n = tri.shape[0]
+    min_sep2 = min_sep * min_sep
+    for r in numba.prange(rows.shape[0]):
+        i = rows[r]
+        ids = np.empty(3, np.int64)
+        ids[0] = i
+        for j in range(i + 1, n):
+            for k in range(j + 1, n):
+                q = np.nan
+                ok = (
+                    admissible[i] and admissible[j] and admissible[k]
+                    and _separated(centres, i, j, min_sep2)
+                    and _separated(centres, i, k, min_sep2)
+                    and _separated(centres, j, k, min_sep2)
+                )
+                if ok:
+                    ids[1] = j
+                    ids[2] = k
+                    q = quality_ids(tri, ids, 3)
+                s = ok and q >= w_hold
+                q3[i, j, k] = q3[i, k, j] = q3[j, i, k] = q
+                q3[j, k, i] = q3[k, i, j] = q3[k, j, i] = q
+                stable3[i, j, k] = stable3[i, k, j] = stable3[j, i, k] = s
+                stable3[j, k, i] = stable3[k, i, j] = stable3[k, j, i] = s
+
+
+@njit_parallel
+def detach_table(tri, stable2, stable3, pulls, out):
+    """``out[a, b, k]``: from the stable triple ``{a, b, k}``, finger ``k`` may detach: the pair
+    ``(a, b)`` is stable and resists the detaching pull, i.e. ``pulls[k] = −d_k ∈ W(a, b)``."""
+    n = tri.shape[0]
+    for a in numba.prange(n):
+        ids = np.empty(3, np.int64)
+        ids[0] = a
+        for b in range(n):
+            for k in range(n):
+                out[a, b, k] = False
+            if b <= a or not stable2[a, b]:
+                continue
+            ids[1] = b
+            for k in range(n):
+                if stable3[a, b, k]:
+                    out[a, b, k] = contains_ids(tri, ids, 2, pulls[k])
+    for a in numba.prange(n):
+        for b in range(a):
+            for k in range(n):
+                out[a, b, k] = out[b, a, k]
+
+
+@njit_parallel
+def pickup_tables(tri, accessible, stable2, stable3, lift_wrench, pick2, pick3):
+    """Pick-up tables: stable grasps on accessible samples that resist the substrate pull
+    (``lift_wrench = −d_sub ∈ W(G)``)."""
+    n = tri.shape[0]
+    for i in numba.prange(n):
+        ids = np.empty(3, np.int64)
+        ids[0] = i
+        for j in range(n):
+            ok = accessible[i] and accessible[j] and stable2[i, j]
+            if ok:
+                ids[1] = j
+                ok = contains_ids(tri, ids, 2, lift_wrench)
+            pick2[i, j] = ok
+            for k in range(n):
+                ok3 = accessible[i] and accessible[j] and accessible[k] and stable3[i, j, k]
+                if ok3:
+                    ids[1] = j
+                    ids[2] = k
+                    ok3 = contains_ids(tri, ids, 3, lift_wrench)
+                pick3[i, j, k] = ok3
