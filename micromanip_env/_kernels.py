@@ -56,21 +56,16 @@ def point_wrench(point, force, rho):
 
 
 @njit
-def _dot(u0, u1, u2, w):
-    return u0 * w[0] + u1 * w[1] + u2 * w[2]
-
-
-@njit
 def _support(tri, ids, k, u0, u1, u2):
     """Support function ``h(u) = Σ_i max_v ⟨u, w_{i,v}⟩`` of the grasp's wrench set."""
     h = 0.0
     for a in range(k):
-        t = tri[ids[a]]
-        m = _dot(u0, u1, u2, t[0])
-        d = _dot(u0, u1, u2, t[1])
+        i = ids[a]
+        m = u0 * tri[i, 0, 0] + u1 * tri[i, 0, 1] + u2 * tri[i, 0, 2]
+        d = u0 * tri[i, 1, 0] + u1 * tri[i, 1, 1] + u2 * tri[i, 1, 2]
         if d > m:
             m = d
-        d = _dot(u0, u1, u2, t[2])
+        d = u0 * tri[i, 2, 0] + u1 * tri[i, 2, 1] + u2 * tri[i, 2, 2]
         if d > m:
             m = d
         h += m
@@ -124,6 +119,14 @@ def _degenerate_distance(tri, ids, k, x):
 
 
 @njit
+def _edge(t, e):
+    """Edge ``e`` of triangle ``t`` (from vertex e to e+1) and the dot-free third vertex index."""
+    i = e
+    j = (e + 1) % 3
+    return t[j, 0] - t[i, 0], t[j, 1] - t[i, 1], t[j, 2] - t[i, 2], i, (e + 2) % 3
+
+
+@njit
 def _directions_test(tri, ids, k, x, facets_only):
     """Loop over the candidate directions ``U``.
 
@@ -136,22 +139,24 @@ def _directions_test(tri, ids, k, x, facets_only):
     tol = _REL_TOL * max(scale, 1e-300)
     best = np.inf
     found = False
+    x0, x1, x2 = x[0], x[1], x[2]
     # 1. normals of each contact's triangle plane: always facet normals of the sum
     for a in range(k):
         t = tri[ids[a]]
-        e1 = t[1] - t[0]
-        e2 = t[2] - t[0]
-        c0 = e1[1] * e2[2] - e1[2] * e2[1]
-        c1 = e1[2] * e2[0] - e1[0] * e2[2]
-        c2 = e1[0] * e2[1] - e1[1] * e2[0]
+        e10, e11, e12, _, _ = _edge(t, 0)
+        f0, f1, f2 = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1], t[2, 2] - t[0, 2]
+        c0 = e11 * f2 - e12 * f1
+        c1 = e12 * f0 - e10 * f2
+        c2 = e10 * f1 - e11 * f0
         nrm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-        l1 = math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
-        l2 = math.sqrt(e2[0] ** 2 + e2[1] ** 2 + e2[2] ** 2)
+        l1 = math.sqrt(e10 * e10 + e11 * e11 + e12 * e12)
+        l2 = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
         if nrm <= 1e-12 * l1 * l2 or nrm == 0.0:
             continue
+        u0, u1, u2 = c0 / nrm, c1 / nrm, c2 / nrm
         for sign in (1.0, -1.0):
-            u0, u1, u2 = sign * c0 / nrm, sign * c1 / nrm, sign * c2 / nrm
-            val = _support(tri, ids, k, u0, u1, u2) - _dot(u0, u1, u2, x)
+            v0, v1, v2 = sign * u0, sign * u1, sign * u2
+            val = _support(tri, ids, k, v0, v1, v2) - (v0 * x0 + v1 * x1 + v2 * x2)
             found = True
             if val < best:
                 best = val
@@ -161,37 +166,32 @@ def _directions_test(tri, ids, k, x, facets_only):
         for b in range(a + 1, k):
             tb = tri[ids[b]]
             for ea in range(3):
-                a1 = ta[ea]
-                a2 = ta[(ea + 1) % 3]
-                a3 = ta[(ea + 2) % 3]
-                da = a2 - a1
-                la = math.sqrt(da[0] ** 2 + da[1] ** 2 + da[2] ** 2)
+                d0, d1, d2, ia, ka = _edge(ta, ea)
+                la = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
                 if la <= tol:
                     continue
                 for eb in range(3):
-                    b1 = tb[eb]
-                    b2 = tb[(eb + 1) % 3]
-                    b3 = tb[(eb + 2) % 3]
-                    db = b2 - b1
-                    lb = math.sqrt(db[0] ** 2 + db[1] ** 2 + db[2] ** 2)
+                    g0, g1, g2, ib, kb = _edge(tb, eb)
+                    lb = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
                     if lb <= tol:
                         continue
-                    c0 = da[1] * db[2] - da[2] * db[1]
-                    c1 = da[2] * db[0] - da[0] * db[2]
-                    c2 = da[0] * db[1] - da[1] * db[0]
+                    c0 = d1 * g2 - d2 * g1
+                    c1 = d2 * g0 - d0 * g2
+                    c2 = d0 * g1 - d1 * g0
                     nrm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
                     if nrm <= 1e-12 * la * lb:
                         continue
+                    u0, u1, u2 = c0 / nrm, c1 / nrm, c2 / nrm
+                    # the third vertex relative to the edge's first, for the facet test
+                    pa = (ta[ka, 0] - ta[ia, 0]) * u0 + (ta[ka, 1] - ta[ia, 1]) * u1 + (ta[ka, 2] - ta[ia, 2]) * u2
+                    pb = (tb[kb, 0] - tb[ib, 0]) * u0 + (tb[kb, 1] - tb[ib, 1]) * u1 + (tb[kb, 2] - tb[ib, 2]) * u2
                     for sign in (1.0, -1.0):
-                        u0, u1, u2 = sign * c0 / nrm, sign * c1 / nrm, sign * c2 / nrm
-                        if facets_only:
-                            # a facet normal iff both edges are the faces of their triangles
-                            # in direction u
-                            if _dot(u0, u1, u2, a3) > _dot(u0, u1, u2, a1) + tol:
-                                continue
-                            if _dot(u0, u1, u2, b3) > _dot(u0, u1, u2, b1) + tol:
-                                continue
-                        val = _support(tri, ids, k, u0, u1, u2) - _dot(u0, u1, u2, x)
+                        # a facet normal iff both edges are the faces of their triangles in
+                        # direction u: the third vertices lie on the far side
+                        if facets_only and (sign * pa > tol or sign * pb > tol):
+                            continue
+                        v0, v1, v2 = sign * u0, sign * u1, sign * u2
+                        val = _support(tri, ids, k, v0, v1, v2) - (v0 * x0 + v1 * x1 + v2 * x2)
                         found = True
                         if val < best:
                             best = val

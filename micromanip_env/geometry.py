@@ -76,10 +76,10 @@ def _validate_ring(arr: np.ndarray) -> None:
         raise ValueError(
             f"vertices {i} and {(i + 1) % len(arr)} coincide at ({arr[i][0]:g}, {arr[i][1]:g})"
         )
-    poly = Polygon(arr)
-    area = abs(poly.area)
-    if area <= 1e-12 * max(1.0, float(np.ptp(arr, axis=0).max()) ** 2):
+    extent = max(1.0, float(np.ptp(arr, axis=0).max()))
+    if np.linalg.svd(arr - arr.mean(axis=0), compute_uv=False)[-1] <= 1e-9 * extent:
         raise ValueError("polygon has zero area (its vertices are collinear)")
+    poly = Polygon(arr)
     if not poly.is_valid:
         reason = shapely.is_valid_reason(poly)
         where = ""
@@ -90,6 +90,8 @@ def _validate_ring(arr: np.ndarray) -> None:
         if "intersection" in reason.lower():
             raise ValueError(f"polygon self-intersects{where}")
         raise ValueError(f"invalid polygon: {reason}{where}")
+    if abs(poly.area) <= 1e-12 * extent**2:
+        raise ValueError("polygon has zero area")
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,12 +134,25 @@ class PlanarObject:
         local = arr - centroid
         if default_samples is None:
             perimeter = float(np.sum(np.linalg.norm(np.roll(local, -1, 0) - local, axis=1)))
-            default_samples = max(16, int(round(perimeter / 14.0)))
+            default_samples = max(16, round(perimeter / 14.0))
         if not isinstance(default_samples, int) or default_samples < 8:
             raise ValueError(f"default_samples must be an integer ≥ 8, got {default_samples}")
         local.setflags(write=False)
         centroid.setflags(write=False)
         return cls(str(name), local, centroid, default_samples)
+
+    @classmethod
+    def from_polygon(cls, polygon: Polygon, name: str = "custom") -> PlanarObject:
+        """From a shapely ``Polygon`` (µm); polygons with holes are rejected."""
+        if not isinstance(polygon, Polygon):
+            raise TypeError(f"expected a shapely Polygon, got {type(polygon).__name__}")
+        if polygon.is_empty:
+            raise ValueError("polygon is empty")
+        if len(polygon.interiors) > 0:
+            raise ValueError(
+                f"polygon has {len(polygon.interiors)} hole(s); only simple polygons without holes are supported"
+            )
+        return cls.from_vertices(np.asarray(polygon.exterior.coords), name=name)
 
     @classmethod
     def builtin(cls, name: str) -> PlanarObject:
@@ -169,7 +184,7 @@ class PlanarObject:
                     import yaml
 
                     data = yaml.safe_load(text)
-            except Exception as exc:  # noqa: BLE001 - any parse error is a bad file
+            except Exception as exc:
                 raise ValueError(f"cannot parse {path}: {exc}") from None
             if isinstance(data, dict):
                 unknown = sorted(set(data) - {"vertices", "name", "n_samples"})
@@ -293,7 +308,7 @@ def _read_dxf(path: Path) -> np.ndarray:
             f"{path}: expected exactly one closed LWPOLYLINE in the model space, found {len(polylines)}"
         )
     pl = polylines[0]
-    if any(abs(b) > 0 for b in pl.get_points("b")):
+    if any(abs(b) > 0 for (b,) in pl.get_points("b")):
         pts = [(v.x, v.y) for v in dxf_path.make_path(pl).flattening(0.5)]
     else:
         pts = [(x, y) for x, y in pl.get_points("xy")]

@@ -19,7 +19,7 @@ from .geometry import ContourSamples, PlanarObject
 from .params import HandParams
 from .tables import StabilityTables, lift_wrench, load_tables, table_key
 
-__all__ = ["Grasp", "HandModel", "N_FINGERS"]
+__all__ = ["N_FINGERS", "Grasp", "HandModel"]
 
 N_FINGERS = 3
 Grasp = tuple[int | None, int | None, int | None]

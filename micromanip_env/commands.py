@@ -1,0 +1,151 @@
+"""Model commands of ``micromanip``: ``grasp-map`` and ``bench model``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .geometry import BUILTIN_OBJECTS, PlanarObject
+from .hand import HandModel
+from .params import HandParams
+
+__all__ = ["load_object", "register"]
+
+
+def load_object(spec: str) -> PlanarObject:
+    """A built-in name or a path to a YAML/JSON/DXF file."""
+    if spec in BUILTIN_OBJECTS:
+        return PlanarObject.builtin(spec)
+    if Path(spec).suffix:
+        return PlanarObject.from_file(spec)
+    raise ValueError(f"unknown object {spec!r}: use a built-in {sorted(BUILTIN_OBJECTS)} or a file path")
+
+
+def _grasp_map(args: argparse.Namespace) -> int:
+    from .plotting import grasp_map_figure
+
+    obj = load_object(args.object)
+    model = HandModel(obj, HandParams(), args.samples)
+    out = grasp_map_figure(model, args.out)
+    counts = model.tables.counts()
+    print(f"{obj!r}, l={model.n_samples}, dθ={np.degrees(model.dtheta):.2f}°")
+    print(f"stable 2-finger grasps: {counts['stable2']} of {counts['admissible2']} admissible; wrote {out}")
+    return 0
+
+
+_COLD_SCRIPT = """
+import json, sys, time
+t0 = time.perf_counter()
+from micromanip_env.geometry import PlanarObject
+from micromanip_env.params import HandParams
+from micromanip_env.tables import compute_tables
+obj = PlanarObject.builtin(sys.argv[1])
+t1 = time.perf_counter()
+compute_tables(obj, HandParams(), int(sys.argv[2]), progress=False)
+t2 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "tables_s": t2 - t1}))
+"""
+
+
+def _cold_tables(name: str, n_samples: int) -> dict[str, float]:
+    """Table precompute in a fresh process with an empty numba cache (JIT paid)."""
+    with tempfile.TemporaryDirectory() as numba_dir:
+        env = dict(os.environ, NUMBA_CACHE_DIR=numba_dir)
+        out = subprocess.run(
+            [sys.executable, "-c", _COLD_SCRIPT, name, str(n_samples)],
+            check=True, capture_output=True, text=True, env=env,
+        )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _reference_module():
+    """The numpy/scipy reference twin kept in the repository's tests (absent in a wheel)."""
+    path = Path(__file__).resolve().parents[1] / "tests" / "reference_model.py"
+    if not path.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location("_micromanip_reference_model", path)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def _time_per_grasp(model: HandModel, ref, n: int, seed: int) -> tuple[float, float | None]:
+    from . import _kernels
+
+    rng = np.random.default_rng(seed)
+    grasps = np.stack([rng.choice(model.n_samples, 3, replace=False) for _ in range(n)]).astype(np.int64)
+    grasps[: n // 2, 2] = -1  # half 2-finger, half 3-finger grasps
+    _kernels.batch_quality(model.triangles, grasps[:2])
+    t0 = time.perf_counter()
+    _kernels.batch_quality(model.triangles, grasps)
+    kernel = (time.perf_counter() - t0) / n
+    if ref is None:
+        return kernel, None
+    m = min(n, 2000)
+    t0 = time.perf_counter()
+    for g in grasps[:m]:
+        ref.ref_quality(model.triangles[g[g >= 0]])
+    return kernel, (time.perf_counter() - t0) / m
+
+
+def _bench_model(args: argparse.Namespace) -> int:
+    from .tables import compute_tables
+
+    ref = _reference_module()
+    rows = []
+    for name in args.objects:
+        obj = PlanarObject.builtin(name)
+        l = obj.default_samples
+        cold = _cold_tables(name, l) if not args.no_cold else {"tables_s": float("nan")}
+        compute_tables(obj, HandParams(), l, progress=False)  # JIT warm in this process
+        t0 = time.perf_counter()
+        tables = compute_tables(obj, HandParams(), l, progress=False)
+        warm = time.perf_counter() - t0
+        model = HandModel(obj, HandParams(), l, progress=False)
+        kernel, reference = _time_per_grasp(model, ref, args.grasps, seed=0)
+        row = {"object": name, "n_samples": l, "cold_s": cold["tables_s"], "warm_s": warm,
+               **tables.counts(), "kernel_us": kernel * 1e6,
+               "reference_us": None if reference is None else reference * 1e6,
+               "speedup": None if reference is None else reference / kernel}
+        rows.append(row)
+    print(f"# micromanip bench model — {os.cpu_count()} cores")
+    header = ("| object | l | tables cold (s) | tables warm (s) | admissible 2 / stable 2 | "
+              "admissible 3 / stable 3 | kernel µs/grasp | reference µs/grasp | speed-up |")
+    print(header)
+    print("|" + "---|" * 9)
+    for r in rows:
+        ref_us = "n/a" if r["reference_us"] is None else f"{r['reference_us']:.1f}"
+        speed = "n/a" if r["speedup"] is None else f"{r['speedup']:.0f}×"
+        print(f"| {r['object']} | {r['n_samples']} | {r['cold_s']:.2f} | {r['warm_s']:.2f} | "
+              f"{r['admissible2']} / {r['stable2']} | {r['admissible3']} / {r['stable3']} | "
+              f"{r['kernel_us']:.2f} | {ref_us} | {speed} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"cores": os.cpu_count(), "rows": rows}, indent=2))
+    return 0
+
+
+def register(commands, bench) -> None:
+    """Add ``grasp-map`` and ``bench model`` to the ``micromanip`` parser."""
+    p = commands.add_parser("grasp-map", help="draw the stable 2-finger grasps of an object (PNG)")
+    p.add_argument("--object", default="b", help="built-in name or YAML/JSON/DXF file")
+    p.add_argument("--samples", type=int, default=None, help="contour samples (default: the object's)")
+    p.add_argument("--out", default="grasp_map.png", help="PNG to write")
+    p.set_defaults(handler=_grasp_map)
+
+    b = bench.add_parser("model", help="table precompute times, grasp counts, kernel vs reference")
+    b.add_argument("--objects", nargs="+", default=["square120", "a", "b", "c"],
+                   choices=sorted(BUILTIN_OBJECTS))
+    b.add_argument("--grasps", type=int, default=20000, help="random grasps timed per object")
+    b.add_argument("--no-cold", action="store_true", help="skip the cold-JIT subprocess runs")
+    b.add_argument("--json", default=None, help="also write the figures as JSON here")
+    b.set_defaults(handler=_bench_model)

@@ -1,0 +1,156 @@
+"""numba kernels against their numpy/scipy reference twins (tests/reference_model.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from micromanip_env import HandParams, PlanarObject, _kernels
+from micromanip_env.contact import admissible_contacts, contact_wrench_triangles, grasp_quality, resists
+
+from reference_model import ref_admissible, ref_contains, ref_quality, ref_triangles
+from strategies import random_polygon, star_polygons
+
+P = HandParams()
+
+
+def _triangles_on(obj, s, params=P):
+    pts, nrm, _, _ = obj.contour_point(np.asarray(s, float))
+    return contact_wrench_triangles(pts, nrm, params, obj.characteristic_length), pts, nrm
+
+
+def _close(a, b, rel=1e-9):
+    return abs(a - b) <= rel * max(1.0, abs(a), abs(b))
+
+
+def test_wrench_triangles_match_reference(rng):
+    obj = PlanarObject.builtin("c")
+    s = rng.uniform(0, obj.perimeter, 50)
+    tri, pts, nrm = _triangles_on(obj, s)
+    ref = ref_triangles(pts, nrm, P.mu, P.pull_off, P.max_push, obj.characteristic_length)
+    np.testing.assert_allclose(tri, ref, rtol=1e-13, atol=1e-13)
+    # the pull vertex points outward with magnitude f_po; the push edges have |f_t| = µ(f_n + f_po)
+    np.testing.assert_allclose(tri[:, 0, :2], P.pull_off * nrm)
+
+
+def test_kernel_matches_reference_on_ten_thousand_grasps():
+    """≥ 10,000 random 2- and 3-finger grasps over the built-ins and random polygons."""
+    rng = np.random.default_rng(2024)
+    objects = [PlanarObject.builtin(n) for n in ("square120", "a", "b", "c")]
+    objects += [PlanarObject.from_vertices(random_polygon(rng)) for _ in range(16)]
+    checked = worst = 0.0
+    verdicts = 0
+    for obj in objects:
+        for _ in range(500):
+            k = int(rng.integers(2, 4))
+            tri, _, _ = _triangles_on(obj, rng.uniform(0, obj.perimeter, k))
+            q_kernel = grasp_quality(tri)
+            q_ref = ref_quality(tri)
+            assert _close(q_kernel, q_ref), (obj.name, q_kernel, q_ref)
+            worst = max(worst, abs(q_kernel - q_ref) / max(1.0, abs(q_ref)))
+            verdicts += (q_kernel >= P.hold_wrench) == (q_ref >= P.hold_wrench)
+            checked += 1
+    assert checked >= 10_000
+    assert verdicts == checked
+    assert worst < 1e-9
+
+
+def test_batch_quality_matches_single_calls(models):
+    m = models["b"]
+    rng = np.random.default_rng(7)
+    grasps = np.stack([rng.choice(m.n_samples, 3, replace=False) for _ in range(300)]).astype(np.int64)
+    grasps[:150, 1] = -1
+    batch = _kernels.batch_quality(m.triangles, grasps)
+    single = [m.grasp_quality(tuple(None if j < 0 else int(j) for j in g)) for g in grasps]
+    np.testing.assert_array_equal(batch, single)
+
+
+@st.composite
+def grasps_on_polygons(draw):
+    vertices = draw(star_polygons())
+    obj = PlanarObject.from_vertices(vertices)
+    k = draw(st.integers(2, 3))
+    kind = draw(st.sampled_from(["random", "coincident", "same-edge", "near-vertex"]))
+    if kind == "random":
+        s = draw(st.lists(st.floats(0, obj.perimeter, exclude_max=True), min_size=k, max_size=k))
+    elif kind == "coincident":
+        s0 = draw(st.floats(0, obj.perimeter, exclude_max=True))
+        s = [s0] * k
+    elif kind == "same-edge":  # collinear contact points
+        e = draw(st.integers(0, obj.n_vertices - 1))
+        start = float(np.concatenate([[0], np.cumsum(obj.edge_lengths)])[e])
+        s = [start + f * obj.edge_lengths[e] for f in
+             draw(st.lists(st.floats(0.05, 0.95), min_size=k, max_size=k))]
+    else:
+        e = draw(st.integers(0, obj.n_vertices - 1))
+        start = float(np.concatenate([[0], np.cumsum(obj.edge_lengths)])[e])
+        s = [start + draw(st.floats(1e-6, 1.0)) for _ in range(k)]
+    mu = draw(st.sampled_from([0.0, 0.05, 0.3, 1.0]))
+    f_po = draw(st.sampled_from([0.0, 0.2, 1.0, 3.0]))
+    params = HandParams(mu=mu, pull_off=f_po)
+    return obj, np.array(s), params
+
+
+@given(grasps_on_polygons())
+def test_quality_and_verdict_agree_including_degenerate_grasps(case):
+    obj, s, params = case
+    tri, _, _ = _triangles_on(obj, s, params)
+    q_kernel = grasp_quality(tri)
+    q_ref = ref_quality(tri)
+    assert _close(q_kernel, q_ref), (q_kernel, q_ref)
+    assert (q_kernel >= params.hold_wrench) == (q_ref >= params.hold_wrench)
+
+
+@given(grasps_on_polygons(), st.integers(0, 2**32 - 1))
+def test_membership_agrees_with_linear_programming(case, seed):
+    obj, s, params = case
+    tri, _, _ = _triangles_on(obj, s, params)
+    if ref_quality(tri) <= 1e-6:
+        return  # flat or empty-interior sets: membership is only used on stable grasps
+    rng = np.random.default_rng(seed)
+    scale = np.abs(tri).max()
+    for x in rng.normal(0, 0.5 * scale, (8, 3)):
+        margin = _kernels._directions_test(tri, np.arange(len(tri)), len(tri), x, False)
+        if abs(margin) < 1e-6 * scale:
+            continue  # too close to the boundary for the LP's tolerance
+        assert bool(_kernels.contains(tri, x)) == ref_contains(tri, x)
+
+
+def test_membership_of_origin_matches_quality_sign(models):
+    m = models["a"]
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        ids = rng.choice(m.n_samples, 3, replace=False)
+        tri = m.triangles[ids]
+        q = grasp_quality(tri)
+        if abs(q) > 1e-9:
+            assert resists(tri, np.zeros(3)) == (q > 0)
+
+
+def test_quality_of_fewer_than_two_contacts_is_minus_infinity(models):
+    m = models["b"]
+    assert grasp_quality(m.triangles[:1]) == -np.inf
+    assert m.grasp_quality((3, None, None)) == -np.inf
+
+
+@pytest.mark.parametrize("name", ["square120", "b", "c"])
+def test_admissibility_matches_shapely_reference(models, name):
+    m = models[name]
+    obj, smp, p = m.obj, m.samples, m.params
+    mine = admissible_contacts(obj, smp.points, smp.normals, smp.edges, p)
+    ref = [ref_admissible(obj.vertices, smp.points[j], smp.normals[j], smp.edges[j],
+                          p.finger_radius, p.clearance, p.vertex_margin) for j in range(m.n_samples)]
+    np.testing.assert_array_equal(mine, ref)
+    assert 0 < mine.sum() < m.n_samples  # corners exclude some samples
+
+
+@given(star_polygons(), st.integers(12, 60))
+def test_admissibility_on_random_polygons(vertices, n):
+    obj = PlanarObject.from_vertices(vertices)
+    smp = obj.samples(n)
+    mine = admissible_contacts(obj, smp.points, smp.normals, smp.edges, P)
+    ref = [ref_admissible(obj.vertices, smp.points[j], smp.normals[j], smp.edges[j],
+                          P.finger_radius, P.clearance, P.vertex_margin) for j in range(n)]
+    np.testing.assert_array_equal(mine, ref)
