@@ -149,3 +149,7 @@ def register(commands, bench) -> None:
     b.add_argument("--no-cold", action="store_true", help="skip the cold-JIT subprocess runs")
     b.add_argument("--json", default=None, help="also write the figures as JSON here")
     b.set_defaults(handler=_bench_model)
+
+    from .envs.commands import register as register_env_commands
+
+    register_env_commands(commands, bench)

@@ -1,0 +1,7 @@
+"""The Gymnasium environment ``MicroHand-v0`` (DESIGN §4) and its configuration."""
+
+from .config import MicroHandConfig
+from .micro_hand import MicroHandEnv
+from .registration import ENV_IDS, register_envs
+
+__all__ = ["ENV_IDS", "MicroHandConfig", "MicroHandEnv", "register_envs"]

@@ -1,0 +1,251 @@
+"""numba kernels of one environment step over the lattice tables (private).
+
+They implement :class:`micromanip_env.lattice.LatticeRules` (the reference twin, compared with
+them in the tests) on flat arrays, so a step is one compiled call with no Python allocation.
+
+State arrays:
+
+- ``st`` (``int64[9]``): ``[k, c0, c1, c2, p0, p1, p2, resting, action]``: orientation index,
+  each finger's contact sample (``-1`` free), each finger's park code (``-1`` home, ``j``
+  backed off from sample ``j``, ``-2`` in contact), resting flag, and the action to apply
+  (passed in the array: a Python int argument costs more to dispatch than the whole step).
+- ``fs`` (``float64[7]``): ``[θ, θ_goal, last cost, grasp quality, number of legal actions,
+  θ/θ_max and θ_goal/θ_max as the observation holds them (float32 values)]``.
+
+Model arrays: ``flags3[a, b, c]`` (bits ``STABLE``, ``DETACH``, ``PICKUP`` of the 3-finger
+tables), ``flags2[a, b]`` (``STABLE``, ``PICKUP``, ``SEPARATED``), ``per_sample[j] =
+[accessible, edge]``, ``attach_cost[resting, park row, j]`` (µm), the quality tables,
+``features[row] = [flag, cos, sin, x/ρ, y/ρ]`` (rows: ``j`` in contact at ``j``, ``l + j``
+parked after ``j``, ``2l + f`` finger ``f`` at home) and ``scalars`` (see ``SC_*``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from .._kernels import njit
+
+STABLE, DETACH_OK, PICKUP, SEPARATED = 1, 2, 4, 8
+K, C0, P0, RESTING, ACTION = 0, 1, 4, 7, 8
+THETA, GOAL, COST, QUALITY, N_LEGAL, THETA_SCALED, GOAL_SCALED = range(7)
+N_FLOATS = 7
+IN_CONTACT, HOME = -2, -1
+SC_DTHETA, SC_RHO, SC_W_ROT, SC_DETACH, SC_Q_SCALE, SC_Q_LOW, SC_Q_HIGH, SC_THETA_MAX = range(8)
+N_SCALARS = 8
+GOAL_EPS = 1e-12  # as LatticeRules.rotate_toward
+OBS_GOAL = 8  # obs buffer: achieved_goal[0:4], desired_goal[4:8], observation[8:]
+
+
+@njit
+def _wrap(j, l):
+    if j < 0:
+        return j + l
+    if j >= l:
+        return j - l
+    return j
+
+
+@njit
+def _present(st):
+    """Number of contacts and the contact samples in finger order."""
+    n, a, b, c = 0, -1, -1, -1
+    for f in range(3):
+        j = st[C0 + f]
+        if j >= 0:
+            if n == 0:
+                a = j
+            elif n == 1:
+                b = j
+            else:
+                c = j
+            n += 1
+    return n, a, b, c
+
+
+@njit
+def _stable(n, a, b, c, flags2, flags3):
+    if n == 2:
+        return (flags2[a, b] & STABLE) != 0
+    if n == 3:
+        return (flags3[a, b, c] & STABLE) != 0
+    return False
+
+
+@njit
+def _can_roll(st, direction, flags2, flags3, per_sample):
+    """``HandModel.can_roll`` of the current contacts."""
+    n, a, b, c = _present(st)
+    if n < 2 or not _stable(n, a, b, c, flags2, flags3):
+        return False
+    l = per_sample.shape[0]
+    a2, b2, c2 = _wrap(a - direction, l), _wrap(b - direction, l), -1
+    if per_sample[a, 1] != per_sample[a2, 1] or per_sample[b, 1] != per_sample[b2, 1]:
+        return False
+    if n == 3:
+        c2 = _wrap(c - direction, l)
+        if per_sample[c, 1] != per_sample[c2, 1]:
+            return False
+    return _stable(n, a2, b2, c2, flags2, flags3)
+
+
+@njit
+def _roll(st, fs, direction, dtheta, l):
+    for f in range(3):
+        j = st[C0 + f]
+        if j >= 0:
+            st[C0 + f] = _wrap(j - direction, l)
+    st[K] += direction
+    fs[THETA] = st[K] * dtheta
+
+
+@njit
+def _attach_allowed(st, finger, flags2, flags3, per_sample, out, offset):
+    """Write the attach mask of free ``finger`` into ``out[offset : offset + l]``."""
+    l = per_sample.shape[0]
+    n, a, b, _ = _present(st)
+    count = 0
+    if st[RESTING] != 0:
+        for j in range(l):
+            ok = per_sample[j, 0] != 0
+            if ok and n >= 1:
+                ok = (flags2[a, j] & SEPARATED) != 0
+            if ok and n >= 2:
+                ok = (flags2[b, j] & SEPARATED) != 0
+            out[offset + j] = 1 if ok else 0
+            count += 1 if ok else 0
+        return count
+    if n != 2 or (flags2[a, b] & STABLE) == 0:
+        return 0
+    for j in range(l):
+        ok = (flags3[a, b, j] & STABLE) != 0
+        out[offset + j] = 1 if ok else 0
+        count += 1 if ok else 0
+    return count
+
+
+@njit
+def refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs):
+    """Recompute the action mask, the grasp quality and the observation of the state."""
+    l = per_sample.shape[0]
+    mask[:] = 0
+    n, a, b, c = _present(st)
+    resting = st[RESTING] != 0
+    legal = 0
+    if resting:
+        if n == 2:
+            mask[0] = 1 if (flags2[a, b] & PICKUP) != 0 else 0
+        elif n == 3:
+            mask[0] = 1 if (flags3[a, b, c] & PICKUP) != 0 else 0
+        legal += mask[0]
+    else:
+        for slot, direction in ((1, 1), (2, -1)):
+            if _can_roll(st, direction, flags2, flags3, per_sample):
+                mask[slot] = 1
+                legal += 1
+        delta = fs[GOAL] - fs[THETA]
+        toward = 1 if delta > 0 else -1
+        if n >= 2 and abs(delta) > GOAL_EPS and _can_roll(st, toward, flags2, flags3, per_sample):
+            mask[3] = 1
+            legal += 1
+    three_stable = n == 3 and (flags3[a, b, c] & STABLE) != 0
+    for f in range(3):
+        j = st[C0 + f]
+        if j >= 0:
+            ok = resting
+            if not ok and three_stable:
+                r0, r1 = -1, -1
+                for g in range(3):
+                    if g != f:
+                        if r0 < 0:
+                            r0 = st[C0 + g]
+                        else:
+                            r1 = st[C0 + g]
+                ok = (flags3[r0, r1, j] & DETACH_OK) != 0
+            if ok:
+                mask[4 + f] = 1
+                legal += 1
+        else:
+            legal += _attach_allowed(st, f, flags2, flags3, per_sample, mask, 7 + f * l)
+    fs[N_LEGAL] = legal
+    quality = -math.inf
+    if n == 2:
+        quality = q2[a, b]
+    elif n == 3:
+        quality = q3[a, b, c]
+    fs[QUALITY] = quality
+    _observe(st, fs, features, scalars, obs, quality)
+
+
+@njit
+def _observe(st, fs, features, scalars, obs, quality):
+    l = (features.shape[0] - 3) // 2
+    theta, goal, theta_max = fs[THETA], fs[GOAL], scalars[SC_THETA_MAX]
+    cos_t, sin_t = math.cos(theta), math.sin(theta)
+    held = 0.0 if st[RESTING] != 0 else 1.0
+    obs[0], obs[1] = cos_t, sin_t
+    obs[2] = min(max(theta / theta_max, -1.0), 1.0)
+    obs[3] = held
+    obs[4], obs[5] = math.cos(goal), math.sin(goal)
+    obs[6] = min(max(goal / theta_max, -1.0), 1.0)
+    obs[7] = 1.0
+    fs[THETA_SCALED] = obs[2]
+    fs[GOAL_SCALED] = obs[6]
+    o = OBS_GOAL
+    obs[o], obs[o + 1], obs[o + 2] = cos_t, sin_t, 1.0 - held
+    for f in range(3):
+        j = st[C0 + f]
+        if j >= 0:
+            row = j
+        elif st[P0 + f] == HOME:
+            row = 2 * l + f
+        else:
+            row = l + st[P0 + f]
+        for i in range(5):
+            obs[o + 3 + 5 * f + i] = features[row, i]
+    q = quality * scalars[SC_Q_SCALE]
+    if not q >= scalars[SC_Q_LOW]:  # also -inf and nan
+        q = scalars[SC_Q_LOW]
+    obs[o + 18] = min(q, scalars[SC_Q_HIGH])
+
+
+@njit
+def step(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs):
+    """Apply the legal action ``st[ACTION]`` (``mask[action] == 1``, the caller checks) and
+    refresh."""
+    action = st[ACTION]
+    l = per_sample.shape[0]
+    dtheta = scalars[SC_DTHETA]
+    rot_weight = scalars[SC_W_ROT] * scalars[SC_RHO]
+    if action == 0:
+        st[RESTING] = 0
+        fs[COST] = 0.0
+    elif action == 1 or action == 2:
+        _roll(st, fs, 1 if action == 1 else -1, dtheta, l)
+        fs[COST] = rot_weight * abs(dtheta)
+    elif action == 3:
+        start = fs[THETA]
+        goal = fs[GOAL]
+        direction = 1 if goal - start > 0 else -1
+        for _ in range(l + 1):
+            remaining = direction * (goal - fs[THETA])
+            if not _can_roll(st, direction, flags2, flags3, per_sample):
+                break
+            if remaining <= dtheta:
+                fs[THETA] = goal
+                break
+            _roll(st, fs, direction, dtheta, l)
+        fs[COST] = rot_weight * abs(fs[THETA] - start)
+    elif action < 7:
+        f = action - 4
+        st[P0 + f] = st[C0 + f]
+        st[C0 + f] = -1
+        fs[COST] = scalars[SC_DETACH]
+    else:
+        f = (action - 7) // l
+        j = (action - 7) - f * l
+        code = st[P0 + f]
+        row = l + f if code == HOME else code
+        fs[COST] = attach_cost[1 if st[RESTING] != 0 else 0, row, j]
+        st[C0 + f] = j
+        st[P0 + f] = IN_CONTACT
+    refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs)

@@ -1,0 +1,167 @@
+"""The environment's model: hand model, lattice rules and the flat arrays of the step kernels.
+
+One :class:`LatticeEngine` per (object, hand, sample count, ``w_rot``) per process: every
+environment of the same configuration shares it (the stability tables come from the disk
+cache across processes, see :mod:`micromanip_env.tables`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+
+from ..hand import N_FINGERS, HandModel
+from ..lattice import HOME, LatticeRules, LatticeState, n_actions
+from ..tables import table_key
+from . import _step_kernels as kern
+from .config import MicroHandConfig
+from .rewards import PlannerPotential
+
+__all__ = ["OBS_SIZE", "LatticeEngine", "engine_for"]
+
+#: Length of the ``observation`` vector: cos θ, sin θ, resting, 5 per finger, quality.
+OBS_SIZE = 3 + 5 * N_FINGERS + 1
+GOAL_SIZE = 4
+
+_ENGINES: dict[tuple[str, float], LatticeEngine] = {}
+_LOCK = threading.Lock()
+
+
+def engine_for(config: MicroHandConfig) -> LatticeEngine:
+    """The shared engine of ``config``'s object, hand, sample count and ``w_rot``."""
+    obj = config.planar_object()
+    params = config.hand_params()
+    n_samples = obj.default_samples if config.n_samples is None else config.n_samples
+    key = (table_key(obj, params, n_samples), config.w_rot)
+    with _LOCK:
+        engine = _ENGINES.get(key)
+        if engine is None:
+            model = HandModel(obj, params, n_samples, progress=False)
+            engine = LatticeEngine(LatticeRules(model, w_rot=config.w_rot))
+            _ENGINES[key] = engine
+    return engine
+
+
+class LatticeEngine:
+    """Flat, read-only arrays of one :class:`LatticeRules` for the step kernels.
+
+    :param rules: the reference lattice rules (costs, tables, park points).
+    """
+
+    def __init__(self, rules: LatticeRules) -> None:
+        model = rules.model
+        t = model.tables
+        l = model.n_samples
+        self.rules = rules
+        self.model = model
+        self.n_samples = l
+        self.n_actions = n_actions(l)
+        self.rho = model.rho
+        self.dtheta = model.dtheta
+        flags3 = t.stable3.astype(np.uint8) * kern.STABLE
+        flags3 |= t.detach3.astype(np.uint8) * kern.DETACH_OK
+        flags3 |= t.pickup3.astype(np.uint8) * kern.PICKUP
+        flags2 = t.stable2.astype(np.uint8) * kern.STABLE
+        flags2 |= t.pickup2.astype(np.uint8) * kern.PICKUP
+        flags2 |= rules.separated.astype(np.uint8) * kern.SEPARATED
+        self.flags3 = np.ascontiguousarray(flags3)
+        self.flags2 = np.ascontiguousarray(flags2)
+        self.per_sample = np.ascontiguousarray(
+            np.column_stack([t.accessible.astype(np.int64), model.samples.edges.astype(np.int64)])
+        )
+        self.attach_cost = np.ascontiguousarray(
+            np.stack([rules.attach_cost_held, rules.attach_cost_resting]).astype(np.float64)
+        )
+        self.quality2 = np.ascontiguousarray(t.quality2, dtype=np.float64)
+        self.quality3 = np.ascontiguousarray(t.quality3, dtype=np.float64)
+        self.features = self._features()
+        params = model.params
+        force = max(params.pull_off, math.hypot(params.max_push, params.mu * (params.max_push + params.pull_off)))
+        #: |quality| ≤ Σ over 3 contacts of the largest wrench norm (|moment/ρ| ≤ |force|)
+        self.quality_bound = float(np.float32(3 * math.sqrt(2) * force / params.hold_wrench * 1.001))
+        self.centre_bound = float(np.float32(np.abs(self.features[:, 3:]).max() * 1.001))
+        self._potentials: dict[float, PlannerPotential] = {}
+
+    def planner_potential(self, no_plan_potential: float) -> PlannerPotential:
+        """The planner potential of this model, shared by every env using it (the planner's
+        graph and the memoised cost-to-go are built once)."""
+        with _LOCK:
+            potential = self._potentials.get(no_plan_potential)
+            if potential is None:
+                potential = PlannerPotential(self.model, self.rules.w_rot, no_plan_potential)
+                self._potentials[no_plan_potential] = potential
+        return potential
+
+    def _features(self) -> np.ndarray:
+        """Rows ``[flag, cos 2πs/L, sin 2πs/L, x/ρ, y/ρ]``: ``j`` in contact at sample ``j``,
+        ``l + j`` parked after sample ``j``, ``2l + f`` finger ``f`` at home."""
+        model, rules, l = self.model, self.rules, self.n_samples
+        phase = 2 * np.pi * model.samples.s / model.obj.perimeter
+        rows = np.zeros((2 * l + N_FINGERS, 5))
+        rows[:l, 0] = 1.0
+        rows[:l, 1] = np.cos(phase)
+        rows[:l, 2] = np.sin(phase)
+        rows[:l, 3:] = model.centres / self.rho
+        rows[l:, 3:] = rules.park_points / self.rho  # park_points: l after-detach rows, 3 homes
+        return np.ascontiguousarray(rows)
+
+    def scalars(self, theta_max: float) -> np.ndarray:
+        """The ``scalars`` array of the kernels for a goal bound ``theta_max`` (rad)."""
+        out = np.zeros(kern.N_SCALARS)
+        out[kern.SC_DTHETA] = self.dtheta
+        out[kern.SC_RHO] = self.rho
+        out[kern.SC_W_ROT] = self.rules.w_rot
+        out[kern.SC_DETACH] = self.rules.detach_cost
+        out[kern.SC_Q_SCALE] = 1.0 / self.model.params.hold_wrench
+        out[kern.SC_Q_LOW] = -self.quality_bound
+        out[kern.SC_Q_HIGH] = self.quality_bound
+        out[kern.SC_THETA_MAX] = theta_max
+        return out
+
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` of the ``observation`` vector (float32)."""
+        high = np.ones(OBS_SIZE, dtype=np.float32)
+        for f in range(N_FINGERS):
+            high[3 + 5 * f + 3 : 3 + 5 * f + 5] = self.centre_bound
+        high[-1] = self.quality_bound
+        low = -high
+        low[2] = 0.0
+        low[3::5][:N_FINGERS] = 0.0
+        return low, high
+
+    # -- state conversion --------------------------------------------------------------------
+    @staticmethod
+    def initial_arrays(theta_goal: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(st, fs)`` of the resting start with every finger at home."""
+        st = np.array([0, -1, -1, -1, HOME, HOME, HOME, 1, 0], dtype=np.int64)
+        fs = np.array([0.0, theta_goal, 0.0, -math.inf, 0.0, 0.0, 0.0])
+        return st, fs
+
+    @staticmethod
+    def to_state(st: np.ndarray, fs: np.ndarray) -> LatticeState:
+        """The :class:`LatticeState` of kernel arrays."""
+        k, c0, c1, c2, p0, p1, p2, resting, _ = st.tolist()
+        contacts = tuple(None if j < 0 else j for j in (c0, c1, c2))
+        parks = tuple(None if p == kern.IN_CONTACT else p for p in (p0, p1, p2))
+        return LatticeState(k, contacts, parks, bool(resting), float(fs[kern.THETA]))  # type: ignore[arg-type]
+
+    @staticmethod
+    def from_state(state: LatticeState, theta_goal: float) -> tuple[np.ndarray, np.ndarray]:
+        """Kernel arrays of a :class:`LatticeState`."""
+        contacts = [-1 if j is None else int(j) for j in state.contacts]
+        parks = [kern.IN_CONTACT if p is None else int(p) for p in state.parks]
+        st = np.array([state.k, *contacts, *parks, int(state.resting), 0], dtype=np.int64)
+        fs = np.array([state.theta, theta_goal, 0.0, -math.inf, 0.0, 0.0, 0.0])
+        return st, fs
+
+    def refresh(self, st: np.ndarray, fs: np.ndarray, mask: np.ndarray, obs: np.ndarray,
+                scalars: np.ndarray) -> None:
+        kern.refresh(st, fs, self.flags3, self.flags2, self.per_sample, self.quality2,
+                     self.quality3, self.features, scalars, mask, obs)
+
+    def nbytes(self) -> int:
+        """Bytes of the arrays this engine adds to its hand model's tables."""
+        return int(sum(a.nbytes for a in (self.flags3, self.flags2, self.per_sample,
+                                          self.attach_cost, self.features)))

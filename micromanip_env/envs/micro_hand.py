@@ -1,0 +1,401 @@
+"""``MicroHand-v0``: turning a planar micro-part in a three-finger adhesive hand."""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..hand import HandModel
+from ..lattice import LatticeRules, LatticeState
+from . import _step_kernels as kern
+from .config import MicroHandConfig
+from .engine import GOAL_SIZE, OBS_SIZE, LatticeEngine, engine_for
+from .rewards import SUCCESS_BAND, PlannerPotential, RewardTerms, goal_success
+
+__all__ = ["MicroHandEnv"]
+
+ObsType = dict[str, np.ndarray]
+
+
+class MicroHandEnv(gym.Env[ObsType, np.int64]):
+    """
+    ## Description
+
+    A planar micro-part (100–500 µm) lies on a substrate. A hand of three cylindrical fingers,
+    each only translating, must pick it up and turn it to the goal orientation ``θ_goal``
+    without ever losing it, moving the fingers as little as possible off contact. At this
+    scale adhesion dominates gravity: fingers pull on the part up to the pull-off force, and
+    detaching a finger drags on it. The object turns by rolling without sliding (every
+    contact moves along the contour) and by finger gaiting (detach a finger, re-attach it
+    elsewhere). Every transition and cost is exactly the lattice of
+    :class:`micromanip_env.lattice.LatticeRules` (DESIGN §3.1), so a plan of
+    ``planner.StableRotationPlanner`` executed action by action reaches ``θ_goal`` with
+    ``info["cost_so_far"] == plan.cost``.
+
+    ## Action Space
+
+    ``Discrete(7 + 3l)`` (``l`` contour samples; ``Discrete(223)`` for object ``b``).
+    ``action_masks()`` and ``info["action_mask"]`` (``int8``) mark the feasible ones.
+
+    | Num           | Action                                                             |
+    |---------------|--------------------------------------------------------------------|
+    | 0             | lift the object off the substrate (needs a pick-up grasp)          |
+    | 1             | rotate +1 lattice step (counter-clockwise, `dθ = ds/r`)            |
+    | 2             | rotate −1 lattice step                                             |
+    | 3             | rotate toward `θ_goal` as far as the grasp allows, stopping exactly |
+    |               | at `θ_goal` when it lies inside the stable rotation                |
+    | 4 + k         | detach finger `k` (it backs off by `C` along the normal)           |
+    | 7 + k·l + j   | attach finger `k` at contour sample `j`                            |
+
+    ## Observation Space
+
+    A ``Dict`` (goal-conditioned convention), every entry ``float32``.
+
+    ``observation`` (19,); ``s_i`` is finger ``i``'s contact arc length, ``L`` the perimeter,
+    ``ρ`` the largest centroid–contour distance; ``c`` = the largest finger-centre coordinate
+    (contact, park or home point) over ``ρ`` (≥ 2), ``q`` =
+    ``3√2·max(f_po, |(f_max, µ(f_max + f_po))|)/w_hold`` (a bound of ``|ε|/w_hold``):
+
+    | Num     | Observation                                          | Min | Max | Unit  |
+    |---------|------------------------------------------------------|-----|-----|-------|
+    | 0, 1    | cos θ, sin θ of the object                           | -1  | 1   | 1     |
+    | 2       | the object rests on the substrate                    | 0   | 1   | flag  |
+    | 3 + 5i  | finger `i` in contact                                | 0   | 1   | flag  |
+    | 4 + 5i  | cos(2π s_i/L) of the contact (0 when free)           | -1  | 1   | 1     |
+    | 5 + 5i  | sin(2π s_i/L) of the contact (0 when free)           | -1  | 1   | 1     |
+    | 6 + 5i  | finger centre x in the object frame                  | -c  | c   | ρ     |
+    | 7 + 5i  | finger centre y in the object frame                  | -c  | c   | ρ     |
+    | 18      | grasp quality ε (lower bound with < 2 contacts)      | -q  | q   | w_hold|
+
+    ``achieved_goal`` and ``desired_goal`` (4,): ``(cos θ, sin θ, θ/θ_max, held)`` with
+    ``θ_max`` = ``max|goal_range| + 2π`` (``θ`` clipped to ``±θ_max``) and ``held`` = 1 once
+    lifted (always 1 in ``desired_goal``); bounds ``[-1, -1, -1, 0]`` to ``[1, 1, 1, 1]``.
+
+    ## Rewards
+
+    Costs ``c`` (µm) are the lattice's: detach ``C``, attach the finger's path length, rotation
+    ``w_rot·ρ·|Δθ|``. Success: held (every held configuration is a stable grasp) with
+    ``|θ − θ_goal| ≤ goal_tolerance``.
+
+    - ``sparse``: ``0`` on success, else ``−1``; equal to
+      ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``.
+    - ``dense`` (``MicroHand-v0``): ``progress_weight·(|θ − θ_goal| before − after)
+      − travel_weight·c/ρ + success_bonus·[success] − drop_penalty·[dropped or stuck]
+      − infeasible_penalty·[infeasible no-op]`` (the distances from the goals' third
+      components, ``θ/θ_max``); defaults 1 per rad, 1 per ``ρ`` of cost, 10, 10, 0.1.
+    - ``planner``: dense plus ``γ·Φ(s') − Φ(s)``, ``Φ = −(planner's optimal cost-to-go)/ρ``
+      (``Φ = 0`` at episode end), which leaves the optimal policy unchanged.
+
+    ``compute_reward(achieved_goal, desired_goal, info)`` returns the step reward in every
+    mode, vectorised; sparse needs only the goals, dense reads the step's ``info``
+    (``step_cost``, ``previous_scaled_theta``, ``dropped``, ``dead_end``, ``feasible``,
+    ``shaping``), so relabelled goals get their own progress and success terms.
+
+    ## Starting State
+
+    The object rests on the substrate at ``θ = 0``, the fingers are at their homes (radius
+    ``2ρ`` at 30°, 90°, 150°) and ``θ_goal`` is drawn uniformly from ``goal_range`` with
+    ``self.np_random`` (or given by ``reset(options={"theta_goal": ...})``).
+
+    ## Episode End
+
+    1. Termination: success.
+    2. Termination: an infeasible action under ``infeasible_action="terminate"`` drops the
+       object (``info["dropped"]``, failure; the last observation is the one before the drop).
+    3. Termination: no action is feasible (``info["dead_end"]``, failure).
+    4. Truncation: ``max_episode_steps`` steps (default 200).
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    env = gym.make("MicroHand-v0", object="b", render_mode="rgb_array", mu=0.4)
+    env = gym.make("MicroHandSparse-v0", config="configs/env/a.yaml", infeasible_action="noop")
+    ```
+
+    ``config`` is a :class:`MicroHandConfig`, a mapping or a YAML path; every other keyword is
+    a field of :class:`MicroHandConfig` (object, ``n_samples``, the hand parameters, goal range
+    and tolerance, reward mode and weights, infeasible-action policy, episode length). Unknown
+    keywords raise ``ValueError`` listing the known ones. The episode length is the field
+    ``max_episode_steps``, set through ``config`` (``gym.make``'s keyword of that name only
+    adds a ``TimeLimit`` wrapper, which can shorten episodes, never lengthen them).
+    Environments of one configuration share one model (tables, lattice rules) per process.
+
+    ## Version History
+
+    * v0: initial version.
+
+    ## Example
+
+    >>> import gymnasium as gym
+    >>> env = gym.make("MicroHand-v0", object="b")
+    >>> env.action_space
+    Discrete(223)
+    >>> sorted(env.observation_space.spaces)
+    ['achieved_goal', 'desired_goal', 'observation']
+    >>> env.observation_space["observation"].shape, env.observation_space["desired_goal"].shape
+    ((19,), (4,))
+    >>> obs, info = env.reset(seed=0)
+    >>> info["action_mask"].dtype, info["resting"], info["contacts"]
+    (dtype('int8'), True, (None, None, None))
+    >>> obs["observation"].dtype, env.observation_space.contains(obs)
+    (dtype('float32'), True)
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self, render_mode: str | None = None,
+        config: MicroHandConfig | Mapping[str, Any] | str | Path | None = None, **overrides: Any,
+    ) -> None:
+        cfg = MicroHandConfig.resolve(config, overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.config = cfg
+        self._engine = engine_for(cfg)
+        e = self._engine
+        self._theta_max = cfg.goal_bound + 2 * math.pi
+        self._scalars = e.scalars(self._theta_max)
+        self.action_space = spaces.Discrete(e.n_actions)
+        low, high = e.observation_bounds()
+        goal_low = np.array([-1, -1, -1, 0], dtype=np.float32)
+        goal_high = np.ones(GOAL_SIZE, dtype=np.float32)
+        self.observation_space = spaces.Dict({
+            "observation": spaces.Box(low, high, dtype=np.float32),
+            "achieved_goal": spaces.Box(goal_low, goal_high, dtype=np.float32),
+            "desired_goal": spaces.Box(goal_low, goal_high, dtype=np.float32),
+        })
+        self._args = (e.flags3, e.flags2, e.per_sample, e.attach_cost, e.quality2, e.quality3,
+                      e.features, self._scalars)
+        self._n_actions = e.n_actions
+        self._drop_on_infeasible = cfg.infeasible_action == "terminate"
+        self._max_steps = cfg.max_episode_steps
+        self._sure_success = cfg.goal_tolerance - SUCCESS_BAND
+        self._sure_failure = cfg.goal_tolerance + SUCCESS_BAND
+        self._mask_buf = np.zeros(e.n_actions, dtype=np.int8)
+        self._obs_buf = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
+        self._st, self._fs = e.initial_arrays(0.0)
+        self._steps = 0
+        self._cost = 0.0
+        self._potential = 0.0
+        self._planner_potential: PlannerPotential | None = None
+        if cfg.reward_mode == "planner":
+            self._planner_potential = e.planner_potential(cfg.no_plan_potential)
+        self._terms = RewardTerms(
+            cfg.reward_mode, cfg.goal_tolerance, self._theta_max, e.rho, cfg.travel_weight,
+            cfg.progress_weight, cfg.success_bonus, cfg.drop_penalty, cfg.infeasible_penalty,
+        )
+        self._renderer: Any = None
+        self._refresh()
+
+    # -- public views ------------------------------------------------------------------------
+    @property
+    def model(self) -> HandModel:
+        """The shared hand model."""
+        return self._engine.model
+
+    @property
+    def rules(self) -> LatticeRules:
+        """The shared lattice rules (the reference semantics of every step)."""
+        return self._engine.rules
+
+    @property
+    def state(self) -> LatticeState:
+        """The current lattice configuration."""
+        return LatticeEngine.to_state(self._st, self._fs)
+
+    @property
+    def theta_goal(self) -> float:
+        """The episode's goal orientation, rad."""
+        return float(self._fs[kern.GOAL])
+
+    @property
+    def cost_so_far(self) -> float:
+        """Cost of the episode so far, µm."""
+        return self._cost
+
+    def action_masks(self) -> np.ndarray:
+        """``int8`` mask of the feasible actions (the sb3-contrib ``MaskablePPO`` convention)."""
+        return self._mask_buf.copy()
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+        """The step reward from the goals and the step's ``info``, vectorised over leading
+        batch dimensions (``info``: one dict, or an array of dicts, one per goal), so HER can
+        relabel goals. Sparse mode needs only the goals; the dense terms read ``step_cost``,
+        ``previous_scaled_theta``, ``dropped``, ``dead_end``, ``feasible`` and ``shaping``
+        from ``info`` (SB3's ``HerReplayBuffer(copy_info_dict=True)``)."""
+        return self._terms.batch(achieved_goal, desired_goal, info)
+
+    # -- episode -----------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[ObsType, dict[str, Any]]:
+        super().reset(seed=int(seed) if isinstance(seed, np.integer) else seed)  # numpy ints too
+        options = options or {}
+        unknown = sorted(set(options) - {"theta_goal"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: ['theta_goal']")
+        if "theta_goal" in options:
+            goal = float(options["theta_goal"])
+            if not (math.isfinite(goal) and abs(goal) <= self.config.goal_bound + 1e-12):
+                raise ValueError(
+                    f"theta_goal {goal} rad outside ±{self.config.goal_bound} (widen goal_range)"
+                )
+        else:
+            low, high = self.config.goal_range
+            goal = float(self.np_random.uniform(low, high))
+        self._st, self._fs = self._engine.initial_arrays(goal)
+        self._steps = 0
+        self._cost = 0.0
+        self._refresh()
+        if self._planner_potential is not None:
+            self._potential = self._planner_potential(self.state, goal)
+        if self.render_mode == "human":
+            self.render()
+        info = self._info(0.0, True, False, False, False, float(self._fs[kern.THETA_SCALED]), 0.0)
+        return self._observation(), info
+
+    def step(self, action: Any) -> tuple[ObsType, float, bool, bool, dict[str, Any]]:
+        a = action if type(action) is int and 0 <= action < self._n_actions else self._action_index(action)
+        st, fs = self._st, self._fs
+        before = float(fs[kern.THETA_SCALED])
+        feasible = bool(self._mask_buf[a])
+        if feasible:
+            st[kern.ACTION] = a
+            kern.step(st, fs, *self._args, self._mask_buf, self._obs_buf)
+        self._steps += 1
+        theta, goal, cost, quality, n_legal, after, goal_scaled = fs.tolist()
+        _, c0, c1, c2, _, _, _, resting, _ = st.tolist()
+        if feasible:
+            self._cost += cost
+        else:
+            cost = 0.0
+        buf = self._obs_buf.copy()
+        obs = {"achieved_goal": buf[0:4], "desired_goal": buf[4:8], "observation": buf[8:]}
+        success = feasible and not resting and self._succeeded(abs(theta - goal), obs)
+        dropped = not feasible and self._drop_on_infeasible
+        dead_end = not success and n_legal == 0.0
+        terminated = success or dropped or dead_end
+        truncated = not terminated and self._steps >= self._max_steps
+        shaping = 0.0 if self._planner_potential is None else self._shaping(terminated)
+        noop = not feasible and not dropped
+        reward = self._terms.step(success, before, after, goal_scaled, cost, dropped or dead_end, noop, shaping)
+        info = {
+            "is_success": success,
+            "cost_so_far": self._cost,
+            "step_cost": cost,
+            "grasp_quality": quality,
+            "contacts": (None if c0 < 0 else c0, None if c1 < 0 else c1, None if c2 < 0 else c2),
+            "resting": resting != 0,
+            "theta": theta,
+            "feasible": feasible,
+            "dropped": dropped,
+            "dead_end": dead_end,
+            "action_mask": self._mask_buf.copy(),
+            "previous_scaled_theta": before,
+            "shaping": shaping,
+        }
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    # -- internals ---------------------------------------------------------------------------
+    def _action_index(self, action: Any) -> int:
+        try:
+            a = operator.index(action)
+        except TypeError:
+            raise TypeError(
+                f"action must be an integer in [0, {self._engine.n_actions - 1}], got {action!r}"
+            ) from None
+        if not 0 <= a < self._engine.n_actions:
+            raise ValueError(
+                f"action {a} is outside the action space Discrete({self._engine.n_actions}); "
+                f"valid actions are 0 … {self._engine.n_actions - 1}"
+            )
+        return a
+
+    def _succeeded(self, distance: float, obs: ObsType) -> bool:
+        """Held within tolerance; near the tolerance, decided on the float32 goals exactly as
+        :meth:`compute_reward` decides."""
+        if distance <= self._sure_success:
+            return True
+        if distance > self._sure_failure:
+            return False
+        tol = self.config.goal_tolerance
+        return bool(goal_success(obs["achieved_goal"], obs["desired_goal"], tol, self._theta_max))
+
+    def _shaping(self, terminated: bool) -> float:
+        assert self._planner_potential is not None
+        new = 0.0 if terminated else self._planner_potential(self.state, self.theta_goal)
+        shaping = self.config.gamma * new - self._potential
+        self._potential = new
+        return shaping
+
+    def _refresh(self) -> None:
+        self._engine.refresh(self._st, self._fs, self._mask_buf, self._obs_buf, self._scalars)
+
+    def _observation(self) -> ObsType:
+        buf = self._obs_buf.copy()
+        return {"achieved_goal": buf[0:4], "desired_goal": buf[4:8], "observation": buf[8:]}
+
+    def _info(self, cost: float, feasible: bool, success: bool, dropped: bool, dead_end: bool,
+              previous: float, shaping: float) -> dict[str, Any]:
+        _, c0, c1, c2, _, _, _, resting, _ = self._st.tolist()
+        return {
+            "is_success": success,
+            "cost_so_far": self._cost,
+            "step_cost": cost,
+            "grasp_quality": float(self._fs[kern.QUALITY]),
+            "contacts": (None if c0 < 0 else c0, None if c1 < 0 else c1, None if c2 < 0 else c2),
+            "resting": resting != 0,
+            "theta": float(self._fs[kern.THETA]),
+            "feasible": feasible,
+            "dropped": dropped,
+            "dead_end": dead_end,
+            "action_mask": self._mask_buf.copy(),
+            "previous_scaled_theta": previous,
+            "shaping": shaping,
+        }
+
+    # -- rendering ---------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; use gym.make(..., render_mode='rgb_array')"
+            )
+            return None
+        if self._renderer is None:
+            from .rendering import Renderer
+
+            self._renderer = Renderer(self.rules, mode=self.render_mode, fps=self.metadata["render_fps"])
+        return self._renderer.draw(self.state, self.theta_goal, self._cost, self._steps)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- pickling ----------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        return {
+            "render_mode": self.render_mode, "config": self.config, "spec": self.spec,
+            "st": self._st.copy(), "fs": self._fs.copy(), "steps": self._steps, "cost": self._cost,
+            "potential": self._potential, "np_random": self._np_random,
+            "np_random_seed": self._np_random_seed,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["render_mode"], state["config"])  # type: ignore[misc]
+        self.spec = state["spec"]
+        self._st, self._fs = state["st"].copy(), state["fs"].copy()
+        self._steps, self._cost, self._potential = state["steps"], state["cost"], state["potential"]
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self._refresh()
