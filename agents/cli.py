@@ -13,7 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-_COMMAND_MODULES = ("micromanip_env.commands", "planner.commands", "agents.commands")
+_COMMAND_MODULES = ("micromanip_env.commands", "planner.commands", "agents.commands", "agents.ray_commands")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,7 +40,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         result = args.handler(args)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, ConnectionError) as exc:
+        print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("ray", "torch", "stable_baselines3", "sb3_contrib", "minari", "matplotlib", "pygame"):
+            raise
         print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
         return 2
     return int(result or 0)

@@ -1,0 +1,300 @@
+"""Distributed runs on Ray: the task map and RLlib PPO training, on a Ray head started here.
+
+The module fixture starts a one-node cluster with the ``ray start --head`` command line (its
+own ports and temporary folder, 2 CPUs) and stops exactly the processes it started.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+# Keep the test cluster on loopback: with cluster mode off, Ray binds its node to 127.0.0.1
+# instead of the machine's routable address (read when Ray is imported).
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+ray = pytest.importorskip("ray")
+
+from agents import distributed, ray_commands  # noqa: E402
+from agents.distributed import connect, disconnect, distributed_map, ray_map  # noqa: E402
+from agents.rllib import (  # noqa: E402
+    MaskedObservation,
+    RLlibPPOSettings,
+    load_rllib_config,
+    rllib_policy,
+    train_rllib,
+)
+
+# the functions mapped below live in this test module, which the workers cannot import
+ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+REPO = Path(__file__).resolve().parents[1]
+HEAD_START_S = 120
+HEAD_STOP_S = 5
+TINY_PPO = {
+    "n_timesteps": 256,
+    "env_kwargs": {"object": "b", "max_episode_steps": 16, "success_bonus": 5.0},
+    "num_env_runners": 1,
+    "num_envs_per_env_runner": 2,
+    "train_batch_size": 128,
+    "minibatch_size": 64,
+    "num_epochs": 1,
+    "fcnet_hiddens": [32, 32],
+    "checkpoint_every": 1,
+}
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _ray_executable() -> str:
+    beside = Path(sys.executable).with_name("ray")
+    return str(beside) if beside.is_file() else "ray"
+
+
+def _stop_group(pgid: int) -> None:
+    """SIGTERM to the process group the head was started in, SIGKILL what is left after a while."""
+    try:
+        os.killpg(pgid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    deadline = time.monotonic() + HEAD_STOP_S
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(pgid, signal.SIGKILL)
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """A Ray head node on this machine, joined by this process; yields its address."""
+    port = _free_port()
+    temp_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    command = [
+        _ray_executable(), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+        "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={temp_dir}",
+        f"--ray-client-server-port={_free_port()}", f"--dashboard-port={_free_port()}",
+        f"--dashboard-agent-listen-port={_free_port()}", f"--object-store-memory={256 * 2**20}",
+    ]
+    # a throw-away test cluster: no token (a token must be in the driver's environment before
+    # Ray is imported, and this process imported Ray already)
+    env = dict(os.environ, RAY_AUTH_MODE="disabled", RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
+    head = subprocess.Popen(command, env=env, start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        output, _ = head.communicate(timeout=HEAD_START_S)
+        if head.returncode != 0:
+            pytest.fail(f"ray start --head failed ({head.returncode}):\n{output}")
+        address = f"127.0.0.1:{port}"
+        disconnect()
+        connect(address)
+        yield address
+    finally:
+        disconnect()
+        _stop_group(head.pid)
+        shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+# -- pure functions mapped over work items ---------------------------------------------------
+def _random_masked_rollout(seed: int) -> tuple[int, float, float, int, float]:
+    """A seeded episode of uniformly random feasible actions: (seed, return, cost, steps, θ)."""
+    import micromanip_env  # noqa: F401
+
+    env = gym.make("MicroHand-v0", object="b", max_episode_steps=24)
+    rng = np.random.default_rng(seed)
+    _, info = env.reset(seed=seed)
+    total, steps, done = 0.0, 0, False
+    while not done:
+        action = int(rng.choice(np.flatnonzero(info["action_mask"])))
+        _, reward, terminated, truncated, info = env.step(action)
+        total, steps, done = total + float(reward), steps + 1, terminated or truncated
+    return seed, total, float(info["cost_so_far"]), steps, float(info["theta"])
+
+
+def _slow_square(value: int, delay_s: float) -> int:
+    time.sleep(delay_s)
+    return value * value
+
+
+def _fails_on_three(value: int) -> int:
+    if value == 3:
+        raise ValueError("three is not allowed")
+    return value
+
+
+# -- the task map ----------------------------------------------------------------------------
+def test_distributed_map_without_ray_address_runs_here():
+    items = [(2, 3), (3, 2), (5, 0)]
+    assert distributed_map(pow, items, None, progress=False, star=True) == [8, 9, 1]
+    assert distributed_map(abs, [-1, 2, -3], progress=False) == [1, 2, 3]
+
+
+def test_ray_map_equals_the_plain_map(ray_cluster):
+    seeds = list(range(12))
+    expected = list(map(_random_masked_rollout, seeds))
+    assert ray_map(_random_masked_rollout, seeds, ray_cluster, progress=False) == expected
+    assert distributed_map(_random_masked_rollout, seeds, ray_cluster, progress=False, chunksize=5) == expected
+    assert len({row[1:] for row in expected}) > 1  # the seeds really give different episodes
+
+
+def test_ray_map_keeps_the_input_order(ray_cluster):
+    # later items finish first; the results still follow the items
+    items = [(value, 0.05 * (8 - value)) for value in range(8)]
+    assert ray_map(_slow_square, items, ray_cluster, progress=False, star=True) == [v * v for v in range(8)]
+    assert ray_map(_slow_square, [], ray_cluster) == []
+
+
+def test_ray_map_reraises_the_first_error(ray_cluster):
+    with pytest.raises(ValueError, match="three is not allowed"):
+        ray_map(_fails_on_three, range(6), ray_cluster, progress=False)
+
+
+def test_ray_map_validates_its_arguments():
+    with pytest.raises(ValueError, match="chunksize must be an integer ≥ 1"):
+        ray_map(abs, [1], chunksize=0)
+    with pytest.raises(ValueError, match="num_cpus must be > 0"):
+        ray_map(abs, [1], num_cpus=0)
+
+
+def test_missing_ray_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(ModuleNotFoundError, match=r"pip install 'microhand\[ray\]'"):
+        distributed.require_ray()
+    with pytest.raises(ModuleNotFoundError, match="microhand"):
+        distributed_map(abs, [1], "local")
+
+
+# -- configuration ---------------------------------------------------------------------------
+def _write_config(tmp_path: Path, entry: dict, env_id: str = "MicroHand-v0") -> Path:
+    path = tmp_path / "rllib_ppo.yaml"
+    path.write_text(yaml.safe_dump({env_id: entry}))
+    return path
+
+
+def test_shipped_config_loads():
+    settings = load_rllib_config(REPO / "configs" / "agents" / "rllib_ppo.yaml")
+    assert settings.env_id == "MicroHand-v0"
+    assert settings.n_timesteps == 300_000 and settings.fcnet_hiddens == (256, 256)
+    env_config = settings.environment_config()
+    assert env_config["env_id"] == "MicroHand-v0" and env_config["config"]["max_episode_steps"] == 16
+
+
+def test_config_rejects_unknown_keys(tmp_path):
+    path = _write_config(tmp_path, {**TINY_PPO, "learning_rate": 0.1})
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['learning_rate'\].*known keys: \[.*'lr'"):
+        load_rllib_config(path)
+    with pytest.raises(ValueError, match="unknown environment id 'CartPole-v1'"):
+        load_rllib_config(_write_config(tmp_path, TINY_PPO, env_id="CartPole-v1"))
+    with pytest.raises(ValueError, match="minibatch_size 256 exceeds train_batch_size 128"):
+        RLlibPPOSettings(train_batch_size=128, minibatch_size=256)
+    with pytest.raises(ValueError, match="unknown MicroHandConfig key"):
+        RLlibPPOSettings(env_kwargs={"colour": "red"}).environment_config()
+
+
+def test_masked_observation_carries_the_mask():
+    import micromanip_env  # noqa: F401
+
+    env = MaskedObservation(gym.make("MicroHand-v0", object="b"))
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert obs["observations"].shape == (27,)
+    np.testing.assert_array_equal(obs["action_mask"], info["action_mask"].astype(np.float32))
+    obs, *_, info = env.step(int(np.flatnonzero(info["action_mask"])[0]))
+    np.testing.assert_array_equal(obs["action_mask"], info["action_mask"].astype(np.float32))
+
+
+def test_train_rllib_is_registered_as_a_command():
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    commands = parser.add_subparsers(dest="command")
+    ray_commands.register(commands, None)
+    args = parser.parse_args(["train-rllib", "c.yaml", "--ray", "--timesteps", "100", "--seed", "3"])
+    assert (args.ray, args.timesteps, args.seed, args.out) == ("local", 100, 3, None)
+    args = parser.parse_args(["train-rllib", "c.yaml", "--ray", "head:6379"])
+    assert args.ray == "head:6379" and args.handler is ray_commands._train_rllib_command
+    assert parser.parse_args(["train-rllib", "c.yaml"]).ray is None
+
+
+# -- RLlib PPO -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_run(ray_cluster, tmp_path_factory):
+    pytest.importorskip("torch")
+    folder = tmp_path_factory.mktemp("rllib")
+    config = _write_config(folder, TINY_PPO)
+    return config, train_rllib(config, seed=0, address=ray_cluster, out=folder / "run", progress=False)
+
+
+def test_train_rllib_end_to_end(tiny_run):
+    _, run = tiny_run
+    assert [point.iteration for point in run.curve] == [1, 2]
+    last = run.curve[-1]
+    assert last.env_steps >= TINY_PPO["n_timesteps"] and last.episodes > 0
+    for value in (last.episode_return_mean, last.episode_len_mean, last.success_rate, last.policy_loss,
+                  last.vf_loss, last.entropy):
+        assert math.isfinite(value)
+    assert all(point.infeasible_actions == 0 for point in run.curve)  # the mask held on every step
+    assert (run.out / "curve.csv").read_text().splitlines()[0].startswith("iteration,env_steps,episodes")
+    assert (run.out / "curve.json").is_file()
+    assert (run.checkpoint / "rllib_checkpoint.json").is_file()
+    assert (run.out / "checkpoints" / "iter_000001").is_dir()
+
+
+def test_trained_policy_takes_only_feasible_actions(tiny_run):
+    import micromanip_env  # noqa: F401
+
+    _, run = tiny_run
+    act = rllib_policy(run.checkpoint)
+    env = gym.make("MicroHand-v0", **TINY_PPO["env_kwargs"])
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            action = act(obs, info["action_mask"])
+            assert info["action_mask"][action] == 1
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+
+
+def test_train_rllib_is_seeded(tiny_run, ray_cluster, tmp_path):
+    config, run = tiny_run
+    again = train_rllib(config, seed=0, address=ray_cluster, out=tmp_path / "again", progress=False)
+    np.testing.assert_equal([point[:-1] for point in again.curve], [point[:-1] for point in run.curve])  # not the time
+
+
+def test_infeasible_actions_are_counted_without_the_mask(ray_cluster, tmp_path, monkeypatch):
+    """The control of the end-to-end test: with every action shown as feasible, the policy
+    takes infeasible ones and the counter sees them (sampling in this process, so the patch
+    reaches the environment)."""
+    pytest.importorskip("torch")
+
+    masked_observation = MaskedObservation.observation
+
+    def unmasked(self, observation):
+        masked = masked_observation(self, observation)
+        return {**masked, "action_mask": np.ones_like(masked["action_mask"])}
+
+    monkeypatch.setattr(MaskedObservation, "observation", unmasked)
+    config = _write_config(tmp_path, {**TINY_PPO, "num_env_runners": 0, "n_timesteps": 128})
+    run = train_rllib(config, seed=0, address=ray_cluster, out=tmp_path / "run", progress=False)
+    assert run.curve[-1].infeasible_actions > 0
