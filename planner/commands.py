@@ -1,0 +1,197 @@
+"""``micromanip plan`` and ``micromanip bench planners``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+_AMPLITUDES = sorted([float(a) for a in range(30, 361, 30)] + [257.0])  # 257°: the paper's ratio
+
+
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    """Add ``plan`` to ``commands`` and ``planners`` to ``bench``."""
+    p = commands.add_parser("plan", help="plan a rotation, print the steps, draw a storyboard")
+    p.add_argument("--object", default="b", help="built-in object name or a vertex/DXF file")
+    p.add_argument("--rotate", type=float, required=True, help="goal rotation, degrees (CCW +)")
+    p.add_argument("--planner", choices=("rotations", "grasps"), default="rotations")
+    p.add_argument("--samples", type=int, default=None, help="contour samples (default: the object's)")
+    p.add_argument("--w-rot", type=float, default=0.01, help="rotation weight w_rot (≥ 0)")
+    p.add_argument("--time-budget", type=float, default=120.0, help="search budget, s")
+    p.add_argument("--out", default=None, help="storyboard PNG")
+    p.set_defaults(handler=_plan)
+
+    b = bench.add_parser("planners", help="graph sizes and planning times of both planners")
+    b.add_argument("--objects", nargs="+", default=["a", "b", "c"])
+    b.add_argument("--amplitudes", nargs="+", type=float, default=_AMPLITUDES, help="degrees")
+    b.add_argument("--goals", type=int, default=3, help="goals per amplitude (stable-rotation)")
+    b.add_argument("--baseline-goals", type=int, default=1, help="goals per amplitude (baseline)")
+    b.add_argument("--baseline-budget", type=float, default=3.0, help="baseline budget per query, s")
+    b.add_argument("--rotation-budget", type=float, default=5.0, help="stable-rotation budget per query, s")
+    b.add_argument("--w-rot", type=float, default=0.01)
+    b.add_argument("--no-growth", action="store_true", help="skip the sample-doubling study")
+    b.add_argument("--slow-tests", action="store_true", help="also run the slow planner tests")
+    b.add_argument("--out", default="out/bench-planners")
+    b.set_defaults(handler=_bench)
+
+
+def _model(name: str, samples: int | None):
+    from micromanip_env import HandModel, PlanarObject
+    from micromanip_env.geometry import BUILTIN_OBJECTS
+
+    if name in BUILTIN_OBJECTS or not Path(name).suffix:
+        obj = PlanarObject.builtin(name)
+    else:
+        obj = PlanarObject.from_file(name)
+    return HandModel(obj, n_samples=samples)
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from .grasps import StableGraspPlanner
+    from .rotations import StableRotationPlanner
+    from .storyboard import describe_plan, save_storyboard
+
+    if not math.isfinite(args.rotate):
+        raise ValueError(f"--rotate must be finite, got {args.rotate}")
+    model = _model(args.object, args.samples)
+    cls = StableRotationPlanner if args.planner == "rotations" else StableGraspPlanner
+    planner = cls(model, w_rot=args.w_rot, time_budget=args.time_budget)
+    goal = math.radians(args.rotate)
+    plan = planner.plan(goal)
+    print(f"{planner.name} planner, object {model.obj.name} (l = {model.n_samples}), "
+          f"rotate {args.rotate:g}°, w_rot = {args.w_rot:g}")
+    for line in describe_plan(planner.rules, plan, goal):
+        print(line)
+    s = plan.stats
+    print(f"search: {s.get('expansions')} expansions, {s.get('nodes')} nodes, {s.get('edges')} edges, "
+          f"{1000 * s.get('seconds', math.nan):.2f} ms")
+    if not plan.found:
+        return 1
+    if args.out:
+        out = save_storyboard(planner.rules, plan, args.out,
+                              f"object {model.obj.name}: {args.rotate:g}° rotation, cost {plan.cost:.1f} µm")
+        print(f"storyboard written to {out}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from tqdm.auto import tqdm
+
+    from .bench import graph_row, time_row
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report: dict[str, Any] = {"cores": _cores(), "w_rot": args.w_rot}
+    report["graphs"] = [graph_row(name, w_rot=args.w_rot) for name in tqdm(args.objects, desc="graphs")]
+    if not args.no_growth:
+        growth = []
+        for name in tqdm(args.objects, desc="growth"):
+            base = report["graphs"][args.objects.index(name)]["samples"]
+            factors = (1, 2, 4) if name == "b" else (1,)
+            growth += [graph_row(name, base * f, w_rot=args.w_rot) | {"factor": f} for f in factors]
+        report["growth"] = growth
+    planners: dict[str, Any] = {}
+    jobs = [(n, a) for n in args.objects for a in args.amplitudes]
+    report["times"] = [
+        time_row(n, a, args.goals, w_rot=args.w_rot, baseline_goals=args.baseline_goals,
+                 baseline_budget=args.baseline_budget, rotation_budget=args.rotation_budget, planners=planners)
+        for n, a in tqdm(jobs, desc="planning times")
+    ]
+    (out / "planners.json").write_text(json.dumps(report, indent=2))
+    md = _markdown(report)
+    (out / "planners.md").write_text(md)
+    _figure(report, out / "planners.png")
+    print(md)
+    print(f"written: {out / 'planners.json'}, {out / 'planners.md'}, {out / 'planners.png'}")
+    if args.slow_tests:
+        import pytest
+
+        return int(pytest.main(["-q", "-m", "slow", str(Path(__file__).resolve().parents[1] / "tests")]))
+    return 0
+
+
+def _cores() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _markdown(report: dict[str, Any]) -> str:
+    import numpy as np
+
+    lines = [
+        f"Planner comparison ({report['cores']} cores, w_rot = {report['w_rot']:g}); counts over one turn of θ,"
+        " finger labels kept (see `planner/bench.py`).", "",
+        "| object | samples | stable-rotation nodes (paper) | stable-grasp nodes (paper) "
+        "| stable-rotation edges | stable-grasp edges | rotation / grasp nodes without park codes |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for g in report["graphs"]:
+        pr = f" ({g['paper_rotation_nodes']:,})" if "paper_rotation_nodes" in g else ""
+        pg = f" ({g['paper_grasp_nodes']:,})" if "paper_grasp_nodes" in g else ""
+        lines.append(f"| {g['object']} | {g['samples']} | {g['rotation_nodes_per_turn']:,}{pr} | "
+                     f"{g['grasp_nodes_per_turn']:,}{pg} | {g['rotation_edges_per_turn']:,} | "
+                     f"{g['grasp_edges_per_turn']:,} | {g['rotation_nodes_per_turn_without_parks']:,} / "
+                     f"{g['grasp_nodes_per_turn_without_parks']:,} |")
+    if report.get("growth"):
+        lines += ["", "| object | samples | ×samples | stable-rotation nodes | stable-grasp nodes |",
+                  "|---|---|---|---|---|"]
+        for g in report["growth"]:
+            lines.append(f"| {g['object']} | {g['samples']} | {g['factor']} | {g['rotation_nodes_per_turn']:,} | "
+                         f"{g['grasp_nodes_per_turn']:,} |")
+    lines += ["", "| object | amplitude ° | stable-rotation median ms | p95 ms | stable-grasp median ms "
+              "| ratio | costs match |",
+              "|---|---|---|---|---|---|---|"]
+    for t in report["times"]:
+        ratio = ("≥ " if t["ratio_is_lower_bound"] else "") + f"{t['ratio']:.3g}"
+        base = f"{1000 * t['grasp_median_s']:.1f}" + (" (budget)" if t["grasp_budget_hits"] else "")
+        hits = t["rotation_budget_hits"]
+        rot = f"{1000 * t['rotation_median_s']:.2f}" + (f" (budget {hits}/{t['goals']})" if hits else "")
+        if hits:
+            ratio = "—"
+        match = "—" if hits or t["grasp_budget_hits"] else str(t["costs_match"])
+        lines.append(f"| {t['object']} | {t['amplitude_deg']:g} | {rot} | "
+                     f"{1000 * t['rotation_p95_s']:.2f} | {base} | {ratio} | {match} |")
+    lines += ["", "| object | stable-rotation queries | median ms | p95 ms | max ms | over budget | prepare s "
+              "| ratio at 257° |", "|---|---|---|---|---|---|---|---|"]
+    for name in dict.fromkeys(t["object"] for t in report["times"]):
+        rows = [t for t in report["times"] if t["object"] == name]
+        times = np.array([x for t in rows for x in t["rotation_times_s"]])
+        at257 = [t for t in rows if t["amplitude_deg"] == 257]
+        ratio = "—"
+        if at257 and at257[0]["rotation_budget_hits"]:
+            ratio = "— (stable-rotation over budget)"
+        elif at257:
+            ratio = ("≥ " if at257[0]["ratio_is_lower_bound"] else "") + f"{at257[0]['ratio']:.3g}"
+        lines.append(f"| {name} | {len(times)} | {1000 * np.median(times):.2f} | "
+                     f"{1000 * np.percentile(times, 95):.2f} | "
+                     f"{1000 * times.max():.1f} | {sum(t['rotation_budget_hits'] for t in rows)} | "
+                     f"{rows[0]['prepare_s']:.1f} | {ratio} |")
+    return "\n".join(lines) + "\n"
+
+
+def _figure(report: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    objects = sorted({t["object"] for t in report["times"]})
+    fig, axes = plt.subplots(1, len(objects), figsize=(4.5 * len(objects), 3.6), squeeze=False, sharey=True)
+    for ax, name in zip(axes[0], objects, strict=True):
+        rows = sorted((t for t in report["times"] if t["object"] == name), key=lambda t: t["amplitude_deg"])
+        amp = [t["amplitude_deg"] for t in rows]
+        ax.semilogy(amp, [t["rotation_median_s"] for t in rows], "o-", label="stable rotations")
+        ax.semilogy(amp, [t["grasp_median_s"] for t in rows], "s--", label="stable grasps (baseline)")
+        ax.set_title(f"object {name}")
+        ax.set_xlabel("rotation amplitude (°)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].set_ylabel("planning time (s, log)")
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,244 @@
+"""The stable-rotation graph of one hand model (DESIGN §3, the paper's method).
+
+A node is a **maximal stable rotation**: a stable grasp (2 or 3 contacts) together with every
+grasp it rolls to, step by step, while each step stays legal — the segment of contact space
+between its two limit grasps. Its states are numbered by *position* ``p = 0 … L−1`` from the
+clockwise limit (``p + 1`` = one step counter-clockwise: every contact moves one sample back).
+
+Nodes are finger-label free: a grasp is the set of its contact samples, and a free finger is the
+*park row* it waits at (``LatticeRules.park_points``: row ``j < l`` after leaving sample ``j``,
+rows ``l … l+2`` the homes). Costs depend only on these, so the search is exact on the labelled
+lattice, and plans are turned back into labelled actions afterwards.
+
+Edges leave a node anywhere along it:
+
+- 3-finger node, position ``q``: detach the contact at sample ``x`` (``detach3``), reaching the
+  2-finger node of the remaining pair, the free finger parked at row ``x``; cost ``C``.
+- 2-finger node, position ``q``: attach the free finger at sample ``j`` (``stable3``), reaching a
+  3-finger node; cost ``attach_cost_held[park row, j]``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from micromanip_env.lattice import LatticeRules
+
+__all__ = ["StableRotationGraph"]
+
+
+def _chains(stable: np.ndarray, ids: np.ndarray, edges: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """Maximal rolling chains of the sorted grasps ``ids`` (``(s, m)`` samples, ``m`` = 2 or 3).
+
+    :returns: ``chain[s]``, ``pos[s]`` per grasp, and per chain its first grasp index and length.
+    """
+    s = len(ids)
+    rolled = (ids - 1) % n  # one step counter-clockwise
+    same_edges = np.all(edges[ids] == edges[rolled], axis=1)
+    has_next = same_edges & stable[tuple(rolled.T)]
+    back = (ids + 1) % n
+    has_prev = np.all(edges[ids] == edges[back], axis=1) & stable[tuple(back.T)]
+    # grasps are located through a dense code over sorted samples
+    codes = _codes(ids, n)
+    order = np.argsort(codes)
+    sorted_codes = codes[order]
+    next_code = _codes(np.sort(rolled, axis=1), n)
+    nxt = np.full(s, -1, dtype=np.int64)
+    where = np.searchsorted(sorted_codes, next_code[has_next])
+    nxt[has_next] = order[where]
+    heads = np.flatnonzero(~has_prev)
+    chain = np.full(s, -1, dtype=np.int64)
+    pos = np.full(s, -1, dtype=np.int64)
+    cur = heads.copy()
+    lengths = np.zeros(len(heads), dtype=np.int64)
+    alive = np.ones(len(heads), dtype=bool)
+    step = 0
+    while alive.any():
+        idx = np.flatnonzero(alive)
+        chain[cur[idx]] = idx
+        pos[cur[idx]] = step
+        lengths[idx] += 1
+        following = nxt[cur[idx]]
+        alive[idx[following < 0]] = False
+        cur[idx[following >= 0]] = following[following >= 0]
+        step += 1
+        if step > n + 1:  # a closed loop of rolls would be a full turn; never happens on polygons
+            raise RuntimeError("stable rolling chain longer than a turn")
+    if np.any(chain < 0):  # pragma: no cover - every grasp has a head behind it
+        raise RuntimeError("rolling chain without a clockwise limit")
+    return chain, pos, heads, lengths
+
+
+def _codes(ids: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros(len(ids), dtype=np.int64)
+    for col in range(ids.shape[1]):
+        out = out * n + ids[:, col]
+    return out
+
+
+class StableRotationGraph:
+    """Nodes and edges of the stable-rotation graph, built once from the stability tables.
+
+    :param rules: the lattice rules (model, costs) the graph is built for.
+    """
+
+    def __init__(self, rules: LatticeRules) -> None:
+        t0 = time.perf_counter()
+        self.rules = rules
+        tables = rules.tables
+        n = self.n_samples = rules.n_samples
+        edges = rules.model.samples.edges
+        # -- 3-finger nodes -------------------------------------------------------------------
+        tri = np.argwhere(tables.stable3)
+        tri = tri[(tri[:, 0] < tri[:, 1]) & (tri[:, 1] < tri[:, 2])]
+        self.tri_ids = tri
+        self.tri_chain, self.tri_pos, heads, self.tri_length = _chains(tables.stable3, tri, edges, n)
+        self.tri_head = tri[heads]
+        self.tri_lookup = np.full((n, n, n), -1, dtype=np.int64)  # grasp -> row of tri_ids
+        for perm in ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)):
+            self.tri_lookup[tri[:, perm[0]], tri[:, perm[1]], tri[:, perm[2]]] = np.arange(len(tri))
+        # -- 2-finger nodes -------------------------------------------------------------------
+        pair = np.argwhere(tables.stable2)
+        pair = pair[pair[:, 0] < pair[:, 1]]
+        self.pair_ids = pair
+        self.pair_chain, self.pair_pos, heads, self.pair_length = _chains(tables.stable2, pair, edges, n)
+        self.pair_head = pair[heads]
+        self.pair_lookup = np.full((n, n), -1, dtype=np.int64)
+        self.pair_lookup[pair[:, 0], pair[:, 1]] = np.arange(len(pair))
+        self.pair_lookup[pair[:, 1], pair[:, 0]] = np.arange(len(pair))
+        self._build_detach_edges(tables.detach3)
+        self._build_attach_edges(tables.stable3)
+        held = rules.attach_cost_held
+        #: cheapest attach from each park row onto a held grasp (heuristic bound)
+        self.min_attach_from = held.min(axis=1)
+        #: ``(2-finger node, park row)``: cheapest edge out of that node (heuristic bound)
+        e = self.attach_edges
+        self.pair_out_cost = np.full((len(self.pair_length), held.shape[0]), np.inf)
+        for node in range(len(self.pair_length)):
+            samples = np.unique(e["sample"][e["start"][node]:e["start"][node + 1]])
+            if len(samples):
+                self.pair_out_cost[node] = held[:, samples].min(axis=1)
+        self._build_lookahead()
+        self.resting_detach_useless = _resting_detach_useless(rules)
+        self.build_seconds = time.perf_counter() - t0
+
+    def _build_lookahead(self) -> None:
+        """One-edge lookahead for the heuristic: relative to a node's placement, the lattice
+        span covered by the nodes its edges lead to, and the cheapest edge out of those."""
+        d, a = self.detach_edges, self.attach_edges
+        n_tri, n_pair = len(self.tri_length), len(self.pair_length)
+        src = np.repeat(np.arange(n_tri), np.diff(d["start"]))
+        shift = d["q"] - d["pos"]
+        top, bottom = np.iinfo(np.int64).max, np.iinfo(np.int64).min  # no edge: nothing reachable
+        self.tri_reach_lo = _group(np.minimum, src, shift, n_tri, top)
+        self.tri_reach_hi = _group(np.maximum, src, shift + self.pair_length[d["chain"]] - 1, n_tri, bottom)
+        nxt = self.pair_out_cost[d["chain"], d["park"]] if len(src) else np.zeros(0)
+        self.tri_next_cost = _group(np.minimum, src, nxt, n_tri, np.inf)
+        src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+        shift = a["q"] - a["pos"]
+        self.pair_reach_lo = _group(np.minimum, src, shift, n_pair, top)
+        self.pair_reach_hi = _group(np.maximum, src, shift + self.tri_length[a["chain"]] - 1, n_pair, bottom)
+
+    # -- edges -----------------------------------------------------------------------------------
+    def _build_detach_edges(self, detach3: np.ndarray) -> None:
+        tri = self.tri_ids
+        src, q, dst_chain, dst_pos, park = [], [], [], [], []
+        for leave in range(3):
+            keep = [c for c in range(3) if c != leave]
+            a, b, x = tri[:, keep[0]], tri[:, keep[1]], tri[:, leave]
+            ok = detach3[a, b, x]
+            rows = self.pair_lookup[a[ok], b[ok]]
+            src.append(self.tri_chain[ok])
+            q.append(self.tri_pos[ok])
+            dst_chain.append(self.pair_chain[rows])
+            dst_pos.append(self.pair_pos[rows])
+            park.append(x[ok])
+        self.detach_edges = _csr(
+            len(self.tri_length), np.concatenate(src), q=q, chain=dst_chain, pos=dst_pos, park=park
+        )
+
+    def _build_attach_edges(self, stable3: np.ndarray) -> None:
+        pair = self.pair_ids
+        rows, samples = np.nonzero(stable3[pair[:, 0], pair[:, 1]])
+        grasp = self.tri_lookup[pair[rows, 0], pair[rows, 1], samples]
+        self.attach_edges = _csr(
+            len(self.pair_length), self.pair_chain[rows], q=[self.pair_pos[rows]],
+            sample=[samples], chain=[self.tri_chain[grasp]], pos=[self.tri_pos[grasp]],
+        )
+
+    # -- lookups ---------------------------------------------------------------------------------
+    def tri_at(self, contacts: tuple[int, int, int]) -> tuple[int, int]:
+        """``(node, position)`` of a stable 3-finger grasp."""
+        row = int(self.tri_lookup[contacts])
+        return int(self.tri_chain[row]), int(self.tri_pos[row])
+
+    def pair_at(self, contacts: tuple[int, int]) -> tuple[int, int]:
+        """``(node, position)`` of a stable 2-finger grasp."""
+        row = int(self.pair_lookup[contacts])
+        return int(self.pair_chain[row]), int(self.pair_pos[row])
+
+    # -- counts ----------------------------------------------------------------------------------
+    def counts(self) -> dict[str, int | float]:
+        """Node and edge counts. ``*_nodes``: finger-label free, per node of the graph;
+        ``labelled_*_per_turn``: with finger labels (3-finger ×6, 2-finger ×6 with the free
+        finger's park code: home or one of the ``l`` samples), placed at each of the ``m =
+        ⌈2π/dθ⌉`` lattice orientations of one turn — the count comparable with Table I."""
+        n = self.n_samples
+        m = math.ceil(2 * math.pi / self.rules.dtheta)
+        n_tri, n_pair = len(self.tri_length), len(self.pair_length)
+        park_codes = n + 1
+        det = len(self.detach_edges["q"])  # each position parks the finger elsewhere: distinct edges
+        a = self.attach_edges
+        src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+        # an attach edge joins two rotations at a fixed relative shift, usable anywhere along
+        # their overlap: count each (2-finger node, 3-finger node, shift) once
+        att = len(np.unique(np.column_stack([src, a["chain"], a["q"] - a["pos"]]), axis=0)) if len(src) else 0
+        return {
+            "orientations_per_turn": m,
+            "three_finger_nodes": n_tri,
+            "two_finger_nodes": n_pair,
+            "two_finger_nodes_with_park": n_pair * (n + 3),
+            "detach_edges": det,
+            "attach_edges": att,
+            "attach_edge_positions": len(a["q"]),
+            "labelled_nodes_per_turn": m * 6 * (n_tri + n_pair * park_codes),
+            "labelled_nodes_per_turn_without_parks": m * 6 * (n_tri + n_pair),
+            # each label-free edge: 6 labellings (×park codes for attach from a 2-finger state)
+            "labelled_edges_per_turn": m * 6 * (det + att * park_codes),
+            "build_seconds": self.build_seconds,
+        }
+
+
+def _resting_detach_useless(rules: LatticeRules) -> bool:
+    """Whether a finger that attaches while the object rests never gains by detaching again:
+    for every park row ``r``, accessible ``j`` and any later contact ``j'``,
+    ``attach(r→j) + C + attach(j→j') ≥ attach(r→j')`` (resting and held tables). Then a
+    plan's resting detaches can be dropped at no extra cost (dropping a contact only relaxes
+    the separation of later attaches), and the resting search from a start without contacts
+    skips them."""
+    acc = np.flatnonzero(rules.tables.accessible)
+    if not len(acc):
+        return True
+    rest, held, c = rules.attach_cost_resting, rules.attach_cost_held, rules.detach_cost
+    first = rest[:, acc][:, :, None] + c
+    again_resting = first + rest[acc][:, acc][None] >= rest[:, acc][:, None, :]
+    again_held = first + held[acc][None] >= held[:, None, :]
+    return bool(again_resting.all() and again_held.all())
+
+
+def _group(ufunc: np.ufunc, src: np.ndarray, values: np.ndarray, n: int, empty: float) -> np.ndarray:
+    """Per source node, ``ufunc``-reduction of ``values`` (``empty`` where a node has none)."""
+    out = np.full(n, empty, dtype=np.result_type(values, type(empty)) if len(values) else type(empty))
+    ufunc.at(out, src, values)
+    return out
+
+
+def _csr(n_nodes: int, src: np.ndarray, **columns: list[np.ndarray]) -> dict[str, np.ndarray]:
+    """Edges grouped by source node: ``start[v] … start[v+1]`` index every column."""
+    order = np.argsort(src, kind="stable")
+    out = {name: np.concatenate(parts)[order].astype(np.int64) for name, parts in columns.items()}
+    out["start"] = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n_nodes))]).astype(np.int64)
+    return out

@@ -1,0 +1,236 @@
+"""``StableGraspPlanner``: the baseline (Seon et al.), A* over stable lattice configurations.
+
+Nodes are lattice configurations ``(θ index, contacts, park codes, resting)`` with finger labels,
+exactly :class:`~micromanip_env.lattice.LatticeState`; edges are one rotation step, one attach,
+one detach or the lift (DESIGN §3.1), generated lazily from the stability tables when a node is
+expanded. The heuristic ``w_rot·ρ·|θ_goal − θ_k|`` is admissible (every plan must still turn the
+object that far); ``heuristic=False`` gives Dijkstra.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from micromanip_env.hand import HandModel
+from micromanip_env.lattice import (
+    ATTACH,
+    DETACH,
+    LIFT,
+    ROTATE_CCW,
+    ROTATE_CW,
+    ROTATE_TO_GOAL,
+    LatticeRules,
+    LatticeState,
+)
+
+from .plan import (
+    Plan,
+    QueryBounds,
+    check_start,
+    empty_plan,
+    no_plan,
+    plan_from_actions,
+    start_problem,
+    structural_reason,
+)
+from .search import check_budget
+
+__all__ = ["StableGraspPlanner"]
+
+Key = tuple[int, tuple, tuple, bool]  # (k, contacts, parks, resting)
+_GOAL: Key = (0, (), (), False)
+
+
+class StableGraspPlanner:
+    """Lazy A* over the stable-grasp lattice graph (the baseline).
+
+    :param model: the hand model.
+    :param w_rot: rotation weight of the cost ``w_rot·ρ·|Δθ|`` (≥ 0).
+    :param max_expansions: expansion budget per query.
+    :param time_budget: wall-clock budget per query, s.
+    :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
+    """
+
+    name = "stable-grasp"
+
+    def __init__(
+        self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 5_000_000,
+        time_budget: float = 120.0, heuristic: bool = True,
+    ) -> None:
+        self.rules = LatticeRules(model, w_rot)
+        check_budget(max_expansions, time_budget)
+        self.model = model
+        self.w_rot = self.rules.w_rot
+        self.max_expansions = int(max_expansions)
+        self.time_budget = float(time_budget)
+        self.heuristic = bool(heuristic)
+
+    def plan(self, theta_goal: float, start: LatticeState | None = None) -> Plan:
+        """The cheapest plan from ``start`` (default: the rest start) to ``theta_goal``.
+
+        :param theta_goal: goal orientation, rad.
+        :param start: a lattice state (resting or held, any parks).
+        :returns: the :class:`Plan`, or a no-plan result with its reason.
+        """
+        stats: dict[str, Any] = {"planner": self.name}
+        if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.floating):
+            raise TypeError(f"theta_goal must be a real number, got {type(theta_goal).__name__}")
+        if not math.isfinite(theta_goal):
+            return no_plan(f"non-finite goal θ = {theta_goal!r}", stats)
+        start = check_start(self.rules, start, float(theta_goal))
+        if self.rules.at_goal(start, float(theta_goal)):
+            return empty_plan(self.rules, start, stats | {"nodes": 0, "edges": 0, "expansions": 0, "seconds": 0.0})
+        reason = start_problem(self.rules, start) or structural_reason(self.rules, start)
+        if reason:
+            return no_plan(reason, stats)
+        bounds = QueryBounds.of(self.rules, float(theta_goal), start)
+        t0 = time.perf_counter()
+        result, reason, counts = self._search(bounds, start, t0)
+        stats.update(counts, seconds=time.perf_counter() - t0)
+        if result is None:
+            return no_plan(reason, stats)
+        actions, cost = result
+        return plan_from_actions(self.rules, start, actions, float(theta_goal), cost, stats)
+
+    # -- search ----------------------------------------------------------------------------------
+    def _search(self, bounds: QueryBounds, start: LatticeState, t0: float):
+        search = _GraspSearch(self.rules, bounds, self.heuristic)
+        root: Key = (start.k, start.contacts, start.parks, start.resting)
+        search.push(root, 0.0, None, -1)
+        heap, best, closed = search.heap, search.best, search.closed
+        expansions = 0
+        while heap:
+            _, _, key = heapq.heappop(heap)
+            g = best[key]
+            if key == _GOAL:
+                return (search.actions(), g), "", search.counts(expansions)
+            if key in closed:
+                continue
+            closed.add(key)
+            expansions += 1
+            if expansions > self.max_expansions:
+                return None, f"budget exhausted: {self.max_expansions} expansions", search.counts(expansions)
+            if expansions % 256 == 0 and time.perf_counter() - t0 > self.time_budget:
+                return None, f"budget exhausted: {self.time_budget:g} s", search.counts(expansions)
+            if key[3]:
+                search.expand_resting(key, g)
+            else:
+                search.expand_held(key, g)
+        b = bounds
+        reason = (f"goal unreachable within the search bound |θ| ≤ {b.bound:.6g} rad "
+                  f"(lattice k ∈ [{b.k_min}, {b.k_max}])")
+        return None, reason, search.counts(expansions)
+
+
+class _GraspSearch:
+    """Open list, costs and the lazy successor generator of one baseline query."""
+
+    def __init__(self, rules: LatticeRules, bounds: QueryBounds, use_heuristic: bool) -> None:
+        self.rules, self.tables, self.bounds = rules, rules.tables, bounds
+        self.n = rules.n_samples
+        self.edges = rules.model.samples.edges
+        self.w_rho = rules.w_rot * rules.rho
+        self.step = self.w_rho * rules.dtheta
+        self.use_heuristic = use_heuristic
+        self.best: dict[Key, float] = {}
+        self.parent: dict[Key, tuple[Key | None, int]] = {}
+        self.heap: list[tuple[float, int, Key]] = []
+        self.closed: set[Key] = set()
+        self.counter = 0
+        self.relaxed = 0
+
+    def h(self, k: int) -> float:
+        if not self.use_heuristic or k is None:
+            return 0.0
+        return self.w_rho * abs(self.bounds.theta_goal - k * self.rules.dtheta)
+
+    def push(self, key: Key, g: float, parent: Key | None, action: int) -> None:
+        self.relaxed += 1
+        if g < self.best.get(key, math.inf):
+            self.best[key] = g
+            self.parent[key] = (parent, action)
+            self.counter += 1
+            heapq.heappush(self.heap, (g + (0.0 if key == _GOAL else self.h(key[0])), self.counter, key))
+
+    def stable(self, c: tuple[int, ...]) -> bool:
+        t = self.tables
+        return bool(t.stable2[c]) if len(c) == 2 else len(c) == 3 and bool(t.stable3[c])
+
+    def can_roll(self, c: tuple[int, ...], d: int) -> bool:
+        moved = tuple((j - d) % self.n for j in c)
+        return all(self.edges[a] == self.edges[b] for a, b in zip(c, moved, strict=True)) and self.stable(moved)
+
+    def expand_resting(self, key: Key, g: float) -> None:
+        rules, tables = self.rules, self.tables
+        k, contacts, parks, _ = key
+        present = tuple(j for j in contacts if j is not None)
+        if len(present) >= 2 and (tables.pickup2[present] if len(present) == 2 else tables.pickup3[present]):
+            self.push((k, contacts, parks, False), g, key, LIFT)
+        for f in range(3):
+            if contacts[f] is not None:
+                self.push((k, _put(contacts, f, None), _put(parks, f, contacts[f]), True),
+                          g + rules.detach_cost, key, DETACH + f)
+        free = [f for f in range(3) if contacts[f] is None]
+        if not free:
+            return
+        mask = tables.accessible.copy()
+        for j in present:
+            mask &= rules.separated[j]
+        samples = np.flatnonzero(mask).tolist()
+        for f in free:
+            row = rules.attach_cost_resting[rules.park_row(f, parks[f])]
+            for j in samples:
+                self.push((k, _put(contacts, f, j), _put(parks, f, None), True),
+                          g + float(row[j]), key, ATTACH + f * self.n + j)
+
+    def expand_held(self, key: Key, g: float) -> None:
+        rules, tables, bounds = self.rules, self.tables, self.bounds
+        k, contacts, parks, _ = key
+        present = tuple(j for j in contacts if j is not None)
+        direction = bounds.goal_direction(k)
+        if direction == 0:
+            self.push(_GOAL, g, key, -1)
+        elif direction is not None and self.can_roll(present, direction):
+            self.push(_GOAL, g + bounds.final_cost(k, self.w_rho), key, ROTATE_TO_GOAL)
+        for d, action in ((1, ROTATE_CCW), (-1, ROTATE_CW)):
+            if bounds.k_min <= k + d <= bounds.k_max and self.can_roll(present, d):
+                rolled = tuple(None if j is None else (j - d) % self.n for j in contacts)
+                self.push((k + d, rolled, parks, False), g + self.step, key, action)
+        if len(present) == 3:
+            for f in range(3):
+                rest = tuple(j for i, j in enumerate(contacts) if i != f)
+                if tables.detach3[rest[0], rest[1], contacts[f]]:
+                    self.push((k, _put(contacts, f, None), _put(parks, f, contacts[f]), False),
+                              g + rules.detach_cost, key, DETACH + f)
+            return
+        f = next(i for i in range(3) if contacts[i] is None)
+        row = rules.attach_cost_held[rules.park_row(f, parks[f])]
+        for j in np.flatnonzero(tables.stable3[present[0], present[1]]).tolist():
+            self.push((k, _put(contacts, f, j), _put(parks, f, None), False),
+                      g + float(row[j]), key, ATTACH + f * self.n + j)
+
+    def counts(self, expansions: int) -> dict[str, int]:
+        return {"nodes": len(self.best), "edges": self.relaxed, "expansions": expansions}
+
+    def actions(self) -> list[int]:
+        out = []
+        key = _GOAL
+        while True:
+            par, action = self.parent[key]
+            if par is None:
+                break
+            if action >= 0:
+                out.append(action)
+            key = par
+        return out[::-1]
+
+
+def _put(values: tuple, index: int, value: int | None) -> tuple:
+    return tuple(value if i == index else v for i, v in enumerate(values))
+
+

@@ -1,0 +1,189 @@
+"""The plan record, the query checks and the goal test shared by both planners (DESIGN §3.1).
+
+Both planners search the same lattice (``micromanip_env.lattice``) and the same goal set: a
+held, stable lattice state at ``θ_k`` is a goal when ``|θ_goal − θ_k| ≤ 1e-12`` (no action
+needed) or when ``θ_goal`` lies within one step of ``θ_k`` and the step toward it is a legal
+rotation (the final rotate-toward-goal action, cost ``w_rot·ρ·|θ_goal − θ_k|``). Orientations
+are bounded by ``|θ| ≤ max(|θ_goal|, |θ_start|) + 2π`` (``|θ_goal| + 2π`` from the rest start).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from micromanip_env.lattice import (
+    ROTATE_TO_GOAL,
+    IllegalActionError,
+    LatticeRules,
+    LatticeState,
+)
+
+__all__ = [
+    "GOAL_EPS", "Plan", "QueryBounds", "check_start", "empty_plan", "no_plan", "plan_from_actions",
+    "start_problem", "structural_reason",
+]
+
+#: A lattice state this close to the goal is at the goal (the lattice's own tolerance).
+GOAL_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A plan, or the reason there is none.
+
+    :param found: a plan was found.
+    :param reason: why there is no plan (empty when ``found``).
+    :param cost: total cost, µm (``inf`` when not found).
+    :param actions: actions in the environment's vocabulary (``micromanip_env.lattice``).
+    :param states: the lattice state before the first action and after each one.
+    :param thetas: object orientation after each step, rad (``len(states)`` entries).
+    :param fingers: ``(len(states), 3, 2)`` finger centres in the object frame, µm.
+    :param stats: ``nodes`` (search states created), ``edges`` (edges relaxed),
+        ``expansions``, ``seconds`` (query time) and the planner's graph sizes.
+    """
+
+    found: bool
+    reason: str
+    cost: float
+    actions: list[int] = field(default_factory=list)
+    states: list[LatticeState] = field(default_factory=list)
+    thetas: list[float] = field(default_factory=list)
+    fingers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 2)))
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def __bool__(self) -> bool:
+        return self.found
+
+
+def no_plan(reason: str, stats: dict[str, Any] | None = None) -> Plan:
+    """A no-plan result that says why."""
+    return Plan(False, reason, math.inf, stats=dict(stats or {}))
+
+
+@dataclass(frozen=True)
+class QueryBounds:
+    """The goal and search bound of one query, in lattice units.
+
+    :param theta_goal: goal orientation, rad.
+    :param dtheta: lattice step, rad.
+    :param k_min: smallest orientation index in the search space.
+    :param k_max: largest orientation index in the search space.
+    """
+
+    theta_goal: float
+    dtheta: float
+    k_min: int
+    k_max: int
+
+    @classmethod
+    def of(cls, rules: LatticeRules, theta_goal: float, start: LatticeState) -> QueryBounds:
+        bound = max(abs(theta_goal), abs(start.theta)) + 2 * math.pi
+        d = rules.dtheta
+        return cls(float(theta_goal), d, math.ceil(-bound / d - 1e-12), math.floor(bound / d + 1e-12))
+
+    @property
+    def bound(self) -> float:
+        return max(abs(self.k_min), abs(self.k_max)) * self.dtheta
+
+    def final_cost(self, k: int, w_rho: float) -> float:
+        """Cost of the last partial rotation from lattice ``k`` to the goal (0 when at it)."""
+        d = self.theta_goal - k * self.dtheta
+        return 0.0 if abs(d) <= GOAL_EPS else w_rho * abs(d)
+
+    def goal_direction(self, k: int) -> int | None:
+        """``0`` when lattice ``k`` is at the goal, ``±1`` when the goal lies within one step in
+        that direction (the step must then be a legal rotation), else ``None``."""
+        d = self.theta_goal - k * self.dtheta
+        if abs(d) <= GOAL_EPS:
+            return 0
+        if abs(d) <= self.dtheta:
+            return 1 if d > 0 else -1
+        return None
+
+    def covered(self, k_lo: int, k_hi: int) -> bool:
+        """The goal is reached from inside the stable rotation over lattice ``[k_lo, k_hi]``."""
+        lo, hi = k_lo * self.dtheta - GOAL_EPS, k_hi * self.dtheta + GOAL_EPS
+        return lo <= self.theta_goal <= hi
+
+
+def structural_reason(rules: LatticeRules, start: LatticeState) -> str:
+    """Why no plan can exist whatever the goal (empty if one may): no stable grasp at all, or a
+    resting start and no grasp that can lift the object."""
+    tables = rules.tables
+    if not tables.stable2.any() and not tables.stable3.any():
+        return "not stable anywhere: the object has no stable grasp"
+    if start.resting and not tables.pickup2.any() and not tables.pickup3.any():
+        return "not stable anywhere while resting: no grasp can lift the object off the substrate"
+    return ""
+
+
+def check_start(rules: LatticeRules, start: LatticeState | None, theta_goal: float) -> LatticeState:
+    """Validate a start state (``None``: the rest start); raises ``ValueError`` if it is not a
+    lattice configuration the rules can reach. A held start may lie off the lattice only when it
+    is already at the goal (the end of a plan)."""
+    if start is None:
+        return rules.initial_state()
+    if not isinstance(start, LatticeState):
+        raise TypeError(f"start must be a LatticeState or None, got {type(start).__name__}")
+    model = rules.model
+    contacts = model.check_grasp(start.contacts)
+    if len(start.parks) != 3:
+        raise ValueError(f"parks must have 3 entries, got {start.parks!r}")
+    for f, (j, p) in enumerate(zip(contacts, start.parks, strict=True)):
+        if j is None and (p is None or not -1 <= p < rules.n_samples):
+            raise ValueError(f"free finger {f} needs a park code in [-1, {rules.n_samples - 1}], got {p!r}")
+    off_lattice = not math.isfinite(start.theta) or abs(start.theta - start.k * rules.dtheta) > 1e-9
+    if off_lattice and not rules.at_goal(start, theta_goal):
+        raise ValueError(
+            f"start θ = {start.theta!r} is not the lattice orientation k·dθ = {start.k * rules.dtheta!r}; "
+            "plans start from lattice states"
+        )
+    return start
+
+
+def start_problem(rules: LatticeRules, start: LatticeState) -> str:
+    """Why a well-formed start cannot begin a plan (empty if it can): a held grasp that is not
+    stable (the object is lost), or a resting grasp on inaccessible samples."""
+    present = rules.model.contacts_of(start.contacts)
+    if not start.resting and not rules.model._stable(present):
+        return f"the held start {start.contacts} is not a stable grasp: the object is lost"
+    if start.resting and not all(rules.tables.accessible[j] for j in present):
+        return f"the resting start {start.contacts} touches samples that are not accessible"
+    return ""
+
+
+def empty_plan(rules: LatticeRules, start: LatticeState, stats: dict[str, Any]) -> Plan:
+    """The plan of a start already at the goal: no action, cost 0."""
+    return Plan(True, "", 0.0, [], [start], [start.theta], rules.finger_positions(start)[None], stats)
+
+
+def plan_from_actions(
+    rules: LatticeRules, start: LatticeState, actions: list[int], theta_goal: float,
+    expected_cost: float, stats: dict[str, Any],
+) -> Plan:
+    """Replay ``actions`` through :meth:`LatticeRules.apply` and build the :class:`Plan`; the
+    replayed cost must match the search's ``expected_cost``."""
+    states = [start]
+    cost = 0.0
+    for a in actions:
+        try:
+            new, c = rules.apply(states[-1], a, theta_goal)
+        except IllegalActionError as exc:  # pragma: no cover - a planner bug
+            raise RuntimeError(f"planned action {a} is illegal in {states[-1]}: {exc}") from exc
+        states.append(new)
+        cost += c
+    if not math.isclose(cost, expected_cost, rel_tol=1e-9, abs_tol=1e-9):  # pragma: no cover
+        raise RuntimeError(f"replayed cost {cost} differs from the searched cost {expected_cost}")
+    if not rules.at_goal(states[-1], theta_goal):  # pragma: no cover
+        raise RuntimeError(f"plan ends at θ = {states[-1].theta}, not at the goal {theta_goal}")
+    fingers = np.array([rules.finger_positions(s) for s in states])
+    return Plan(True, "", cost, list(actions), states, [s.theta for s in states], fingers, stats)
+
+
+def final_action(bounds: QueryBounds, k: int) -> list[int]:
+    """The closing action list at lattice ``k``: nothing at the goal, else rotate toward it."""
+    return [] if bounds.goal_direction(k) == 0 else [ROTATE_TO_GOAL]

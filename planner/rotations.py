@@ -1,0 +1,129 @@
+"""``StableRotationPlanner``: A* over maximal stable rotations (the paper's method, DESIGN §3).
+
+The search runs over finger-label-free states (see :mod:`planner.graph`):
+
+- *resting* states ``(contact samples, park rows)`` while the object lies on the substrate;
+- *held* states ``(node, k0, entry)``: a stable-rotation node placed so that its position ``p``
+  lies at lattice orientation ``k0 + p``, entered at position ``entry`` (with ``w_rot = 0`` the
+  entry is irrelevant to the cost and dropped from the key); 2-finger nodes also hold the free
+  finger's park row, which fixes the next attach cost.
+
+Expanding a held state relaxes every edge of its node at once, from anywhere along the node's
+interval (clipped to the search bound), each at ``w_rot·ρ·|Δθ|`` plus its gait cost. The goal
+is reached exactly inside a node whose interval holds ``θ_goal``. The heuristic
+``w_rot·ρ·|θ_goal − θ_entry| + (0 if the node holds the goal else the cheapest edge out of it)``
+is admissible and consistent; ``heuristic=False`` gives Dijkstra over the same graph.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from micromanip_env.hand import HandModel
+from micromanip_env.lattice import LatticeRules, LatticeState
+
+from .graph import StableRotationGraph
+from .plan import (
+    Plan,
+    QueryBounds,
+    check_start,
+    empty_plan,
+    no_plan,
+    plan_from_actions,
+    start_problem,
+    structural_reason,
+)
+from .resting import RestingTree
+from .search import LabelFreeSearch, check_budget
+
+__all__ = ["StableRotationPlanner"]
+
+_KEPT_TREES = 8  #: resting trees kept per planner (the rest start and recent resting starts)
+
+
+class StableRotationPlanner:
+    """A* (or Dijkstra) over the stable-rotation graph.
+
+    :param model: the hand model.
+    :param w_rot: rotation weight of the cost ``w_rot·ρ·|Δθ|`` (≥ 0).
+    :param max_expansions: expansion budget per query.
+    :param time_budget: wall-clock budget per query, s.
+    :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
+
+    The graph is built on first use and kept on the planner (``graph_seconds`` in the stats).
+    """
+
+    name = "stable-rotation"
+
+    def __init__(
+        self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 2_000_000,
+        time_budget: float = 60.0, heuristic: bool = True,
+    ) -> None:
+        self.rules = LatticeRules(model, w_rot)
+        check_budget(max_expansions, time_budget)
+        self.model = model
+        self.w_rot = self.rules.w_rot
+        self.max_expansions = int(max_expansions)
+        self.time_budget = float(time_budget)
+        self.heuristic = bool(heuristic)
+        self._graph: StableRotationGraph | None = None
+        self._trees: dict[tuple, RestingTree] = {}
+
+    @property
+    def graph(self) -> StableRotationGraph:
+        """The stable-rotation graph (built once, seconds for large objects)."""
+        if self._graph is None:
+            self._graph = StableRotationGraph(self.rules)
+        return self._graph
+
+    def _tree(self, start: LatticeState) -> RestingTree:
+        """The resting tree rooted at a resting start, kept for later queries (a few roots)."""
+        rules = self.rules
+        present = tuple(sorted(j for j in start.contacts if j is not None))
+        parks = tuple(sorted(rules.park_row(f, p) for f, p in enumerate(start.parks) if start.contacts[f] is None))
+        root = (present, parks)
+        detaches = bool(present) or not self.graph.resting_detach_useless
+        tree = self._trees.pop(root, None) or RestingTree(rules, root, detaches)
+        self._trees[root] = tree  # most recently used last
+        while len(self._trees) > _KEPT_TREES:
+            self._trees.pop(next(iter(self._trees)))
+        return tree
+
+    def plan(self, theta_goal: float, start: LatticeState | None = None) -> Plan:
+        """The cheapest plan from ``start`` (default: the rest start) to ``theta_goal``.
+
+        :param theta_goal: goal orientation, rad (any finite value; several turns allowed).
+        :param start: a lattice state (resting or held, 2 or 3 fingers, any parks).
+        :returns: the :class:`Plan`, or a no-plan result with its reason.
+        """
+        graph = self.graph
+        stats = {"planner": self.name, "graph_seconds": graph.build_seconds}
+        if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.floating):
+            raise TypeError(f"theta_goal must be a real number, got {type(theta_goal).__name__}")
+        if not math.isfinite(theta_goal):
+            return no_plan(f"non-finite goal θ = {theta_goal!r}", stats)
+        start = check_start(self.rules, start, float(theta_goal))
+        if self.rules.at_goal(start, float(theta_goal)):
+            return empty_plan(self.rules, start, stats | {"nodes": 0, "edges": 0, "expansions": 0, "seconds": 0.0})
+        reason = start_problem(self.rules, start) or structural_reason(self.rules, start)
+        if reason:
+            return no_plan(reason, stats)
+        bounds = QueryBounds.of(self.rules, float(theta_goal), start)
+        t0 = time.perf_counter()
+        search = LabelFreeSearch(
+            self.rules, graph, bounds, use_heuristic=self.heuristic,
+            max_expansions=self.max_expansions, time_budget=self.time_budget,
+        )
+        result = search.run(start, self._tree(start) if start.resting else None)
+        stats.update(search.stats(time.perf_counter() - t0))
+        if result is None:
+            return no_plan(search.failure_reason(), stats)
+        actions, cost = result
+        plan = plan_from_actions(self.rules, start, actions, float(theta_goal), cost, stats)
+        stats["seconds_with_replay"] = time.perf_counter() - t0
+        return plan
+
+

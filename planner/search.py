@@ -1,0 +1,423 @@
+"""The label-free A* behind :class:`~planner.rotations.StableRotationPlanner`.
+
+States (keys of the search):
+
+- ``("r", contacts, parks)``: resting; ``contacts`` the sorted contact samples, ``parks`` the
+  sorted park rows of the free fingers; orientation = the start's.
+- ``("t", node, k0, entry)``: held by the 3-finger node ``node`` placed at ``k0``.
+- ``("p", node, park, k0, entry)``: held by the 2-finger node ``node``, free finger at ``park``.
+
+``entry`` is the position the node was entered at, or ``-1`` when ``w_rot = 0`` (then every
+position of a node costs the same). Each key records its parent and the move that reached it;
+:meth:`LabelFreeSearch.actions` turns the moves back into labelled actions.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from micromanip_env.lattice import (
+    LIFT,
+    ROTATE_CCW,
+    ROTATE_CW,
+    LatticeRules,
+    LatticeState,
+    attach_action,
+    detach_action,
+)
+
+from .graph import StableRotationGraph
+from .plan import GOAL_EPS, QueryBounds, final_action
+from .resting import RestingTree
+
+__all__ = ["LabelFreeSearch", "check_budget"]
+
+_GOAL = ("goal",)
+
+
+def check_budget(max_expansions: int, time_budget: float) -> None:
+    """Validate a search budget."""
+    if isinstance(max_expansions, bool) or not isinstance(max_expansions, int) or max_expansions < 1:
+        raise ValueError(f"max_expansions must be an int ≥ 1, got {max_expansions!r}")
+    if not (isinstance(time_budget, int | float) and math.isfinite(time_budget) and time_budget > 0):
+        raise ValueError(f"time_budget must be a finite number of seconds > 0, got {time_budget!r}")
+
+
+class LabelFreeSearch:
+    """One A* query over the stable-rotation graph.
+
+    :param rules: lattice rules.
+    :param graph: the stable-rotation graph of ``rules``.
+    :param bounds: goal and search bound.
+    :param use_heuristic: A* (``True``) or Dijkstra (``False``).
+    :param max_expansions: expansion budget.
+    :param time_budget: time budget, s.
+    """
+
+    def __init__(
+        self, rules: LatticeRules, graph: StableRotationGraph, bounds: QueryBounds, *,
+        use_heuristic: bool, max_expansions: int, time_budget: float,
+    ) -> None:
+        self.rules, self.graph, self.bounds = rules, graph, bounds
+        self.use_heuristic = use_heuristic
+        self.max_expansions, self.time_budget = max_expansions, time_budget
+        self.w_rho = rules.w_rot * rules.rho
+        self.step_cost = self.w_rho * rules.dtheta
+        self.keep_entry = rules.w_rot > 0
+        self.tree: RestingTree | None = None
+        self.tree_expansions0 = 0
+        self.seed_index = 0
+        self.pre_f: list[float] = []
+        self.pre_order = np.zeros(0, dtype=np.int64)
+        self.pre_index = 0
+        #: per node placement, the cheapest cost offered so far to each of its edges
+        self.offered: dict[tuple, np.ndarray] = {}
+        self.expanded: dict[tuple, list[tuple[int, float]]] = {}
+        self.best: dict[tuple, float] = {}
+        self.parent: dict[tuple, tuple[tuple | None, tuple]] = {}
+        self.entry: dict[tuple, int] = {}
+        self.heap: list[tuple[float, int, tuple]] = []
+        self.closed: set[tuple] = set()
+        self.counter = 0
+        self.expansions = 0
+        self.relaxed = 0
+        self.exhausted = ""
+        self.start_k = 0
+
+    # -- bookkeeping -----------------------------------------------------------------------------
+    def _push(self, key: tuple, g: float, h: float, parent: tuple | None, move: tuple) -> None:
+        self.relaxed += 1
+        if h == math.inf:  # the goal cannot be reached from there
+            return
+        if g < self.best.get(key, math.inf):
+            self.best[key] = g
+            self.parent[key] = (parent, move)
+            self.counter += 1
+            heapq.heappush(self.heap, (g + h, self.counter, key))
+
+    def _theta_h(self, k: int) -> float:
+        if not self.use_heuristic:
+            return 0.0
+        return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta)
+
+    def _tri_h(self, node: int, k0: int, k_entry: int, covered: bool) -> float:
+        """A 3-finger node not holding the goal must detach (``C``); if no 2-finger node it
+        leads to can hold the goal either, one more attach follows."""
+        if not self.use_heuristic:
+            return 0.0
+        h = self._theta_h(k_entry)
+        if covered:
+            return h
+        g = self.graph
+        h += self.rules.detach_cost
+        if not self.bounds.covered(k0 + int(g.tri_reach_lo[node]), k0 + int(g.tri_reach_hi[node])):
+            h += float(g.tri_next_cost[node])
+        return h
+
+    def _pair_h(self, node: int, park: int, k0: int, k_entry: int, covered: bool) -> float:
+        """A 2-finger node not holding the goal must attach; if no 3-finger node it leads to
+        can hold the goal either, a detach follows."""
+        if not self.use_heuristic:
+            return 0.0
+        h = self._theta_h(k_entry)
+        if covered:
+            return h
+        g = self.graph
+        h += float(g.pair_out_cost[node, park])
+        if not self.bounds.covered(k0 + int(g.pair_reach_lo[node]), k0 + int(g.pair_reach_hi[node])):
+            h += self.rules.detach_cost
+        return h
+
+    def _span(self, length: int, k0: int) -> tuple[int, int]:
+        """Usable positions of a node placed at ``k0``, clipped to the search bound."""
+        lo, hi = self.bounds.k_min - k0, self.bounds.k_max - k0
+        return (lo if lo > 0 else 0), (hi if hi < length - 1 else length - 1)
+
+    # -- entry points ----------------------------------------------------------------------------
+    def _enter_held(self, present: tuple[int, ...], parks: tuple[int, ...], k: int, g: float,
+                    parent: tuple | None, move: tuple) -> None:
+        graph = self.graph
+        if len(present) == 3:
+            node, pos = graph.tri_at(present)  # type: ignore[arg-type]
+            k0 = k - pos
+            lo, hi = self._span(int(graph.tri_length[node]), k0)
+            h = self._tri_h(node, k0, k, self.bounds.covered(k0 + lo, k0 + hi))
+            key = ("t", node, k0, pos if self.keep_entry else -1)
+        else:
+            node, pos = graph.pair_at(present)  # type: ignore[arg-type]
+            k0 = k - pos
+            lo, hi = self._span(int(graph.pair_length[node]), k0)
+            h = self._pair_h(node, parks[0], k0, k, self.bounds.covered(k0 + lo, k0 + hi))
+            key = ("p", node, parks[0], k0, pos if self.keep_entry else -1)
+        if g < self.best.get(key, math.inf):
+            self.entry[key] = pos
+        self._push(key, g, h, parent, move)
+
+    def _order_settled_seeds(self) -> None:
+        """Order the lift states the resting tree has already settled by their ``f`` (numpy),
+        so that only those the search reaches are entered one by one."""
+        tree = self.tree
+        assert tree is not None
+        table = tree.seed_table(self.graph)
+        self.seed_index = len(table["g"])
+        if not len(table["g"]):
+            return
+        graph, b = self.graph, self.bounds
+        tri = table["tri"]
+        length = np.where(tri, graph.tri_length[np.where(tri, table["node"], 0)],
+                          graph.pair_length[np.where(tri, 0, table["node"])])
+        k0 = self.start_k - table["pos"]
+        lo = np.maximum(0, b.k_min - k0)
+        hi = np.minimum(length - 1, b.k_max - k0)
+        covered = ((k0 + lo) * b.dtheta - GOAL_EPS <= b.theta_goal) & (b.theta_goal <= (k0 + hi) * b.dtheta + GOAL_EPS)
+        out = np.where(tri, self.rules.detach_cost,
+                       graph.pair_out_cost[np.where(tri, 0, table["node"]), np.where(tri, 0, table["park"])])
+        h = np.where(covered, 0.0, out) + self._theta_h(self.start_k) if self.use_heuristic else 0.0
+        f = table["g"] + h
+        f = f - 1e-9 * np.maximum(1.0, np.abs(f))  # never released after its turn
+        self.pre_order = np.argsort(f, kind="stable")
+        self.pre_f = f[self.pre_order].tolist()
+
+    def _release_settled_seed(self) -> None:
+        assert self.tree is not None
+        g, (present, parks) = self.tree.seeds[int(self.pre_order[self.pre_index])]
+        self.pre_index += 1
+        self._enter_held(present, parks, self.start_k, g, ("r", present, parks), ("lift",))
+
+    def _next_seed_cost(self) -> float:
+        """Cost bound of the next lift state to release: its cost when settled, else the resting
+        tree's frontier (``inf`` when no lift state is left)."""
+        tree = self.tree
+        if tree is None:
+            return math.inf
+        if self.seed_index < len(tree.seeds):
+            return tree.seeds[self.seed_index][0]
+        return tree.frontier()
+
+    def _step_resting(self) -> None:
+        """Release the next settled lift state into the held search, or settle one more
+        resting state. A lift state enters with ``f ≥ g``, so it is never released late."""
+        tree = self.tree
+        assert tree is not None
+        if self.seed_index < len(tree.seeds):
+            g, (present, parks) = tree.seeds[self.seed_index]
+            self.seed_index += 1
+            self._enter_held(present, parks, self.start_k, g, ("r", present, parks), ("lift",))
+        else:
+            tree.settle_one()
+
+    def run(self, start: LatticeState, tree: RestingTree | None = None) -> tuple[list[int], float] | None:
+        """Search; the labelled actions and cost of the cheapest plan, or ``None``.
+
+        :param start: the start state.
+        :param tree: the resting tree rooted at ``start`` when it rests (kept by the caller).
+        """
+        rules = self.rules
+        self.start_k = start.k
+        present = tuple(sorted(j for j in start.contacts if j is not None))
+        parks = tuple(sorted(rules.park_row(f, p) for f, p in enumerate(start.parks) if start.contacts[f] is None))
+        if start.resting:
+            self.tree = tree if tree is not None else RestingTree(rules, (present, parks))
+            self.tree_expansions0 = self.tree.expansions
+            self._order_settled_seeds()
+        else:
+            self._enter_held(present, parks, start.k, 0.0, None, ("start",))
+        t0 = time.perf_counter()
+        heap = self.heap
+        while True:
+            if self.pre_index < len(self.pre_f):
+                pre = self.pre_f[self.pre_index]
+                if not heap or pre <= heap[0][0]:
+                    self._release_settled_seed()
+                    continue
+            seed_cost = self._next_seed_cost()
+            if seed_cost < math.inf and (not heap or seed_cost <= heap[0][0]):
+                self._step_resting()
+                continue
+            if not heap:
+                return None
+            _, _, key = heapq.heappop(heap)
+            g = self.best[key]
+            if key == _GOAL:
+                return self.actions(start), g
+            if key in self.closed:
+                continue
+            self.closed.add(key)
+            self.expansions += 1
+            if self.expansions > self.max_expansions:
+                self.exhausted = f"budget exhausted: {self.max_expansions} expansions"
+                return None
+            if self.expansions % 256 == 0 and time.perf_counter() - t0 > self.time_budget:
+                self.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                return None
+            if self.keep_entry and self._dominated(key, g):
+                continue
+            if key[0] == "t":
+                self._expand_tri(key, g)
+            else:
+                self._expand_pair(key, g)
+
+    def failure_reason(self) -> str:
+        if self.exhausted:
+            return self.exhausted
+        b = self.bounds
+        return (
+            f"goal unreachable within the search bound |θ| ≤ {b.bound:.6g} rad "
+            f"(lattice k ∈ [{b.k_min}, {b.k_max}])"
+        )
+
+    def stats(self, seconds: float) -> dict[str, Any]:
+        tree = self.tree
+        grown = tree.expansions - self.tree_expansions0 if tree is not None else 0
+        return {
+            "nodes": len(self.best), "edges": self.relaxed, "expansions": self.expansions,
+            "resting_expansions": grown, "resting_tree_size": len(tree.best) if tree else 0,
+            "seconds": seconds,
+        }
+
+    # -- expansions ------------------------------------------------------------------------------
+    def _expand_tri(self, key: tuple, g: float) -> None:
+        graph, rules = self.graph, self.rules
+        _, node, k0, _ = key
+        entry = self.entry[key]
+        lo, hi = self._span(int(graph.tri_length[node]), k0)
+        if self.bounds.covered(k0 + lo, k0 + hi):
+            self._push(_GOAL, g + self.bounds.final_cost(k0 + entry, self.w_rho), 0.0, key, ("goal", k0 + entry))
+        e = graph.detach_edges
+        a, b = e["start"][node], e["start"][node + 1]
+        q = e["q"][a:b]
+        idx = np.flatnonzero((q >= lo) & (q <= hi))
+        costs = g + rules.detach_cost + self.step_cost * np.abs(q[idx] - entry)
+        better = self._improving(("t", node, k0), b - a, idx, costs)
+        idx, costs = idx[better], costs[better]
+        for qq, chain, pos, park, c in zip(
+            q[idx].tolist(), e["chain"][a:b][idx].tolist(), e["pos"][a:b][idx].tolist(),
+            e["park"][a:b][idx].tolist(), costs.tolist(), strict=True,
+        ):
+            self._enter_pair(chain, pos, park, k0 + qq, c, key, ("hdetach", k0 + entry, k0 + qq, park))
+
+    def _dominated(self, key: tuple, g: float) -> bool:
+        """An earlier expansion of the same node placement, entered at ``e`` with cost ``g'``,
+        reaches this entry for ``g' + w_rot·ρ·dθ·|entry − e| ≤ g``: everything this one offers,
+        it offered no dearer."""
+        placement = key[:-1]
+        entry = self.entry[key]
+        earlier = self.expanded.setdefault(placement, [])
+        step = self.step_cost
+        for e, ge in earlier:
+            if ge + step * abs(entry - e) <= g:
+                return True
+        earlier.append((entry, g))
+        return False
+
+    def _improving(self, placement: tuple, n_edges: int, idx: np.ndarray, costs: np.ndarray) -> np.ndarray:
+        """Which of a placed node's edges ``idx`` this expansion offers more cheaply than any
+        earlier entry into the same placement (the others cannot improve anything)."""
+        offered = self.offered.get(placement)
+        if offered is None:
+            offered = self.offered[placement] = np.full(n_edges, math.inf)
+        better = costs < offered[idx]
+        offered[idx[better]] = costs[better]
+        return better
+
+    def _enter_pair(self, node: int, pos: int, park: int, k: int, g: float, parent: tuple, move: tuple) -> None:
+        k0 = k - pos
+        new_key = ("p", node, park, k0, pos if self.keep_entry else -1)
+        if g >= self.best.get(new_key, math.inf):
+            self.relaxed += 1
+            return
+        lo, hi = self._span(int(self.graph.pair_length[node]), k0)
+        h = self._pair_h(node, park, k0, k, self.bounds.covered(k0 + lo, k0 + hi))
+        self.entry[new_key] = pos
+        self._push(new_key, g, h, parent, move)
+
+    def _expand_pair(self, key: tuple, g: float) -> None:
+        graph, rules = self.graph, self.rules
+        _, node, park, k0, _ = key
+        entry = self.entry[key]
+        lo, hi = self._span(int(graph.pair_length[node]), k0)
+        if self.bounds.covered(k0 + lo, k0 + hi):
+            self._push(_GOAL, g + self.bounds.final_cost(k0 + entry, self.w_rho), 0.0, key, ("goal", k0 + entry))
+        e = graph.attach_edges
+        a, b = e["start"][node], e["start"][node + 1]
+        q = e["q"][a:b]
+        idx = np.flatnonzero((q >= lo) & (q <= hi))
+        samples = e["sample"][a:b][idx]
+        costs = g + rules.attach_cost_held[park, samples] + self.step_cost * np.abs(q[idx] - entry)
+        better = self._improving(("p", node, park, k0), b - a, idx, costs)
+        idx, costs, samples = idx[better], costs[better], samples[better]
+        tri_len = graph.tri_length
+        for qq, j, chain, pos, c in zip(
+            q[idx].tolist(), samples.tolist(), e["chain"][a:b][idx].tolist(),
+            e["pos"][a:b][idx].tolist(), costs.tolist(), strict=True,
+        ):
+            nk0 = k0 + qq - pos
+            new_key = ("t", chain, nk0, pos if self.keep_entry else -1)
+            if c >= self.best.get(new_key, math.inf):
+                self.relaxed += 1
+                continue
+            nlo, nhi = self._span(int(tri_len[chain]), nk0)
+            h = self._tri_h(chain, nk0, k0 + qq, self.bounds.covered(nk0 + nlo, nk0 + nhi))
+            self.entry[new_key] = pos
+            self._push(new_key, c, h, key, ("hattach", k0 + entry, k0 + qq, park, j))
+
+    # -- plan ------------------------------------------------------------------------------------
+    def moves(self) -> list[tuple]:
+        """Moves from the start to the goal (resting moves from the tree, then held ones)."""
+        out = []
+        key: tuple | None = _GOAL
+        while key is not None and key[0] != "r":
+            parent, move = self.parent[key]
+            out.append(move)
+            key = parent
+        out = out[::-1]
+        if key is not None:
+            assert self.tree is not None
+            return self.tree.moves_to((key[1], key[2])) + out
+        return out[1:]  # drop ("start",)
+
+    def actions(self, start: LatticeState) -> list[int]:
+        """Labelled actions of the found plan, replayed from ``start``."""
+        rules = self.rules
+        state = start
+        actions: list[int] = []
+
+        def do(action: int) -> None:
+            nonlocal state
+            state, _ = rules.apply(state, action, self.bounds.theta_goal)
+            actions.append(action)
+
+        def finger_parked_at(row: int) -> int:
+            return next(f for f in range(3) if state.contacts[f] is None and rules.park_row(f, state.parks[f]) == row)
+
+        def finger_at(sample: int) -> int:
+            return next(f for f in range(3) if state.contacts[f] == sample)
+
+        def roll(k_from: int, k_to: int) -> None:
+            for _ in range(abs(k_to - k_from)):
+                do(ROTATE_CCW if k_to > k_from else ROTATE_CW)
+
+        n = rules.n_samples
+        for move in self.moves():
+            kind = move[0]
+            if kind == "lift":
+                do(LIFT)
+            elif kind == "attach":
+                do(attach_action(finger_parked_at(move[1]), move[2], n))
+            elif kind == "detach":
+                do(detach_action(finger_at(move[1])))
+            elif kind == "hdetach":
+                roll(move[1], move[2])
+                do(detach_action(finger_at(move[3])))
+            elif kind == "hattach":
+                roll(move[1], move[2])
+                do(attach_action(finger_parked_at(move[3]), move[4], n))
+            elif kind == "goal":
+                for a in final_action(self.bounds, move[1]):
+                    do(a)
+        return actions
