@@ -3,5 +3,6 @@
 from .config import MicroHandConfig
 from .micro_hand import MicroHandEnv
 from .registration import ENV_IDS, register_envs
+from .vector import MicroHandVectorEnv, sample_masked_actions
 
-__all__ = ["ENV_IDS", "MicroHandConfig", "MicroHandEnv", "register_envs"]
+__all__ = ["ENV_IDS", "MicroHandConfig", "MicroHandEnv", "MicroHandVectorEnv", "register_envs", "sample_masked_actions"]

@@ -3,6 +3,12 @@
 Both environments are built with ``gym.make`` (default wrappers) and driven by the same cheap
 random chooser (Python's ``random``), MicroHand over the feasible actions of
 ``info["action_mask"]``, so the figures compare the environments, not the samplers.
+
+``micromanip bench env --vector`` times the batched env (``vectorization_mode=
+"vector_entry_point"``) beside ``SyncVectorEnv`` and ``AsyncVectorEnv`` over the same number of
+``MicroHand-v0`` copies, every one driven by the same batched chooser
+(:func:`~micromanip_env.envs.vector.sample_masked_actions` on ``infos["action_mask"]``, one
+numpy call and one compiled pass per step).
 """
 
 from __future__ import annotations
@@ -16,7 +22,8 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["bench_env", "memory_of_env", "reset_time", "steps_per_second"]
+__all__ = ["bench_env", "bench_vector", "format_vector", "memory_of_env", "reset_time", "steps_per_second",
+           "vector_steps_per_second"]
 
 
 def steps_per_second(env_id: str, n_steps: int, seed: int = 0, masked: bool = True, **kwargs: Any) -> dict[str, float]:
@@ -182,4 +189,124 @@ def format_bench(rows: dict[str, Any]) -> str:
         )
     lines.append("steps/s: wall clock, action choice included; CPU st/s: the same loop per CPU second; "
                  "step() only: step and reset alone per CPU second; ×CP: ratio to CartPole-v1")
+    return "\n".join(lines)
+
+
+VECTOR_KINDS = ("batched", "sync", "async")
+
+
+def vector_steps_per_second(kind: str, num_envs: int, n_steps: int, max_seconds: float, seed: int = 0,
+                            threads: int = 1, **kwargs: Any) -> dict[str, float]:
+    """Environment steps per second of a vector env of ``num_envs`` ``MicroHand-v0`` copies
+    under random masked actions (autoresets included).
+
+    :param kind: ``"batched"`` (the vector entry point), ``"sync"`` or ``"async"``.
+    :param num_envs: copies.
+    :param n_steps: environment steps to time (``n_steps // num_envs`` vector steps, at least 5).
+    :param max_seconds: stop timing after this long (at least 2 vector steps), s.
+    :param seed: seed of the reset and of the chooser.
+    :param threads: numba threads of the batched env.
+    :return: ``steps_per_s`` (wall clock), ``cpu_steps_per_s`` (this process's CPU time; for
+        ``async`` the work is in the subprocesses), ``start_s`` (make and reset), ``steps``.
+    """
+    import gymnasium as gym
+    import numpy as np
+
+    from .vector import sample_masked_actions
+
+    mode = {"batched": "vector_entry_point", "sync": "sync", "async": "async"}[kind]
+    extra = {"threads": threads} if kind == "batched" else {}
+    start = time.perf_counter()
+    envs = gym.make_vec("MicroHand-v0", num_envs=num_envs, vectorization_mode=mode, **extra, **kwargs)
+    _, infos = envs.reset(seed=seed)
+    start_s = time.perf_counter() - start
+    rng = np.random.default_rng(seed)
+    try:
+        for _ in range(2):  # warm
+            _, _, _, _, infos = envs.step(np.maximum(sample_masked_actions(infos["action_mask"], rng), 0))
+        batches = max(5, n_steps // num_envs)
+        done = 0
+        start, start_cpu = time.perf_counter(), time.process_time()
+        while done < batches:
+            actions = sample_masked_actions(infos["action_mask"], rng)
+            np.maximum(actions, 0, out=actions)  # rows without a feasible action are autoreset next
+            _, _, _, _, infos = envs.step(actions)
+            done += 1
+            if done >= 2 and time.perf_counter() - start > max_seconds:
+                break
+        wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    finally:
+        envs.close()
+    steps = done * num_envs
+    return {"steps_per_s": steps / wall, "cpu_steps_per_s": steps / max(cpu, 1e-9), "start_s": start_s,
+            "steps": steps}
+
+
+def bench_vector(sizes: tuple[int, ...] = (1, 16, 256, 1024), n_steps: int = 200_000, object_name: str = "b",
+                 max_seconds: float = 5.0, async_max_envs: int = 256, threads: tuple[int, ...] = (1, 2),
+                 seed: int = 0) -> dict[str, Any]:
+    """Every figure of ``micromanip bench env --vector``: for each size, the batched env (for
+    each thread count), ``SyncVectorEnv`` and ``AsyncVectorEnv`` (up to ``async_max_envs``
+    processes), one measurement each, with the machine's load average before and after."""
+    import gymnasium as gym
+    import numba
+
+    import micromanip_env  # noqa: F401 - registers the ids
+
+    threads = tuple(t for t in threads if 1 <= t <= numba.config.NUMBA_NUM_THREADS) or (1,)
+    gym.make("MicroHand-v0", object=object_name).reset(seed=0)  # tables and kernels warm
+    vector_steps_per_second("batched", 2, 10, 1.0, object=object_name)
+    rows: dict[str, Any] = {
+        "cores": os.cpu_count(), "object": object_name, "n_steps": n_steps, "max_seconds": max_seconds,
+        "threads": list(threads), "async_max_envs": async_max_envs, "load_before": os.getloadavg(),
+        "sizes": {},
+    }
+    for n in sizes:
+        row: dict[str, Any] = {}
+        for t in threads:
+            row[f"batched_{t}"] = vector_steps_per_second("batched", n, n_steps, max_seconds, seed, t,
+                                                          object=object_name)
+        row["sync"] = vector_steps_per_second("sync", n, n_steps, max_seconds, seed, object=object_name)
+        if n <= async_max_envs:
+            row["async"] = vector_steps_per_second("async", n, n_steps, max_seconds, seed, object=object_name)
+        rows["sizes"][str(n)] = row
+    rows["load_after"] = os.getloadavg()
+    return rows
+
+
+def format_vector(rows: dict[str, Any]) -> str:
+    """The vector benchmark as a plain-text table."""
+    threads = rows["threads"]
+    head = "".join(f" {f'batched {t}T':>13}" for t in threads)
+    lines = [
+        f"micromanip bench env --vector — MicroHand-v0 object {rows['object']}, random masked actions, "
+        f"{rows['cores']} cores, load average {rows['load_before'][0]:.1f} before / "
+        f"{rows['load_after'][0]:.1f} after",
+        f"{'N':>5}{head} {'sync':>11} {'async':>11} {'batched/sync':>12} {'best/sync':>9} "
+        f"{'batched CPU/s':>13} {'sync CPU/s':>11}",
+    ]
+    skipped = []
+    for n, row in rows["sizes"].items():
+        batched = [row[f"batched_{t}"]["steps_per_s"] for t in threads]
+        sync = row["sync"]["steps_per_s"]
+        if "async" in row:
+            async_cell = f"{row['async']['steps_per_s']:>11,.0f}"
+        else:
+            async_cell = f"{'skipped':>11}"
+            skipped.append(n)
+        cells = "".join(f" {b:>13,.0f}" for b in batched)
+        lines.append(
+            f"{n:>5}{cells} {sync:>11,.0f} {async_cell} {batched[0] / sync:>12.1f} {max(batched) / sync:>9.1f} "
+            f"{row[f'batched_{threads[0]}']['cpu_steps_per_s']:>13,.0f} {row['sync']['cpu_steps_per_s']:>11,.0f}"
+        )
+    lines.append(
+        "steps/s: environment steps per wall-clock second (action choice included); nT: the batched env on "
+        "n numba threads; batched/sync: the first thread count over SyncVectorEnv; CPU/s: per CPU second "
+        f"of this process; each figure stops after {rows['max_seconds']:g} s"
+    )
+    if skipped:
+        lines.append(
+            f"AsyncVectorEnv skipped at N = {', '.join(skipped)}: one process per copy on {rows['cores']} cores "
+            f"(raise --async-max-envs, now {rows['async_max_envs']}, to time it anyway)"
+        )
     return "\n".join(lines)

@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-__all__ = ["ENTRY_POINT", "ENV_IDS", "register_envs"]
+__all__ = ["ENTRY_POINT", "ENV_IDS", "VECTOR_ENTRY_POINT", "register_envs"]
 
 ENTRY_POINT = "micromanip_env.envs.micro_hand:MicroHandEnv"
+#: ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``: N environments
+#: stepped together by compiled kernels (:class:`~micromanip_env.envs.vector.MicroHandVectorEnv`)
+VECTOR_ENTRY_POINT = "micromanip_env.envs.vector:MicroHandVectorEnv"
 
 #: id -> keyword arguments fixed by the id (overridable in ``gym.make``)
 ENV_IDS: dict[str, dict[str, str]] = {
@@ -32,7 +35,8 @@ def register_envs() -> None:
     environment itself (its ``max_episode_steps`` field), so no ``TimeLimit`` is added."""
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs))
+            gym.register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
+                         kwargs=dict(kwargs))
 
 
 register_envs()
