@@ -1,0 +1,313 @@
+"""Behaviour cloning from Minari demonstrations: a small torch trainer of the project's own.
+
+The policy is an MLP over the flattened ``Dict`` observation (keys in the observation space's
+sorted order: ``achieved_goal``, ``desired_goal``, ``observation``) whose logits are masked
+with the feasible-action mask, so it never picks an infeasible action: the mask comes from
+the dataset's infos during training and from the environment (``action_masks()``) at
+inference. :class:`BCPolicy` follows the stable-baselines3 policy interface (``predict``,
+``save``, ``load``).
+
+:func:`pretrain_maskable_ppo` runs the same loss on a ``MaskablePPO`` policy's actor (and
+fits its critic to the demonstrations' returns), the BC initialisation of RL.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .demos import Demonstrations
+
+__all__ = ["BCConfig", "BCPolicy", "flatten_observation", "pretrain_maskable_ppo", "train_bc"]
+
+#: logit given to infeasible actions (finite, so an all-infeasible row stays a distribution)
+MASKED_LOGIT = -1e9
+
+
+def flatten_observation(observation: Mapping[str, Any], keys: Sequence[str] | None = None) -> np.ndarray:
+    """Concatenate a (batched or not) ``Dict`` observation along its last axis, float32.
+
+    :param observation: mapping of arrays with the same leading shape.
+    :param keys: order of the keys; default sorted (the order of ``gymnasium.spaces.Dict``).
+    """
+    keys = sorted(observation) if keys is None else list(keys)
+    return np.concatenate([np.asarray(observation[k], dtype=np.float32) for k in keys], axis=-1)
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Hyper-parameters of behaviour cloning.
+
+    :param hidden_sizes: widths of the MLP's hidden layers.
+    :param epochs: passes over the training transitions.
+    :param batch_size: transitions per gradient step.
+    :param learning_rate: Adam step size.
+    :param weight_decay: Adam (decoupled) weight decay.
+    :param validation_fraction: share of the episodes held out to measure accuracy (0 ≤ f < 1).
+    :param seed: seed of the initialisation, the split and the batch order.
+    """
+
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    epochs: int = 200
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    weight_decay: float = 1e-4
+    validation_fraction: float = 0.1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
+        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
+            raise ValueError(f"hidden_sizes must be positive widths, got {self.hidden_sizes}")
+        for name in ("epochs", "batch_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer ≥ 1, got {value!r}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if not 0 <= self.validation_fraction < 1:
+            raise ValueError(f"validation_fraction must lie in [0, 1), got {self.validation_fraction}")
+
+
+def _network(n_inputs: int, hidden_sizes: Sequence[int], n_actions: int) -> Any:
+    import torch.nn as nn
+
+    layers: list[Any] = []
+    width = n_inputs
+    for h in hidden_sizes:
+        layers += [nn.Linear(width, h), nn.ReLU()]
+        width = h
+    layers.append(nn.Linear(width, n_actions))
+    return nn.Sequential(*layers)
+
+
+class BCPolicy:
+    """A masked-logit MLP policy (the stable-baselines3 ``predict``/``save``/``load`` interface).
+
+    :param n_inputs: length of the flattened observation.
+    :param n_actions: size of the ``Discrete`` action space.
+    :param hidden_sizes: hidden layer widths.
+    :param keys: order of the observation keys in the flattening.
+    :param metadata: free JSON-able record (environment id and keyword arguments, training).
+    :param offset: subtracted from the flattened observation (default 0).
+    :param scale: multiplies it after the offset (default 1); see
+        :func:`agents.features.bounds_scale`.
+    """
+
+    def __init__(self, n_inputs: int, n_actions: int, hidden_sizes: Sequence[int] = (256, 256),
+                 keys: Sequence[str] = ("achieved_goal", "desired_goal", "observation"),
+                 metadata: Mapping[str, Any] | None = None, offset: Sequence[float] | None = None,
+                 scale: Sequence[float] | None = None) -> None:
+        import torch
+
+        self.n_inputs, self.n_actions = int(n_inputs), int(n_actions)
+        self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        self.keys = tuple(keys)
+        self.metadata = dict(metadata or {})
+        self.network = _network(self.n_inputs, self.hidden_sizes, self.n_actions)
+        self.offset = torch.zeros(self.n_inputs) if offset is None else torch.as_tensor(offset, dtype=torch.float32)
+        self.scale = torch.ones(self.n_inputs) if scale is None else torch.as_tensor(scale, dtype=torch.float32)
+
+    def logits(self, flat: Any, masks: Any | None = None) -> Any:
+        """Logits of a batch of flattened observations (torch tensors), infeasible ones masked."""
+        out = self.network((flat - self.offset) * self.scale)
+        if masks is not None:
+            out = out.masked_fill(masks == 0, MASKED_LOGIT)
+        return out
+
+    def predict(
+        self,
+        observation: Mapping[str, Any],
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+        action_masks: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, None]:
+        """``(action, None)`` for an observation (unbatched: a 0-d array) or a batch.
+
+        :param observation: a ``Dict`` observation of the environment.
+        :param state: recurrent state (unused).
+        :param episode_start: episode-start flags (unused).
+        :param deterministic: the most likely feasible action, else a sample.
+        :param action_masks: feasible actions (``env.action_masks()``); ``None`` = all allowed.
+        """
+        import torch
+
+        flat = flatten_observation(observation, self.keys)
+        single = flat.ndim == 1
+        x = torch.as_tensor(flat.reshape(-1, self.n_inputs))
+        masks = None
+        if action_masks is not None:
+            masks = torch.as_tensor(np.asarray(action_masks).reshape(-1, self.n_actions))
+        with torch.no_grad():
+            logits = self.logits(x, masks)
+            sampled = torch.distributions.Categorical(logits=logits).sample if not deterministic else None
+            action = logits.argmax(dim=-1) if sampled is None else sampled()
+        out = action.numpy().astype(np.int64)
+        return (out[0] if single else out), None
+
+    def save(self, path: str | Path) -> Path:
+        """Write the weights and the architecture to one ``torch.save`` file."""
+        import torch
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save({
+            "n_inputs": self.n_inputs, "n_actions": self.n_actions, "hidden_sizes": list(self.hidden_sizes),
+            "keys": list(self.keys), "metadata": self.metadata, "state_dict": self.network.state_dict(),
+            "offset": self.offset.tolist(), "scale": self.scale.tolist(),
+        }, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> BCPolicy:
+        """Read a policy written by :meth:`save`."""
+        import torch
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no BC policy at {path}")
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        policy = cls(blob["n_inputs"], blob["n_actions"], blob["hidden_sizes"], blob["keys"], blob["metadata"],
+                     blob.get("offset"), blob.get("scale"))
+        policy.network.load_state_dict(blob["state_dict"])
+        policy.network.eval()
+        return policy
+
+
+def _split(demos: Demonstrations, fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Train and validation rows, split by episode."""
+    episodes = np.unique(demos.episodes)
+    n_val = round(fraction * episodes.size) if episodes.size > 1 else 0
+    held = rng.permutation(episodes)[:n_val]
+    val = np.isin(demos.episodes, held)
+    return np.flatnonzero(~val), np.flatnonzero(val)
+
+
+def _accuracy(policy: BCPolicy, x: Any, masks: Any, actions: Any) -> float:
+    import torch
+
+    if x.shape[0] == 0:
+        return math.nan
+    with torch.no_grad():
+        return float((policy.logits(x, masks).argmax(-1) == actions).float().mean())
+
+
+def train_bc(
+    demos: Demonstrations, config: BCConfig | None = None, *, observation_space: Any | None = None,
+    metadata: Mapping[str, Any] | None = None, progress: bool = True, log: Any | None = None,
+) -> tuple[BCPolicy, dict[str, list[float]]]:
+    """Fit a :class:`BCPolicy` to demonstrations (cross-entropy over masked logits).
+
+    :param demos: transitions with their action masks (:func:`agents.demos.load_demonstrations`).
+    :param config: hyper-parameters (default :class:`BCConfig`).
+    :param observation_space: the ``Dict`` observation space; when given, the inputs are mapped
+        from its bounds to ``[-1, 1]`` (:func:`agents.features.bounds_scale`).
+    :param metadata: stored with the policy.
+    :param progress: show a progress bar over the epochs.
+    :param log: optional ``callable(epoch, record)`` called after each epoch.
+    :returns: the policy and its history (``loss``, ``train_accuracy``, ``val_accuracy`` per epoch).
+    """
+    import torch
+    from tqdm.auto import tqdm
+
+    config = config or BCConfig()
+    rng = np.random.default_rng(config.seed)
+    torch.manual_seed(config.seed)
+    train_rows, val_rows = _split(demos, config.validation_fraction, rng)
+    keys = sorted(demos.observations)
+    flat = torch.as_tensor(flatten_observation(demos.observations, keys))
+    masks = torch.as_tensor(demos.masks)
+    actions = torch.as_tensor(demos.actions)
+    n_actions = int(demos.masks.shape[1])
+    offset = scale = None
+    if observation_space is not None:
+        from .features import bounds_scale
+
+        offset, scale = bounds_scale(observation_space)
+    policy = BCPolicy(flat.shape[1], n_actions, config.hidden_sizes, keys,
+                      {**dict(metadata or {}), "bc_config": asdict(config)}, offset, scale)
+    net = policy.network
+    optimiser = torch.optim.AdamW(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    history: dict[str, list[float]] = {"loss": [], "train_accuracy": [], "val_accuracy": []}
+    tr = torch.as_tensor(train_rows)
+    generator = torch.Generator().manual_seed(config.seed)
+    for epoch in tqdm(range(config.epochs), desc="behaviour cloning", unit="epoch", disable=not progress):
+        net.train()
+        order = tr[torch.randperm(tr.numel(), generator=generator)]
+        total = 0.0
+        for start in range(0, order.numel(), config.batch_size):
+            rows = order[start : start + config.batch_size]
+            loss = torch.nn.functional.cross_entropy(policy.logits(flat[rows], masks[rows]), actions[rows])
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * rows.numel()
+        net.eval()
+        record = {
+            "loss": total / max(1, tr.numel()),
+            "train_accuracy": _accuracy(policy, flat[train_rows], masks[train_rows], actions[train_rows]),
+            "val_accuracy": _accuracy(policy, flat[val_rows], masks[val_rows], actions[val_rows]),
+        }
+        for key, value in record.items():
+            history[key].append(value)
+        if log is not None:
+            log(epoch, record)
+    return policy, history
+
+
+def pretrain_maskable_ppo(
+    model: Any, demos: Demonstrations, *, epochs: int = 50, batch_size: int = 256, learning_rate: float = 1e-3,
+    value_coef: float = 0.5, seed: int = 0, progress: bool = True,
+) -> dict[str, list[float]]:
+    """Behaviour cloning of a ``MaskablePPO`` policy's actor on demonstrations, in place.
+
+    The actor minimises the negative log-likelihood of the expert's actions under the masked
+    distribution (``policy.evaluate_actions(..., action_masks=...)``); the critic is fitted to
+    the demonstrations' returns discounted by ``model.gamma`` (weight ``value_coef``; 0 leaves
+    it untouched), so that the first PPO updates do not undo the cloned actor. The critic's
+    targets are the dataset's rewards: train in an environment with the same reward settings.
+
+    :returns: history of ``loss`` and ``accuracy`` (greedy masked actions) per epoch.
+    """
+    import torch
+    from tqdm.auto import tqdm
+
+    policy = model.policy
+    device = policy.device
+    obs = {k: torch.as_tensor(v, device=device) for k, v in demos.observations.items()}
+    actions = torch.as_tensor(demos.actions, device=device)
+    masks = torch.as_tensor(demos.masks, device=device)
+    rtg = torch.as_tensor(demos.discounted_returns(float(model.gamma)), device=device)
+    optimiser = torch.optim.Adam(policy.parameters(), lr=learning_rate)
+    generator = torch.Generator().manual_seed(seed)
+    history: dict[str, list[float]] = {"loss": [], "accuracy": []}
+    n = actions.numel()
+    for _ in tqdm(range(epochs), desc="BC pre-training", unit="epoch", disable=not progress):
+        policy.set_training_mode(True)
+        total = 0.0
+        order = torch.randperm(n, generator=generator).to(device)
+        for start in range(0, n, batch_size):
+            rows = order[start : start + batch_size]
+            batch = {k: v[rows] for k, v in obs.items()}
+            values, log_prob, _ = policy.evaluate_actions(batch, actions[rows], action_masks=masks[rows])
+            loss = -log_prob.mean()
+            if value_coef > 0:
+                loss = loss + value_coef * torch.nn.functional.mse_loss(values.flatten(), rtg[rows])
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * rows.numel()
+        policy.set_training_mode(False)
+        with torch.no_grad():
+            dist = policy.get_distribution(obs, action_masks=masks.cpu().numpy())
+            greedy = dist.get_actions(deterministic=True)
+        history["loss"].append(total / n)
+        history["accuracy"].append(float((greedy == actions).float().mean()))
+    return history
+

@@ -1,0 +1,221 @@
+"""Hyper-parameter files in the rl-zoo3 layout, without rl-zoo3.
+
+A file ``configs/agents/<algo>.yml`` is a mapping keyed by environment id; each entry holds the
+rl-zoo3 keys ``n_timesteps``, ``policy``, ``n_envs``, ``env_kwargs`` and the algorithm's own
+constructor arguments, plus the evaluation and checkpoint keys of this project::
+
+    MicroHand-v0:
+      n_timesteps: !!float 3e5
+      policy: MultiInputPolicy
+      n_envs: 8
+      env_kwargs: {object: b, max_episode_steps: 16}
+      learning_rate: lin_3e-4        # rl-zoo3 linear schedule
+      policy_kwargs: {net_arch: [256, 256], activation_fn: tanh}
+      eval_freq: 10000               # environment steps between evaluations
+
+The algorithm is named by the file (``maskable_ppo.yml``) or by ``--algo``. Unknown keys are
+rejected with the list of the known ones; ``policy_kwargs`` is a mapping (never evaluated
+code), with ``activation_fn`` given by name and ``features_extractor_class`` by a name of
+:data:`agents.features.EXTRACTORS` (``bounds_scaled``) or a ``module:Class`` path.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ALGORITHMS",
+    "PROJECT_KEYS",
+    "ZOO_KEYS",
+    "AgentConfig",
+    "algorithm_class",
+    "known_keys",
+    "load_agent_config",
+]
+
+#: algorithm name -> (module, class) of the learner; ``bc`` is this project's trainer
+ALGORITHMS: dict[str, tuple[str, str]] = {
+    "bc": ("agents.bc", "BCPolicy"),
+    "maskable_ppo": ("sb3_contrib", "MaskablePPO"),
+    "bc_maskable_ppo": ("sb3_contrib", "MaskablePPO"),
+    "ppo": ("stable_baselines3", "PPO"),
+    "dqn": ("stable_baselines3", "DQN"),
+}
+#: rl-zoo3 keys understood here
+ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "env_kwargs")
+#: this project's keys (every RL algorithm)
+PROJECT_KEYS = ("eval_freq", "eval_episodes", "eval_seed", "checkpoint_freq")
+#: keys of behaviour cloning (``bc.yml``) and of the BC pre-training of ``bc_maskable_ppo``
+BC_KEYS = ("dataset", "hidden_sizes", "epochs", "batch_size", "learning_rate", "weight_decay",
+           "validation_fraction", "env_kwargs", "eval_episodes", "eval_seed")
+PRETRAIN_KEYS = ("dataset", "epochs", "batch_size", "learning_rate", "value_coef")
+_NOT_HYPERPARAMETERS = {"self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"}
+_ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU"}
+
+
+def algorithm_class(algo: str) -> Any:
+    """The learner class of ``algo`` (imported on demand)."""
+    import importlib
+
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r}; known: {sorted(ALGORITHMS)}")
+    module, name = ALGORITHMS[algo]
+    return getattr(importlib.import_module(module), name)
+
+
+def known_keys(algo: str) -> tuple[str, ...]:
+    """Every key an entry of ``algo``'s file may hold."""
+    if algo == "bc":
+        return BC_KEYS
+    params = inspect.signature(algorithm_class(algo).__init__).parameters
+    hyper = tuple(p for p in params if p not in _NOT_HYPERPARAMETERS)
+    extra = ("bc_pretrain",) if algo == "bc_maskable_ppo" else ()
+    return ZOO_KEYS + PROJECT_KEYS + extra + hyper
+
+
+def linear_schedule(initial: float) -> Callable[[float], float]:
+    """rl-zoo3's ``lin_<value>``: from ``initial`` down to 0 over training."""
+
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
+
+
+def _convert(key: str, value: Any) -> Any:
+    """rl-zoo3 conventions: ``lin_<x>`` schedules, activation names, lists of train_freq."""
+    if isinstance(value, str) and value.startswith("lin_") and key in ("learning_rate", "clip_range"):
+        try:
+            return linear_schedule(float(value[4:]))
+        except ValueError:
+            raise ValueError(f"{key}: cannot read the linear schedule {value!r}") from None
+    if key == "policy_kwargs":
+        if not isinstance(value, Mapping):
+            raise ValueError(f"policy_kwargs must be a mapping, got {type(value).__name__} {value!r}")
+        value = dict(value)
+        act = value.get("activation_fn")
+        if isinstance(act, str):
+            import torch.nn as nn
+
+            name = _ACTIVATIONS.get(act.lower().removeprefix("nn."), act.removeprefix("nn."))
+            if not hasattr(nn, name):
+                raise ValueError(f"policy_kwargs.activation_fn {act!r} is not a torch.nn activation; "
+                                 f"known: {sorted(_ACTIVATIONS)}")
+            value["activation_fn"] = getattr(nn, name)
+        if "features_extractor_class" in value:
+            from .features import resolve_extractor
+
+            value["features_extractor_class"] = resolve_extractor(value["features_extractor_class"])
+        return value
+    if key == "train_freq" and isinstance(value, list):
+        return tuple(value)
+    return value
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One entry of a hyper-parameter file, validated.
+
+    :param algo: algorithm name (a key of :data:`ALGORITHMS`).
+    :param env_id: environment id the entry is keyed by.
+    :param n_timesteps: environment steps of training (RL; 0 for BC).
+    :param policy: policy class name (RL).
+    :param n_envs: parallel environments (RL).
+    :param env_kwargs: keyword arguments of ``gym.make``.
+    :param hyperparams: the algorithm's constructor arguments (converted: schedules, activations).
+    :param raw: the entry as written (JSON-able; kept with the trained agent).
+    :param source: the file it came from.
+    """
+
+    algo: str
+    env_id: str
+    n_timesteps: int
+    policy: str
+    n_envs: int
+    env_kwargs: dict[str, Any]
+    hyperparams: dict[str, Any]
+    eval_freq: int = 10_000
+    eval_episodes: int = 50
+    eval_seed: int = 1_000_003
+    checkpoint_freq: int = 50_000
+    bc_pretrain: dict[str, Any] = field(default_factory=dict)
+    raw: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+
+def _positive_int(where: str, key: str, value: Any) -> int:
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{where}: {key} must be an integer ≥ 1, got {value!r}")
+    return value
+
+
+def _check(where: str, entry: Mapping[str, Any], known: tuple[str, ...]) -> None:
+    unknown = sorted(str(k) for k in set(entry) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(known)}")
+
+
+def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | None = None) -> AgentConfig:
+    """Read and validate one entry of an rl-zoo3-style file.
+
+    :param path: the YAML file.
+    :param algo: the algorithm; default the file's stem (``ppo.yml`` -> ``ppo``).
+    :param env_id: the entry to use; default the only one, else ``MicroHand-v0``.
+    """
+    import yaml
+
+    from micromanip_env.envs import MicroHandConfig
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"hyper-parameter file not found: {path}")
+    algo = algo or path.stem
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r} (from {'--algo' if algo != path.stem else path.name}); "
+                         f"known: {sorted(ALGORITHMS)}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"cannot parse {path}: {exc}") from None
+    if not isinstance(data, dict) or not data:
+        raise ValueError(f"{path}: expected a mapping keyed by environment id")
+    if env_id is None:
+        env_id = next(iter(data)) if len(data) == 1 else "MicroHand-v0"
+    if env_id not in data:
+        raise ValueError(f"{path}: no entry for {env_id!r}; entries: {sorted(data)}")
+    entry = data[env_id] or {}
+    where = f"{path} [{env_id}]"
+    if not isinstance(entry, dict):
+        raise ValueError(f"{where}: expected a mapping of hyper-parameters")
+    _check(where, entry, known_keys(algo))
+    env_kwargs = dict(entry.get("env_kwargs") or {})
+    MicroHandConfig.check_keys(env_kwargs, where=f"{where} env_kwargs")
+    MicroHandConfig.from_dict(env_kwargs)  # validates the values
+    specials = set(ZOO_KEYS) | set(PROJECT_KEYS) | {"bc_pretrain"}
+    hyper = {k: _convert(k, v) for k, v in entry.items() if k not in specials}
+    project = {k: _positive_int(where, k, entry[k]) for k in PROJECT_KEYS if k in entry}
+    pretrain = dict(entry.get("bc_pretrain") or {})
+    _check(f"{where} bc_pretrain", pretrain, PRETRAIN_KEYS)
+    if algo == "bc_maskable_ppo" and "dataset" not in pretrain:
+        raise ValueError(f"{where}: bc_pretrain needs a dataset id")
+    if algo == "bc":
+        if "dataset" not in entry:
+            raise ValueError(f"{where}: bc needs a dataset id (key 'dataset')")
+        return AgentConfig(algo, env_id, 0, "", 1, env_kwargs, hyper, raw=dict(entry), source=str(path),
+                           **{k: v for k, v in project.items() if k in ("eval_episodes", "eval_seed")})
+    for key in ("n_timesteps", "policy"):
+        if key not in entry:
+            raise ValueError(f"{where}: missing {key!r}")
+    if not isinstance(entry["policy"], str):
+        raise ValueError(f"{where}: policy must be a class name, got {entry['policy']!r}")
+    return AgentConfig(
+        algo, env_id, _positive_int(where, "n_timesteps", entry["n_timesteps"]), entry["policy"],
+        _positive_int(where, "n_envs", entry.get("n_envs", 1)), env_kwargs, hyper,
+        bc_pretrain=pretrain, raw=dict(entry), source=str(path), **project,
+    )

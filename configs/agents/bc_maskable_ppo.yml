@@ -1,0 +1,33 @@
+# MaskablePPO initialised by behaviour cloning: `micromanip train configs/agents/bc_maskable_ppo.yml`.
+# Its actor is first trained by BC on the planner's demonstrations (masked log-likelihood) and
+# its critic on their returns-to-go, then PPO fine-tunes both with a smaller step and no
+# entropy bonus, so that the first updates keep the cloned behaviour. The rewards are those the
+# dataset was recorded with (the environment's defaults: dense, success bonus 10), so the
+# critic's pre-training targets are this environment's returns.
+MicroHand-v0:
+  n_timesteps: !!float 1e5
+  policy: MultiInputPolicy
+  n_envs: 8
+  env_kwargs:
+    object: b
+    max_episode_steps: 16
+  bc_pretrain:
+    dataset: micromanip/b/astar-expert-v0
+    epochs: 100
+    batch_size: 256
+    learning_rate: !!float 1e-3
+    value_coef: 0.5
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 1e-4
+  ent_coef: 0.0
+  clip_range: 0.1
+  policy_kwargs:
+    net_arch: [256, 256]
+    features_extractor_class: bounds_scaled
+  eval_freq: 10000
+  eval_episodes: 50
+  checkpoint_freq: 50000
