@@ -17,6 +17,8 @@ import shlex
 import sys
 from typing import Any
 
+from .distributed import add_ray_option
+
 __all__ = ["parse_env_kwargs", "register"]
 
 
@@ -44,7 +46,7 @@ def _demos(args: argparse.Namespace) -> int:
     dataset = record_expert_dataset(
         args.dataset_id, env_id=args.env, n_episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
         overwrite=args.force, progress=not args.no_progress, author=args.author,
-        author_email=args.author_email, code_permalink=args.code_permalink,
+        author_email=args.author_email, code_permalink=args.code_permalink, ray_address=args.ray,
     )
     meta = dataset.storage.metadata
     print(f"wrote {dataset.id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps "
@@ -96,6 +98,7 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--author-email", default=None, help="contact of the dataset author")
     p.add_argument("--code-permalink", default=None, help="link to the recording code (default: from git)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_ray_option(p)
     p.set_defaults(handler=_demos)
 
     p = commands.add_parser("train", help="train an agent from an rl-zoo3-style hyper-parameter file")

@@ -24,7 +24,9 @@ environment in any process.
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
+import json
 import subprocess
 import warnings
 from collections.abc import Mapping
@@ -34,6 +36,7 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 
+from .distributed import distributed_map
 from .expert import PlannerExpert, unwrap_microhand
 
 __all__ = [
@@ -137,6 +140,22 @@ def record_episode(env: gym.Env, expert: PlannerExpert, seed: int, episode_id: i
     )
 
 
+@functools.lru_cache(maxsize=4)
+def _episode_recorder(env_id: str, env_kwargs_json: str) -> tuple[gym.Env, PlannerExpert]:
+    """One environment and expert per configuration and process (Ray workers reuse them)."""
+    import micromanip_env  # noqa: F401  (registers the environments)
+
+    env = gym.make(env_id, **json.loads(env_kwargs_json))
+    return env, PlannerExpert(env)
+
+
+def expert_episode(env_id: str, env_kwargs_json: str, seed: int, episode_id: int) -> Any:
+    """The expert episode reset with ``seed`` as a ``minari.EpisodeBuffer`` (a pure function of
+    its arguments, so it can run in any process)."""
+    env, expert = _episode_recorder(env_id, env_kwargs_json)
+    return record_episode(env, expert, seed, episode_id=episode_id)
+
+
 def _random_policy_score(env: gym.Env, n_episodes: int, seed: int) -> float:
     """Mean return of the uniformly random policy (Minari's ``ref_min_score``), seeded."""
     rng = np.random.default_rng(seed)
@@ -164,6 +183,7 @@ def record_expert_dataset(
     author: str | None = None,
     author_email: str | None = None,
     code_permalink: str | None = None,
+    ray_address: str | None = None,
 ) -> Any:
     """Record ``n_episodes`` seeded expert episodes as a Minari dataset and return it.
 
@@ -177,11 +197,13 @@ def record_expert_dataset(
     :param author: dataset author; default the package's author.
     :param author_email: contact of the author (optional).
     :param code_permalink: link to the recording code; default :func:`default_code_permalink`.
+    :param ray_address: record the episodes as Ray tasks on this cluster (``"local"``,
+        ``"auto"``, ``"HOST:PORT"``; see :mod:`agents.distributed`); ``None`` records them here.
+        The dataset is the same either way: each episode is a pure function of its seed.
     :returns: the ``minari.MinariDataset``. ``ref_max_score`` is the expert's mean return over
         the recorded episodes, ``ref_min_score`` the uniformly random policy's (same seeds).
     """
     import minari
-    from tqdm.auto import tqdm
 
     import micromanip_env  # noqa: F401  (registers the environments)
 
@@ -195,15 +217,14 @@ def record_expert_dataset(
         if not overwrite:
             raise ValueError(f"dataset {dataset_id!r} exists; pass overwrite=True (--force) to replace it")
         minari.delete_dataset(dataset_id)
-    expert = PlannerExpert(env)
-    buffers = []
-    returns = []
-    successes = 0
-    for i in tqdm(range(n_episodes), desc=f"recording {dataset_id}", unit="episode", disable=not progress):
-        buffer = record_episode(env, expert, seed + i, episode_id=i)
-        buffers.append(buffer)
-        returns.append(float(np.sum(buffer.rewards)))
-        successes += bool(buffer.infos["is_success"][-1])
+    kwargs_json = json.dumps(env_kwargs, sort_keys=True)
+    items = [(env_id, kwargs_json, seed + i, i) for i in range(n_episodes)]
+    buffers = distributed_map(
+        expert_episode, items, ray_address, progress, star=True, chunksize=max(1, n_episodes // 16),
+        desc=f"recording {dataset_id}",
+    )
+    returns = [float(np.sum(buffer.rewards)) for buffer in buffers]
+    successes = sum(bool(buffer.infos["is_success"][-1]) for buffer in buffers)
     ref_min = _random_policy_score(gym.make(env_id, **env_kwargs), min(n_episodes, 100), seed)
     description = (
         f"{n_episodes} episodes of the optimal planner (closed loop, re-planning off-plan) on "

@@ -33,6 +33,7 @@ from typing import Any, TypeVar
 __all__ = [
     "LOCAL",
     "RAY_INSTALL_HINT",
+    "add_ray_option",
     "connect",
     "disconnect",
     "distributed_map",
@@ -193,6 +194,16 @@ def ray_map(
                 raise
             bar.update(sum(sizes[ref] for ref in done))
     return list(itertools.chain.from_iterable(ray.get(refs)))
+
+
+def add_ray_option(parser: Any) -> None:
+    """Add ``--ray [ADDRESS]`` to an argparse parser (``--ray`` alone means ``"local"``)."""
+    parser.add_argument(
+        "--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
+        help="run the work items as Ray tasks: nothing or 'local' (a Ray instance on this machine), "
+             "'auto' (RAY_ADDRESS or the cluster on this machine) or HOST:PORT of a head node "
+             "(needs the 'ray' extra); same results as without it",
+    )
 
 
 def distributed_map(

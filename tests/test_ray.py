@@ -298,3 +298,22 @@ def test_infeasible_actions_are_counted_without_the_mask(ray_cluster, tmp_path, 
     config = _write_config(tmp_path, {**TINY_PPO, "num_env_runners": 0, "n_timesteps": 128})
     run = train_rllib(config, seed=0, address=ray_cluster, out=tmp_path / "run", progress=False)
     assert run.curve[-1].infeasible_actions > 0
+
+
+def test_demos_on_ray_equal_the_single_process_dataset(ray_cluster, tmp_path, monkeypatch):
+    """`micromanip demos --ray` records the same episodes as the single-process run."""
+    import minari
+
+    from agents.demos import load_demonstrations, record_expert_dataset
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    kwargs = {"object": "b", "max_episode_steps": 16}
+    here = record_expert_dataset("micromanip/b/here-v0", n_episodes=6, seed=3, env_kwargs=kwargs, progress=False)
+    there = record_expert_dataset("micromanip/b/ray-v0", n_episodes=6, seed=3, env_kwargs=kwargs, progress=False,
+                                  ray_address=ray_cluster)
+    a, b = load_demonstrations(here), load_demonstrations(there)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    for key in a.observations:
+        np.testing.assert_array_equal(a.observations[key], b.observations[key])
+    assert here.storage.metadata["ref_max_score"] == there.storage.metadata["ref_max_score"]
+    assert set(minari.list_local_datasets()) >= {"micromanip/b/here-v0", "micromanip/b/ray-v0"}
