@@ -26,7 +26,9 @@ import numpy as np
 
 from micromanip_env.hand import HandModel
 
+from .graph import StableRotationGraph
 from .grasps import StableGraspPlanner
+from .heuristic import GaitHeuristic
 from .rotations import StableRotationPlanner
 
 __all__ = ["PAPER_TABLE_I", "graph_row", "grasp_graph_counts", "prepare", "time_row"]
@@ -78,29 +80,39 @@ def graph_row(name: str, n_samples: int | None = None, w_rot: float = 0.01) -> d
     return row
 
 
-def prepare(planner: StableRotationPlanner, amplitude_deg: float) -> float:
-    """Build the graph and grow the resting tree (queries at ``±amplitude_deg``); seconds."""
+def prepare(planner: StableRotationPlanner, amplitude_deg: float) -> dict[str, float]:
+    """The untimed preparation before the queries, in seconds: ``cold_s`` (the graph and the
+    gait table built from the stability tables), ``cached_s`` (the planner's own
+    :meth:`~StableRotationPlanner.prepare`: the graph again and the gait table read from the
+    disk cache, written there first if missing) and ``warm_up_s`` (two queries at
+    ``±amplitude_deg`` that grow the goal-independent resting tree)."""
     t0 = time.perf_counter()
-    for sign in (1, -1):
-        planner.plan(sign * math.radians(amplitude_deg))
-    return time.perf_counter() - t0
+    GaitHeuristic(StableRotationGraph(planner.rules), cache=False)
+    cold = time.perf_counter() - t0
+    cached = planner.prepare()
+    warm_up = planner.prepare(warm_up=(math.radians(amplitude_deg), -math.radians(amplitude_deg)))
+    return {"cold_s": cold, "cached_s": cached, "gait_from_cache": float(planner.gait.from_cache),
+            "warm_up_s": warm_up}
 
 
 def time_row(
     name: str, amplitude_deg: float, n_goals: int, *, w_rot: float, baseline_goals: int,
     baseline_budget: float, rotation_budget: float, planners: dict[str, Any], warm_up_deg: float = 360.0,
 ) -> dict[str, Any]:
-    """Median planning times of both planners at one amplitude (goals ``±amplitude`` and small
-    offsets of it). The first call per object builds the stable-rotation planner's graph and
-    grows its resting tree with one untimed query at ``±warm_up_deg`` (``prepare_s``)."""
+    """Planning times of both planners at one amplitude (goals ``±amplitude`` and small offsets
+    of it): median, 95th percentile and maximum of the stable-rotation queries, median of the
+    baseline's (``baseline_budget`` s each; a query that runs out makes the ratio a lower
+    bound). The first call per object prepares the stable-rotation planner (:func:`prepare`,
+    reported apart, never in the query times)."""
     if name not in planners:
         model = HandModel(name, progress=False)
         planners[name] = (
             StableRotationPlanner(model, w_rot=w_rot, time_budget=rotation_budget),
             StableGraspPlanner(model, w_rot=w_rot, time_budget=baseline_budget),
         )
-        planners[name + ":prepare_s"] = prepare(planners[name][0], warm_up_deg)
+        planners[name + ":prepare"] = prepare(planners[name][0], warm_up_deg)
     rotation, grasp = planners[name]
+    grasp.time_budget = float(baseline_budget)
     dtheta = rotation.model.dtheta
     goals = [math.radians(amplitude_deg) * (1 if i % 2 == 0 else -1) + (i // 2) * dtheta / 3 for i in range(n_goals)]
     r_times, g_times, costs_match, g_budget = [], [], True, 0
@@ -118,13 +130,15 @@ def time_row(
                 costs_match = False
     r_med = statistics.median(r_times)
     g_med = statistics.median(g_times) if g_times else math.nan
+    prep = planners[name + ":prepare"]
     return {
         "object": name, "amplitude_deg": amplitude_deg, "goals": len(goals),
         "rotation_median_s": r_med, "rotation_p95_s": float(np.percentile(r_times, 95)),
         "rotation_max_s": max(r_times), "grasp_median_s": g_med, "grasp_goals": len(g_times),
+        "grasp_budget_s": float(baseline_budget),
         "grasp_budget_hits": g_budget, "ratio": g_med / r_med if r_med > 0 else math.nan,
         "ratio_is_lower_bound": g_budget > 0, "costs_match": costs_match,
         "median_cost": statistics.median(r_costs), "rotation_times_s": r_times,
         "rotation_budget_hits": sum(math.isinf(c) for c in r_costs),
-        "prepare_s": planners[name + ":prepare_s"],
+        "prepare_s": prep["cold_s"], "prepare_cached_s": prep["cached_s"], "warm_up_s": prep["warm_up_s"],
     }

@@ -31,6 +31,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--goals", type=int, default=3, help="goals per amplitude (stable-rotation)")
     b.add_argument("--baseline-goals", type=int, default=1, help="goals per amplitude (baseline)")
     b.add_argument("--baseline-budget", type=float, default=3.0, help="baseline budget per query, s")
+    b.add_argument("--ratio-amplitude", type=float, default=257.0, help="amplitude of the headline ratio, degrees")
+    b.add_argument("--ratio-budget", type=float, default=60.0, help="baseline budget per query there, s")
     b.add_argument("--rotation-budget", type=float, default=5.0, help="stable-rotation budget per query, s")
     b.add_argument("--w-rot", type=float, default=0.01)
     b.add_argument("--no-growth", action="store_true", help="skip the sample-doubling study")
@@ -98,7 +100,8 @@ def _bench(args: argparse.Namespace) -> int:
     jobs = [(n, a) for n in args.objects for a in args.amplitudes]
     report["times"] = [
         time_row(n, a, args.goals, w_rot=args.w_rot, baseline_goals=args.baseline_goals,
-                 baseline_budget=args.baseline_budget, rotation_budget=args.rotation_budget, planners=planners)
+                 baseline_budget=args.ratio_budget if a == args.ratio_amplitude else args.baseline_budget,
+                 rotation_budget=args.rotation_budget, planners=planners)
         for n, a in tqdm(jobs, desc="planning times")
     ]
     (out / "planners.json").write_text(json.dumps(report, indent=2))
@@ -148,7 +151,8 @@ def _markdown(report: dict[str, Any]) -> str:
               "|---|---|---|---|---|---|---|"]
     for t in report["times"]:
         ratio = ("≥ " if t["ratio_is_lower_bound"] else "") + f"{t['ratio']:.3g}"
-        base = f"{1000 * t['grasp_median_s']:.1f}" + (" (budget)" if t["grasp_budget_hits"] else "")
+        budget = f" (budget {t['grasp_budget_s']:g} s)" if t["grasp_budget_hits"] else ""
+        base = f"{1000 * t['grasp_median_s']:.1f}{budget}"
         hits = t["rotation_budget_hits"]
         rot = f"{1000 * t['rotation_median_s']:.2f}" + (f" (budget {hits}/{t['goals']})" if hits else "")
         if hits:
@@ -156,8 +160,11 @@ def _markdown(report: dict[str, Any]) -> str:
         match = "—" if hits or t["grasp_budget_hits"] else str(t["costs_match"])
         lines.append(f"| {t['object']} | {t['amplitude_deg']:g} | {rot} | "
                      f"{1000 * t['rotation_p95_s']:.2f} | {base} | {ratio} | {match} |")
-    lines += ["", "| object | stable-rotation queries | median ms | p95 ms | max ms | over budget | prepare s "
-              "| ratio at 257° |", "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "Prepare (not in the query times): graph + gait table built cold / graph built and table read "
+              "from the cache; then two warm-up queries at ±360° grow the resting tree.", "",
+              "| object | stable-rotation queries | median ms | p95 ms | max ms | over budget "
+              "| prepare cold s | prepare cached s | warm-up s | ratio at 257° |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for name in dict.fromkeys(t["object"] for t in report["times"]):
         rows = [t for t in report["times"] if t["object"] == name]
         times = np.array([x for t in rows for x in t["rotation_times_s"]])
@@ -170,7 +177,8 @@ def _markdown(report: dict[str, Any]) -> str:
         lines.append(f"| {name} | {len(times)} | {1000 * np.median(times):.2f} | "
                      f"{1000 * np.percentile(times, 95):.2f} | "
                      f"{1000 * times.max():.1f} | {sum(t['rotation_budget_hits'] for t in rows)} | "
-                     f"{rows[0]['prepare_s']:.1f} | {ratio} |")
+                     f"{rows[0]['prepare_s']:.1f} | {rows[0]['prepare_cached_s']:.2f} | "
+                     f"{rows[0]['warm_up_s']:.2f} | {ratio} |")
     return "\n".join(lines) + "\n"
 
 
@@ -185,13 +193,27 @@ def _figure(report: dict[str, Any], path: Path) -> None:
     for ax, name in zip(axes[0], objects, strict=True):
         rows = sorted((t for t in report["times"] if t["object"] == name), key=lambda t: t["amplitude_deg"])
         amp = [t["amplitude_deg"] for t in rows]
-        ax.semilogy(amp, [t["rotation_median_s"] for t in rows], "o-", label="stable rotations")
-        ax.semilogy(amp, [t["grasp_median_s"] for t in rows], "s--", label="stable grasps (baseline)")
+        ax.semilogy(amp, [t["rotation_median_s"] for t in rows], "o-", label="stable rotations (median)")
+        ax.semilogy(amp, [t["rotation_p95_s"] for t in rows], ":", color="C0", alpha=0.6,
+                    label="stable rotations (95th pct.)")
+        ax.semilogy(amp, [t["grasp_median_s"] for t in rows], "s--", color="C1", label="stable grasps (baseline)")
+        hit = [t for t in rows if t["grasp_budget_hits"]]
+        if hit:
+            ax.semilogy([t["amplitude_deg"] for t in hit], [t["grasp_median_s"] for t in hit], "^", color="C3",
+                        markersize=9, label="baseline out of budget (a lower bound)")
+        over = [t for t in rows if t["rotation_budget_hits"]]
+        if over:
+            ax.semilogy([t["amplitude_deg"] for t in over], [t["rotation_median_s"] for t in over], "x",
+                        color="k", markersize=9, label="stable rotations out of budget")
         ax.set_title(f"object {name}")
         ax.set_xlabel("rotation amplitude (°)")
         ax.grid(True, which="both", alpha=0.3)
     axes[0, 0].set_ylabel("planning time (s, log)")
-    axes[0, 0].legend(fontsize=8)
+    labelled: dict[str, Any] = {}
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            labelled.setdefault(label, handle)
+    axes[0, 0].legend(list(labelled.values()), list(labelled), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -49,6 +49,8 @@ class RestingTree:
         self.counter = 0
         self.expansions = 0
         self.relaxed = 0
+        #: goal-independent columns the search derives from :meth:`seed_table`
+        self.derived: dict = {}
 
     def seed_table(self, graph) -> dict[str, np.ndarray]:
         """The settled lift states as arrays (cost, 3-finger?, node, position, park row or

@@ -10,15 +10,19 @@ The search runs over finger-label-free states (see :mod:`planner.graph`):
 
 Expanding a held state relaxes every edge of its node at once, from anywhere along the node's
 interval (clipped to the search bound), each at ``w_rot·ρ·|Δθ|`` plus its gait cost. The goal
-is reached exactly inside a node whose interval holds ``θ_goal``. The heuristic
-``w_rot·ρ·|θ_goal − θ_entry| + (0 if the node holds the goal else the cheapest edge out of it)``
-is admissible and consistent; ``heuristic=False`` gives Dijkstra over the same graph.
+is reached exactly inside a node whose interval holds ``θ_goal``. The heuristic is
+``w_rot·ρ·|θ_goal − θ_entry|`` plus a lower bound of the gait cost still to pay: the
+goal-relative gait table of :mod:`planner.heuristic` (built once per model, cached on disk),
+or, for goals outside its range, the cheapest edge out of the node (one edge ahead). Both are
+admissible; ``heuristic=False`` gives Dijkstra over the same graph.
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -26,6 +30,7 @@ from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeRules, LatticeState
 
 from .graph import StableRotationGraph
+from .heuristic import GaitHeuristic
 from .plan import (
     Plan,
     QueryBounds,
@@ -53,7 +58,8 @@ class StableRotationPlanner:
     :param time_budget: wall-clock budget per query, s.
     :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
 
-    The graph is built on first use and kept on the planner (``graph_seconds`` in the stats).
+    The graph and the gait table are built on first use (or by :meth:`prepare`) and kept on
+    the planner (``graph_seconds``, ``gait_seconds`` in the stats, never in ``seconds``).
     """
 
     name = "stable-rotation"
@@ -70,6 +76,7 @@ class StableRotationPlanner:
         self.time_budget = float(time_budget)
         self.heuristic = bool(heuristic)
         self._graph: StableRotationGraph | None = None
+        self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
 
     @property
@@ -78,6 +85,30 @@ class StableRotationPlanner:
         if self._graph is None:
             self._graph = StableRotationGraph(self.rules)
         return self._graph
+
+    @property
+    def gait(self) -> GaitHeuristic:
+        """The gait-cost table of the heuristic (built once, or read from the table cache)."""
+        if self._gait is None:
+            self._gait = GaitHeuristic(self.graph)
+        return self._gait
+
+    def prepare(self, warm_up: Sequence[float] = ()) -> float:
+        """Build the graph and, for A*, the gait table now rather than on the first query; plan
+        the ``warm_up`` goals to grow the goal-independent resting tree of the rest start.
+
+        :param warm_up: goal orientations, rad.
+        :returns: seconds spent.
+        """
+        t0 = time.perf_counter()
+        _ = self.graph
+        if self.heuristic:
+            _ = self.gait
+        for theta_goal in warm_up:
+            self.plan(float(theta_goal))
+        if warm_up:
+            self._tree(self.rules.initial_state()).seed_table(self.graph)
+        return time.perf_counter() - t0
 
     def _tree(self, start: LatticeState) -> RestingTree:
         """The resting tree rooted at a resting start, kept for later queries (a few roots)."""
@@ -100,7 +131,9 @@ class StableRotationPlanner:
         :returns: the :class:`Plan`, or a no-plan result with its reason.
         """
         graph = self.graph
-        stats = {"planner": self.name, "graph_seconds": graph.build_seconds}
+        gait = self.gait if self.heuristic else None
+        stats = {"planner": self.name, "graph_seconds": graph.build_seconds,
+                 "gait_seconds": gait.build_seconds if gait is not None else 0.0}
         if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.floating):
             raise TypeError(f"theta_goal must be a real number, got {type(theta_goal).__name__}")
         if not math.isfinite(theta_goal):
@@ -116,8 +149,15 @@ class StableRotationPlanner:
         search = LabelFreeSearch(
             self.rules, graph, bounds, use_heuristic=self.heuristic,
             max_expansions=self.max_expansions, time_budget=self.time_budget,
+            gait=gait,
         )
-        result = search.run(start, self._tree(start) if start.resting else None)
+        collecting = gc.isenabled()
+        gc.disable()  # a query allocates many small objects; collect after it, not during it
+        try:
+            result = search.run(start, self._tree(start) if start.resting else None)
+        finally:
+            if collecting:
+                gc.enable()
         stats.update(search.stats(time.perf_counter() - t0))
         if result is None:
             return no_plan(search.failure_reason(), stats)

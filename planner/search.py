@@ -10,6 +10,14 @@ States (keys of the search):
 ``entry`` is the position the node was entered at, or ``-1`` when ``w_rot = 0`` (then every
 position of a node costs the same). Each key records its parent and the move that reached it;
 :meth:`LabelFreeSearch.actions` turns the moves back into labelled actions.
+
+The open list is ordered by ``f`` rounded down to a bucket of ``C/32`` µm and, inside a
+bucket, deepest (largest ``g``) first, which breaks the many near-ties of an exact heuristic
+toward finishing a plan. The order is then not exactly by ``f``, so a state is re-expanded when
+a cheaper path to it turns up, and the search stops only once nothing left (open list, lift
+states not yet released, the resting frontier) can undercut the best goal found: the cost is
+exactly optimal. The attach edges of a 2-finger expansion are queued as one batch in order of
+``f`` and become states only when the open list reaches them.
 """
 
 from __future__ import annotations
@@ -31,9 +39,12 @@ from micromanip_env.lattice import (
     detach_action,
 )
 
+from . import _kernels
 from .graph import StableRotationGraph
-from .plan import GOAL_EPS, QueryBounds, final_action
+from .heuristic import GaitHeuristic
+from .plan import QueryBounds, final_action
 from .resting import RestingTree
+from .seeds import SettledSeeds, covered_many
 
 __all__ = ["LabelFreeSearch", "check_budget"]
 
@@ -48,7 +59,7 @@ def check_budget(max_expansions: int, time_budget: float) -> None:
         raise ValueError(f"time_budget must be a finite number of seconds > 0, got {time_budget!r}")
 
 
-class LabelFreeSearch:
+class LabelFreeSearch(SettledSeeds):
     """One A* query over the stable-rotation graph.
 
     :param rules: lattice rules.
@@ -57,32 +68,47 @@ class LabelFreeSearch:
     :param use_heuristic: A* (``True``) or Dijkstra (``False``).
     :param max_expansions: expansion budget.
     :param time_budget: time budget, s.
+    :param gait: the gait-cost table (used by A* when it covers the query).
     """
 
     def __init__(
         self, rules: LatticeRules, graph: StableRotationGraph, bounds: QueryBounds, *,
-        use_heuristic: bool, max_expansions: int, time_budget: float,
+        use_heuristic: bool, max_expansions: int, time_budget: float, gait: GaitHeuristic | None = None,
     ) -> None:
         self.rules, self.graph, self.bounds = rules, graph, bounds
         self.use_heuristic = use_heuristic
+        #: floor of the goal's lattice index; the gait table when it covers this query
+        self.goal_index = math.floor(bounds.theta_goal / bounds.dtheta)
+        on_lattice = bounds.goal_direction(round(bounds.theta_goal / bounds.dtheta)) == 0
+        self.gait = gait if use_heuristic and gait is not None and not on_lattice and gait.covers(
+            self.goal_index, bounds.k_min, bounds.k_max) else None
         self.max_expansions, self.time_budget = max_expansions, time_budget
         self.w_rho = rules.w_rot * rules.rho
         self.step_cost = self.w_rho * rules.dtheta
         self.keep_entry = rules.w_rot > 0
         self.tree: RestingTree | None = None
         self.tree_expansions0 = 0
-        self.seed_index = 0
-        self.pre_f: list[float] = []
-        self.pre_order = np.zeros(0, dtype=np.int64)
-        self.pre_index = 0
+        self.seed_index = self.seed_settled = 0
+        self.seed_rows: dict[str, np.ndarray] = {}
+        self.seed_fixed: dict[str, Any] = {}
+        self.seed_f = np.zeros(0)
+        self.seed_block = 0  #: settled lift states scored so far (a prefix in order of g)
+        self.seed_rest = np.zeros(0, dtype=np.int64)  #: scored, not yet pooled
+        self.seed_pool: list[int] = []  #: the cheapest scored ones, in order of f
+        self.seed_cursor = 0
+        self.theta_h0 = 0.0
         #: per node placement, the cheapest cost offered so far to each of its edges
         self.offered: dict[tuple, np.ndarray] = {}
+        #: queued attach batches: ``[next index, batch]`` (see :meth:`_batch_attaches`)
+        self.batches: list[list] = []
         self.expanded: dict[tuple, list[tuple[int, float]]] = {}
         self.best: dict[tuple, float] = {}
         self.parent: dict[tuple, tuple[tuple | None, tuple]] = {}
         self.entry: dict[tuple, int] = {}
-        self.heap: list[tuple[float, int, tuple]] = []
-        self.closed: set[tuple] = set()
+        #: open list ``(f bucket, −g, counter, key, f)``: ``f`` rounded down to ``bucket``, so that
+        #: among near-equal ``f`` the deepest state comes first (see :meth:`run`)
+        self.heap: list[tuple[float, float, int, tuple, float]] = []
+        self.bucket = rules.detach_cost / 32 if rules.detach_cost > 0 else 1.0
         self.counter = 0
         self.expansions = 0
         self.relaxed = 0
@@ -97,8 +123,12 @@ class LabelFreeSearch:
         if g < self.best.get(key, math.inf):
             self.best[key] = g
             self.parent[key] = (parent, move)
-            self.counter += 1
-            heapq.heappush(self.heap, (g + h, self.counter, key))
+            if key is not _GOAL:
+                self._queue(key, g, g + h)
+
+    def _queue(self, key: tuple, g: float, f: float) -> None:
+        self.counter += 1
+        heapq.heappush(self.heap, (math.floor(f / self.bucket) * self.bucket, -g, self.counter, key, f))
 
     def _theta_h(self, k: int) -> float:
         if not self.use_heuristic:
@@ -114,6 +144,9 @@ class LabelFreeSearch:
         if covered:
             return h
         g = self.graph
+        if self.gait is not None:
+            gait = self.gait
+            return h + max(self.rules.detach_cost, float(gait.tri[node, self.goal_index - k0 - gait.offset_lo]))
         h += self.rules.detach_cost
         if not self.bounds.covered(k0 + int(g.tri_reach_lo[node]), k0 + int(g.tri_reach_hi[node])):
             h += float(g.tri_next_cost[node])
@@ -128,6 +161,14 @@ class LabelFreeSearch:
         if covered:
             return h
         g = self.graph
+        if self.gait is not None:
+            e = g.attach_edges
+            a, b = e["start"][node], e["start"][node + 1]
+            lo, hi = self._span(int(g.pair_length[node]), k0)
+            return h + _kernels.pair_lookahead(
+                self.gait.tri, e["q"][a:b], e["pos"][a:b], e["chain"][a:b], self.rules.attach_cost_held[park],
+                e["sample"][a:b], lo, hi, self.goal_index - k0, self.gait.offset_lo,
+            )
         h += float(g.pair_out_cost[node, park])
         if not self.bounds.covered(k0 + int(g.pair_reach_lo[node]), k0 + int(g.pair_reach_hi[node])):
             h += self.rules.detach_cost
@@ -157,37 +198,6 @@ class LabelFreeSearch:
         if g < self.best.get(key, math.inf):
             self.entry[key] = pos
         self._push(key, g, h, parent, move)
-
-    def _order_settled_seeds(self) -> None:
-        """Order the lift states the resting tree has already settled by their ``f`` (numpy),
-        so that only those the search reaches are entered one by one."""
-        tree = self.tree
-        assert tree is not None
-        table = tree.seed_table(self.graph)
-        self.seed_index = len(table["g"])
-        if not len(table["g"]):
-            return
-        graph, b = self.graph, self.bounds
-        tri = table["tri"]
-        length = np.where(tri, graph.tri_length[np.where(tri, table["node"], 0)],
-                          graph.pair_length[np.where(tri, 0, table["node"])])
-        k0 = self.start_k - table["pos"]
-        lo = np.maximum(0, b.k_min - k0)
-        hi = np.minimum(length - 1, b.k_max - k0)
-        covered = ((k0 + lo) * b.dtheta - GOAL_EPS <= b.theta_goal) & (b.theta_goal <= (k0 + hi) * b.dtheta + GOAL_EPS)
-        out = np.where(tri, self.rules.detach_cost,
-                       graph.pair_out_cost[np.where(tri, 0, table["node"]), np.where(tri, 0, table["park"])])
-        h = np.where(covered, 0.0, out) + self._theta_h(self.start_k) if self.use_heuristic else 0.0
-        f = table["g"] + h
-        f = f - 1e-9 * np.maximum(1.0, np.abs(f))  # never released after its turn
-        self.pre_order = np.argsort(f, kind="stable")
-        self.pre_f = f[self.pre_order].tolist()
-
-    def _release_settled_seed(self) -> None:
-        assert self.tree is not None
-        g, (present, parks) = self.tree.seeds[int(self.pre_order[self.pre_index])]
-        self.pre_index += 1
-        self._enter_held(present, parks, self.start_k, g, ("r", present, parks), ("lift",))
 
     def _next_seed_cost(self) -> float:
         """Cost bound of the next lift state to release: its cost when settled, else the resting
@@ -230,24 +240,27 @@ class LabelFreeSearch:
         t0 = time.perf_counter()
         heap = self.heap
         while True:
-            if self.pre_index < len(self.pre_f):
-                pre = self.pre_f[self.pre_index]
-                if not heap or pre <= heap[0][0]:
-                    self._release_settled_seed()
-                    continue
+            pre = self._next_settled_f()
             seed_cost = self._next_seed_cost()
-            if seed_cost < math.inf and (not heap or seed_cost <= heap[0][0]):
+            top = heap[0][0] if heap else math.inf
+            found = self.best.get(_GOAL, math.inf)
+            if found <= min(top, pre, seed_cost):  # nothing left can be cheaper
+                return None if found == math.inf else (self.actions(start), found)
+            if pre < math.inf and pre <= top:
+                self._release_settled_seed()
+                continue
+            if seed_cost < math.inf and seed_cost <= top:
                 self._step_resting()
                 continue
-            if not heap:
-                return None
-            _, _, key = heapq.heappop(heap)
-            g = self.best[key]
-            if key == _GOAL:
-                return self.actions(start), g
-            if key in self.closed:
+            _, neg_g, _, key, f = heapq.heappop(heap)
+            if f >= found:
                 continue
-            self.closed.add(key)
+            if key[0] == "batch":
+                self._release_batch_edge(key[1])
+                continue
+            g = self.best[key]
+            if -neg_g > g:  # superseded by a cheaper entry
+                continue
             self.expansions += 1
             if self.expansions > self.max_expansions:
                 self.exhausted = f"budget exhausted: {self.max_expansions} expansions"
@@ -351,6 +364,9 @@ class LabelFreeSearch:
         costs = g + rules.attach_cost_held[park, samples] + self.step_cost * np.abs(q[idx] - entry)
         better = self._improving(("p", node, park, k0), b - a, idx, costs)
         idx, costs, samples = idx[better], costs[better], samples[better]
+        if self.gait is not None:
+            self._batch_attaches(key, q[idx], samples, e["chain"][a:b][idx], e["pos"][a:b][idx], costs)
+            return
         tri_len = graph.tri_length
         for qq, j, chain, pos, c in zip(
             q[idx].tolist(), samples.tolist(), e["chain"][a:b][idx].tolist(),
@@ -365,6 +381,49 @@ class LabelFreeSearch:
             h = self._tri_h(chain, nk0, k0 + qq, self.bounds.covered(nk0 + nlo, nk0 + nhi))
             self.entry[new_key] = pos
             self._push(new_key, c, h, key, ("hattach", k0 + entry, k0 + qq, park, j))
+
+    def _batch_attaches(self, key: tuple, q: np.ndarray, samples: np.ndarray, chains: np.ndarray,
+                        pos: np.ndarray, costs: np.ndarray) -> None:
+        """Queue a 2-finger expansion's attach edges as one batch ordered by ``f`` (heuristic
+        from the gait table, vectorised): an edge becomes a search state only when the open list
+        reaches its ``f``, so the many edges beyond the optimal cost are never materialised."""
+        gait, b = self.gait, self.bounds
+        assert gait is not None
+        k0 = key[3]
+        nk0 = k0 + q - pos
+        length = self.graph.tri_length[chains]
+        lo = np.maximum(0, b.k_min - nk0)
+        hi = np.minimum(length - 1, b.k_max - nk0)
+        covered = covered_many(b, nk0 + lo, nk0 + hi)
+        table = gait.tri[chains, self.goal_index - nk0 - gait.offset_lo].astype(np.float64)
+        h = np.where(covered, 0.0, np.maximum(table, self.rules.detach_cost))
+        h += self.w_rho * np.abs(b.theta_goal - (k0 + q) * b.dtheta)
+        f = costs + h
+        keep = np.flatnonzero(np.isfinite(f))
+        if not len(keep):
+            return
+        order = keep[np.argsort(f[keep], kind="stable")]
+        entry = self.entry[key]
+        batch = (key, entry, f[order].tolist(), h[order].tolist(), costs[order].tolist(), q[order].tolist(),
+                 samples[order].tolist(), chains[order].tolist(), pos[order].tolist())
+        self.batches.append([0, batch])
+        self.counter += 1
+        self._queue(("batch", len(self.batches) - 1), batch[4][0], batch[2][0])
+
+    def _release_batch_edge(self, index: int) -> None:
+        """Materialise the next edge of a queued batch and queue the batch's remainder."""
+        slot = self.batches[index]
+        i, (key, entry, f, h, costs, q, samples, chains, pos) = slot
+        slot[0] = i + 1
+        if i + 1 < len(f):
+            self._queue(("batch", index), costs[i + 1], f[i + 1])
+        k0, park = key[3], key[2]
+        new_key = ("t", chains[i], k0 + q[i] - pos[i], pos[i] if self.keep_entry else -1)
+        if costs[i] >= self.best.get(new_key, math.inf):
+            self.relaxed += 1
+            return
+        self.entry[new_key] = pos[i]
+        self._push(new_key, costs[i], h[i], key, ("hattach", k0 + entry, k0 + q[i], park, samples[i]))
 
     # -- plan ------------------------------------------------------------------------------------
     def moves(self) -> list[tuple]:

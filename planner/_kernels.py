@@ -1,0 +1,142 @@
+"""numba kernels of the planners (private).
+
+- :func:`backward_gait_dijkstra`: the gait-cost table of :mod:`planner.heuristic`, a backward
+  multi-source Dijkstra over ``(chain, anchor offset)`` states.
+- :func:`first_attach_bound`: per 2-finger chain and offset, the cheapest first attach plus the
+  table value of the 3-finger chain it leads to.
+- :func:`pair_lookahead`: the same for one 2-finger search state with a known park row.
+
+Every kernel has a plain Python twin in the tests.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numba
+import numpy as np
+
+#: One policy for every kernel (as in ``micromanip_env._kernels``): cached, IEEE semantics.
+JIT = {"cache": True, "fastmath": False, "nogil": True}
+njit = numba.njit(**JIT)
+
+
+@njit
+def backward_gait_dijkstra(
+    lengths: np.ndarray, rev_start: np.ndarray, rev_src: np.ndarray, rev_shift: np.ndarray,
+    rev_cost: np.ndarray, offset_lo: int, n_offsets: int,
+) -> np.ndarray:
+    """Least gait cost ``H[u, Δ − offset_lo]`` from chain ``u`` placed with anchor offset ``Δ``
+    (goal index minus anchor) to any chain that covers the goal (``0 ≤ Δ ≤ length − 1``).
+
+    A forward edge ``u → v`` with shift ``s`` (the anchor of ``v`` is the anchor of ``u`` plus
+    ``s``) and cost ``c`` is listed under ``v``: ``rev_src``, ``rev_shift``, ``rev_cost`` from
+    ``rev_start[v]`` to ``rev_start[v + 1]``. Offsets outside ``[offset_lo, offset_lo +
+    n_offsets)`` are not visited. Unreachable states hold ``inf``.
+    """
+    n = len(lengths)
+    out = np.full((n, n_offsets), np.inf)
+    heap = [(0.0, np.int64(0))]
+    heap.pop()
+    for v in range(n):
+        for d in range(max(0, offset_lo), min(lengths[v], offset_lo + n_offsets)):
+            i = d - offset_lo
+            out[v, i] = 0.0
+            heap.append((0.0, np.int64(v * n_offsets + i)))
+    heapq.heapify(heap)
+    while len(heap) > 0:
+        h, state = heapq.heappop(heap)
+        v = state // n_offsets
+        i = state - v * n_offsets
+        if h > out[v, i]:
+            continue
+        for e in range(rev_start[v], rev_start[v + 1]):
+            j = i + rev_shift[e]  # Δ_u = Δ_v + s
+            if j < 0 or j >= n_offsets:
+                continue
+            u = rev_src[e]
+            c = h + rev_cost[e]
+            if c < out[u, j]:
+                out[u, j] = c
+                heapq.heappush(heap, (c, np.int64(u * n_offsets + j)))
+    return out
+
+
+@njit
+def first_attach_bound(
+    table: np.ndarray, edge_start: np.ndarray, edge_dst: np.ndarray, edge_shift: np.ndarray,
+    edge_cost: np.ndarray, lengths: np.ndarray, offset_lo: int,
+) -> np.ndarray:
+    """Per 2-finger chain ``u`` and offset ``Δ``: 0 where ``0 ≤ Δ < lengths[u]`` (the goal is
+    covered), else the least ``edge_cost + table[dst, Δ − shift]`` over its attach edges
+    (``inf`` where none)."""
+    n, m = len(edge_start) - 1, table.shape[1]
+    out = np.full((n, m), np.inf)
+    for u in range(n):
+        for i in range(m):
+            d = i + offset_lo
+            if 0 <= d < lengths[u]:
+                out[u, i] = 0.0
+                continue
+            best = np.inf
+            for e in range(edge_start[u], edge_start[u + 1]):
+                j = i - edge_shift[e]
+                if 0 <= j < m:
+                    c = edge_cost[e] + table[edge_dst[e], j]
+                    if c < best:
+                        best = c
+            out[u, i] = best
+    return out
+
+
+@njit
+def pair_lookahead(
+    table: np.ndarray, q: np.ndarray, pos: np.ndarray, dst: np.ndarray, cost_row: np.ndarray,
+    sample: np.ndarray, q_lo: int, q_hi: int, delta: int, offset_lo: int,
+) -> float:
+    """Least ``cost_row[sample] + table[dst, Δ' − offset_lo]`` over the attach edges of one
+    2-finger state usable at positions ``q_lo … q_hi``, ``Δ' = delta − (q − pos)`` (the goal's
+    offset in the 3-finger chain reached); ``inf`` where there is none."""
+    m = table.shape[1]
+    best = np.inf
+    for e in range(len(q)):
+        if q[e] < q_lo or q[e] > q_hi:
+            continue
+        c = cost_row[sample[e]]
+        if c >= best:
+            continue
+        i = delta - (q[e] - pos[e]) - offset_lo
+        if 0 <= i < m and c + table[dst[e], i] < best:
+            best = c + table[dst[e], i]
+    return best
+
+
+@njit
+def seed_bounds(
+    g: np.ndarray, pos: np.ndarray, tri: np.ndarray, tri_node: np.ndarray, pair_node: np.ndarray,
+    slot: np.ndarray, one_edge: np.ndarray, length: np.ndarray, start_k: int, k_min: int, k_max: int,
+    dtheta: float, theta_goal: float, goal_eps: float, goal_index: int, offset_lo: int,
+    tri_table: np.ndarray, pair_table: np.ndarray, use_table: bool, rotation_bound: float,
+) -> np.ndarray:
+    """``f`` lower bounds of lift states (cost ``g``, chain position ``pos`` at ``start_k``):
+    ``g + rotation_bound`` plus, where the chain's span within ``[k_min, k_max]`` does not hold
+    the goal, the larger of the one-edge bound and (``use_table``) the gait table's value;
+    lowered by a relative ``1e-9`` so that none is released late."""
+    out = np.empty(len(g))
+    for i in range(len(g)):
+        k0 = start_k - pos[i]
+        lo = max(k0, k_min)
+        hi = min(k0 + length[i] - 1, k_max)
+        f = g[i] + rotation_bound
+        if not (lo * dtheta - goal_eps <= theta_goal <= hi * dtheta + goal_eps):
+            bound = one_edge[i]
+            if use_table:
+                col = goal_index - k0 - offset_lo
+                table = tri_table[tri_node[i], col] if tri[i] else pair_table[pair_node[i], slot[i], col]
+                if table > bound:
+                    bound = table
+            f += bound
+        if np.isfinite(f):
+            f -= 1e-9 * max(1.0, abs(f))
+        out[i] = f
+    return out

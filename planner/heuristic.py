@@ -1,0 +1,240 @@
+"""The goal-relative gait heuristic of :class:`~planner.rotations.StableRotationPlanner`.
+
+Stability lives in the object frame, so the held search is periodic in the orientation index:
+a node of the stable-rotation graph (a rolling chain) placed with its first position at lattice
+index ``a`` (its *anchor*) offers the same edges wherever it is placed, each shifting the anchor
+by a fixed amount. Whether, and at what gait cost, a chain placed at ``a`` leads to a chain
+holding the goal index ``K`` depends only on the *offset* ``Δ = K − a``.
+
+:class:`GaitHeuristic` holds, per 3-finger chain and offset, a lower bound of the gait cost
+(attaches and detaches) of every plan from there to the goal: the shortest path in the *chain
+graph* (3-finger chains and ``(2-finger chain, park row)`` pairs; edges: detach at cost ``C``,
+attach at its cost from the park row), found by a backward multi-source Dijkstra from the goal-covering
+``(chain, Δ)`` states (:func:`planner._kernels.backward_gait_dijkstra`). The table is for
+goals strictly between lattice indices ``K`` and ``K + 1``, held by the chains that cover both
+(a goal on the lattice uses the one-edge lookahead heuristic). Every plan's cost is its gait
+cost plus its rotation cost, so
+
+``h = table[chain, K − a] + w_rot·ρ·|θ_goal − θ|``
+
+is admissible, and consistent (each edge lowers the table by at most its gait cost). 2-finger
+states, whose park row fixes the next attach cost, look one attach ahead
+(:func:`planner._kernels.pair_lookahead`). Values are stored as ``float32``, scaled down by a
+relative margin that keeps them consistent despite the rounding.
+
+The table covers goals with ``|θ_goal| ≤ max_goal`` (default ``4π``) and search bounds up to
+``max_goal + 2π``; queries beyond it fall back to the one-edge lookahead heuristic. It does not
+depend on ``w_rot``, is built once per model (seconds) and cached on disk beside the stability
+tables when those are cached.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from micromanip_env.lattice import LatticeRules
+from micromanip_env.tables import cache_path
+
+from . import _kernels
+from .graph import StableRotationGraph
+
+__all__ = ["GaitHeuristic", "chain_graph"]
+
+HEURISTIC_VERSION = 4
+DEFAULT_MAX_GOAL = 4 * math.pi  #: rad
+
+
+def chain_graph(graph: StableRotationGraph) -> dict[str, np.ndarray]:
+    """The chain graph: nodes ``0 … n_tri − 1`` are the 3-finger chains, then one node per
+    2-finger chain and park row that a detach edge leads to (the park fixes the next attach
+    cost); one edge per ``(source, target, anchor shift)`` with its least gait cost: ``C`` for a
+    detach, the attach cost from the node's park row for an attach.
+
+    :returns: ``src``, ``dst``, ``shift``, ``cost`` arrays, ``lengths`` per node and, per
+        2-finger node, its ``pair_chain`` and ``park`` row.
+    """
+    rules = graph.rules
+    n_tri, n_pair = len(graph.tri_length), len(graph.pair_length)
+    held = rules.attach_cost_held
+    d, a = graph.detach_edges, graph.attach_edges
+    d_src = np.repeat(np.arange(n_tri), np.diff(d["start"]))
+    pair_park = np.unique(np.column_stack([d["chain"], d["park"]]), axis=0).reshape(-1, 2)
+    node_of = {(int(b), int(x)): n_tri + i for i, (b, x) in enumerate(pair_park.tolist())}
+    d_dst = np.array([node_of[(b, x)] for b, x in zip(d["chain"].tolist(), d["park"].tolist(), strict=True)],
+                     dtype=np.int64)
+    detaches = _least_per_edge(d_src, d_dst, d["q"] - d["pos"], np.full(len(d_src), rules.detach_cost))
+    src, dst, shift, cost = ([part] for part in detaches)
+    # attach edges of each 2-finger chain, grouped by (target chain, shift): from park row x,
+    # the group costs the cheapest of its samples
+    a_src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+    a_shift = a["q"] - a["pos"]
+    order = np.lexsort((a_shift, a["chain"], a_src))
+    g_src, g_dst, g_shift, g_sample = a_src[order], a["chain"][order], a_shift[order], a["sample"][order]
+    new_group = np.ones(len(order), dtype=bool)
+    new_group[1:] = (g_src[1:] != g_src[:-1]) | (g_dst[1:] != g_dst[:-1]) | (g_shift[1:] != g_shift[:-1])
+    heads = np.flatnonzero(new_group)
+    chain_heads = np.searchsorted(g_src[heads], np.arange(n_pair + 1))
+    edge_start = np.searchsorted(g_src, np.arange(n_pair + 1))
+    parks_start = np.searchsorted(pair_park[:, 0], np.arange(n_pair + 1))
+    for chain in range(n_pair):
+        nodes = np.arange(parks_start[chain], parks_start[chain + 1])
+        groups = heads[chain_heads[chain]:chain_heads[chain + 1]]
+        if not len(nodes) or not len(groups):
+            continue
+        lo, hi = edge_start[chain], edge_start[chain + 1]
+        costs = np.minimum.reduceat(held[pair_park[nodes, 1]][:, g_sample[lo:hi]], groups - lo, axis=1)
+        src.append(np.repeat(n_tri + nodes, len(groups)))
+        dst.append(np.tile(g_dst[groups], len(nodes)))
+        shift.append(np.tile(g_shift[groups], len(nodes)))
+        cost.append(costs.ravel())
+    lengths = np.concatenate([graph.tri_length, graph.pair_length[pair_park[:, 0]]]).astype(np.int64)
+    return {
+        "src": np.concatenate(src).astype(np.int64), "dst": np.concatenate(dst).astype(np.int64),
+        "shift": np.concatenate(shift).astype(np.int64), "cost": np.concatenate(cost).astype(np.float64),
+        "lengths": lengths, "pair_chain": pair_park[:, 0].astype(np.int64), "park": pair_park[:, 1].astype(np.int64),
+    }
+
+
+def _least_per_edge(src, dst, shift, cost) -> tuple[np.ndarray, ...]:
+    """One edge per ``(src, dst, shift)``: the cheapest."""
+    if not len(src):
+        return src, dst, shift, cost.astype(np.float64)
+    order = np.lexsort((cost, shift, dst, src))
+    src, dst, shift, cost = src[order], dst[order], shift[order], cost[order]
+    first = np.ones(len(src), dtype=bool)
+    first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1]) | (shift[1:] != shift[:-1])
+    return (src[first].astype(np.int64), dst[first].astype(np.int64), shift[first].astype(np.int64),
+            cost[first].astype(np.float64))
+
+
+def _reverse_csr(n: int, src, dst, shift, cost) -> tuple[np.ndarray, ...]:
+    order = np.argsort(dst, kind="stable")
+    start = np.concatenate([[0], np.cumsum(np.bincount(dst, minlength=n))]).astype(np.int64)
+    return start, src[order], shift[order], cost[order]
+
+
+class GaitHeuristic:
+    """Lower bounds of the gait cost to the goal, per chain and anchor offset (see the module
+    docstring).
+
+    :param graph: the stable-rotation graph.
+    :param max_goal: largest ``|θ_goal|`` the table covers, rad.
+    :param cache: read and write the table beside the model's cached stability tables.
+    """
+
+    def __init__(self, graph: StableRotationGraph, max_goal: float = DEFAULT_MAX_GOAL, cache: bool = True) -> None:
+        t0 = time.perf_counter()
+        rules: LatticeRules = graph.rules
+        self.graph = graph
+        dtheta = rules.dtheta
+        self.max_goal = float(max_goal)
+        goal = math.ceil(self.max_goal / dtheta) + 1
+        self.max_bound_index = math.floor((self.max_goal + 2 * math.pi) / dtheta + 1e-12)
+        length = int(max(graph.tri_length.max(initial=1), graph.pair_length.max(initial=1)))
+        # offsets Δ = K − a of every state a query within these bounds can create (and Δ + 1)
+        self.offset_lo = -(goal + self.max_bound_index) - 1
+        self.n_offsets = 2 * (goal + self.max_bound_index) + length + 3
+        self.n_tri = len(graph.tri_length)
+        path = self._path() if cache else None
+        loaded = self._load(path) if path is not None else None
+        self.from_cache = loaded is not None
+        if loaded is None:
+            self.tri, self.pair_seed = self._build()
+            if path is not None:
+                self._save(path)
+        else:
+            self.tri, self.pair_seed = loaded
+        self.build_seconds = time.perf_counter() - t0
+
+    # -- build -----------------------------------------------------------------------------------
+    def _build(self) -> tuple[np.ndarray, np.ndarray]:
+        g = chain_graph(self.graph)
+        n = len(g["lengths"])
+        rev = _reverse_csr(n, g["src"], g["dst"], g["shift"], g["cost"])
+        # a goal between lattice indices K and K + 1 is held by chains covering both
+        full = _kernels.backward_gait_dijkstra(g["lengths"] - 1, *rev, self.offset_lo, self.n_offsets)
+        tri = _round_down(full[: self.n_tri], g["cost"])
+        # 2-finger lift states: the first attach from each home, or the cheapest from any row
+        a = self.graph.attach_edges
+        rules = self.graph.rules
+        held = rules.attach_cost_held
+        n_pair = len(self.graph.pair_length)
+        a_src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+        rows = [*held[rules.n_samples:rules.n_samples + 3], held.min(axis=0)]
+        pair_seed = np.empty((n_pair, len(rows), self.n_offsets), dtype=np.float32)
+        table = tri.astype(np.float64)
+        for slot, row in enumerate(rows):
+            src, dst, shift, cost = _least_per_edge(a_src, a["chain"], a["q"] - a["pos"], row[a["sample"]])
+            start = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n_pair))]).astype(np.int64)
+            bound = _kernels.first_attach_bound(
+                table, start, dst, shift, cost, self.graph.pair_length.astype(np.int64) - 1, self.offset_lo,
+            )
+            pair_seed[:, slot] = _round_down(bound, g["cost"])
+        return tri, pair_seed
+
+    # -- queries ---------------------------------------------------------------------------------
+    def covers(self, goal_index: int, k_min: int, k_max: int) -> bool:
+        """Whether every state of a query with floor goal index ``goal_index`` (a goal between
+        it and the next index) and lattice bound ``[k_min, k_max]`` has its offset in the table."""
+        length = max(int(self.graph.tri_length.max(initial=1)), int(self.graph.pair_length.max(initial=1)))
+        lo, hi = goal_index - k_max, goal_index - k_min + length - 1
+        return lo >= self.offset_lo and hi < self.offset_lo + self.n_offsets - 1
+
+    # -- cache -----------------------------------------------------------------------------------
+    def _path(self) -> Path | None:
+        model = self.graph.rules.model
+        tables = cache_path(model.obj, model.params, model.n_samples)
+        if not tables.exists():
+            return None
+        return tables.with_name(f"{tables.stem}-gait{HEURISTIC_VERSION}-{self._meta()['offsets']}.npz")
+
+    def _meta(self) -> dict:
+        g = self.graph
+        return {
+            "version": HEURISTIC_VERSION, "key": g.rules.model.key, "offsets": f"{self.offset_lo}+{self.n_offsets}",
+            "tri": int(self.n_tri), "pair": len(g.pair_length),
+            "detach_edges": len(g.detach_edges["q"]), "attach_edges": len(g.attach_edges["q"]),
+        }
+
+    def _load(self, path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if json.loads(str(data["meta"])) != self._meta():
+                    return None
+                tri, pair_seed = data["tri"], data["pair_seed"]
+        except (OSError, ValueError, KeyError, json.JSONDecodeError):
+            return None
+        n_pair = len(self.graph.pair_length)
+        if tri.shape != (self.n_tri, self.n_offsets) or pair_seed.shape != (n_pair, 4, self.n_offsets):
+            return None
+        return tri, pair_seed
+
+    def _save(self, path: Path) -> None:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, meta=np.array(json.dumps(self._meta())), tri=self.tri, pair_seed=self.pair_seed)
+            os.replace(tmp, path)
+        except OSError:
+            Path(tmp).unlink(missing_ok=True)
+
+
+def _round_down(values: np.ndarray, edge_costs: np.ndarray) -> np.ndarray:
+    """``float32`` values never above ``values``, scaled down by a margin that keeps a consistent
+    table consistent despite the rounding (the margin on the cheapest edge exceeds the rounding
+    error on the largest value)."""
+    finite = values[np.isfinite(values)]
+    top = float(finite.max()) if len(finite) else 0.0
+    cheapest = float(edge_costs[edge_costs > 0].min()) if np.any(edge_costs > 0) else 1.0
+    margin = max(1e-7, 2.0**-20 * top / cheapest)
+    out = (values * (1.0 - margin)).astype(np.float32)
+    over = out.astype(np.float64) > values
+    out[over] = np.nextafter(out[over], np.float32(-np.inf))
+    return out
