@@ -17,7 +17,7 @@ import shlex
 import sys
 from typing import Any
 
-from .distributed import add_ray_option
+from micromanip_env.distributed import add_ray_option
 
 __all__ = ["parse_env_kwargs", "register"]
 

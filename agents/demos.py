@@ -36,7 +36,8 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 
-from .distributed import distributed_map
+from micromanip_env.distributed import distributed_map
+
 from .expert import PlannerExpert, unwrap_microhand
 
 __all__ = [

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .distributed import LOCAL, require_ray
+from micromanip_env.distributed import LOCAL, require_ray
 
 __all__ = ["register"]
 

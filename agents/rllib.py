@@ -30,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .distributed import connect, require_ray
+from micromanip_env.distributed import connect, require_ray
 
 __all__ = [
     "RLLIB_ENV",

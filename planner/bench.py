@@ -95,6 +95,19 @@ def prepare(planner: StableRotationPlanner, amplitude_deg: float) -> dict[str, f
             "warm_up_s": warm_up}
 
 
+_PLANNERS: dict[str, Any] = {}
+
+
+def time_job(
+    name: str, amplitude_deg: float, n_goals: int, w_rot: float, baseline_goals: int,
+    baseline_budget: float, rotation_budget: float,
+) -> dict[str, Any]:
+    """:func:`time_row` with the planners of this process (a pure function of its arguments
+    but for the timings, so it can run as a Ray task: ``bench planners --ray``)."""
+    return time_row(name, amplitude_deg, n_goals, w_rot=w_rot, baseline_goals=baseline_goals,
+                    baseline_budget=baseline_budget, rotation_budget=rotation_budget, planners=_PLANNERS)
+
+
 def time_row(
     name: str, amplitude_deg: float, n_goals: int, *, w_rot: float, baseline_goals: int,
     baseline_budget: float, rotation_budget: float, planners: dict[str, Any], warm_up_deg: float = 360.0,

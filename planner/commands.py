@@ -8,6 +8,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from micromanip_env.distributed import add_ray_option
+
 __all__ = ["register"]
 
 _AMPLITUDES = sorted([float(a) for a in range(30, 361, 30)] + [257.0])  # 257°: the paper's ratio
@@ -38,6 +40,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--no-growth", action="store_true", help="skip the sample-doubling study")
     b.add_argument("--slow-tests", action="store_true", help="also run the slow planner tests")
     b.add_argument("--out", default="out/bench-planners")
+    add_ray_option(b)
     b.set_defaults(handler=_bench)
 
 
@@ -83,7 +86,9 @@ def _plan(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
-    from .bench import graph_row, time_row
+    from micromanip_env.distributed import distributed_map
+
+    from .bench import graph_row, time_job
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -96,14 +101,15 @@ def _bench(args: argparse.Namespace) -> int:
             factors = (1, 2, 4) if name == "b" else (1,)
             growth += [graph_row(name, base * f, w_rot=args.w_rot) | {"factor": f} for f in factors]
         report["growth"] = growth
-    planners: dict[str, Any] = {}
-    jobs = [(n, a) for n in args.objects for a in args.amplitudes]
-    report["times"] = [
-        time_row(n, a, args.goals, w_rot=args.w_rot, baseline_goals=args.baseline_goals,
-                 baseline_budget=args.ratio_budget if a == args.ratio_amplitude else args.baseline_budget,
-                 rotation_budget=args.rotation_budget, planners=planners)
-        for n, a in tqdm(jobs, desc="planning times")
+    jobs = [
+        (n, a, args.goals, args.w_rot, args.baseline_goals,
+         args.ratio_budget if a == args.ratio_amplitude else args.baseline_budget, args.rotation_budget)
+        for n in args.objects for a in args.amplitudes
     ]
+    # object-major chunks: each Ray worker prepares the planners of one object only
+    report["times"] = distributed_map(time_job, jobs, args.ray, star=True, chunksize=len(args.amplitudes),
+                                      desc="planning times")
+    report["ray"] = args.ray
     (out / "planners.json").write_text(json.dumps(report, indent=2))
     md = _markdown(report)
     (out / "planners.md").write_text(md)

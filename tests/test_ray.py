@@ -7,6 +7,7 @@ own ports and temporary folder, 2 CPUs) and stops exactly the processes it start
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import shutil
@@ -28,8 +29,7 @@ import yaml
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 ray = pytest.importorskip("ray")
 
-from agents import distributed, ray_commands  # noqa: E402
-from agents.distributed import connect, disconnect, distributed_map, ray_map  # noqa: E402
+from agents import ray_commands  # noqa: E402
 from agents.rllib import (  # noqa: E402
     MaskedObservation,
     RLlibPPOSettings,
@@ -37,6 +37,8 @@ from agents.rllib import (  # noqa: E402
     rllib_policy,
     train_rllib,
 )
+from micromanip_env import distributed  # noqa: E402
+from micromanip_env.distributed import connect, disconnect, distributed_map, ray_map  # noqa: E402
 
 # the functions mapped below live in this test module, which the workers cannot import
 ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -317,3 +319,18 @@ def test_demos_on_ray_equal_the_single_process_dataset(ray_cluster, tmp_path, mo
         np.testing.assert_array_equal(a.observations[key], b.observations[key])
     assert here.storage.metadata["ref_max_score"] == there.storage.metadata["ref_max_score"]
     assert set(minari.list_local_datasets()) >= {"micromanip/b/here-v0", "micromanip/b/ray-v0"}
+
+
+def test_bench_planners_on_ray_plans_the_same(ray_cluster, tmp_path):
+    """`micromanip bench planners --ray` computes the same plans as the single-process run."""
+    from agents.cli import main
+
+    common = ["bench", "planners", "--objects", "b", "--amplitudes", "60", "229", "--goals", "2",
+              "--baseline-goals", "1", "--baseline-budget", "5", "--no-growth"]
+    assert main([*common, "--out", str(tmp_path / "here")]) == 0
+    assert main([*common, "--out", str(tmp_path / "ray"), "--ray", ray_cluster]) == 0
+    here = json.loads((tmp_path / "here" / "planners.json").read_text())["times"]
+    there = json.loads((tmp_path / "ray" / "planners.json").read_text())["times"]
+    assert [(r["object"], r["amplitude_deg"], r["median_cost"], r["costs_match"]) for r in here] == [
+        (r["object"], r["amplitude_deg"], r["median_cost"], r["costs_match"]) for r in there
+    ]
