@@ -162,6 +162,10 @@ class LatticeRules:
         min_sep = 2 * p.finger_radius + p.clearance
         gap = np.linalg.norm(model.centres[:, None] - model.centres[None], axis=2)
         self.separated = gap >= min_sep  # (l, l); False on the diagonal
+        edges = smp.edges
+        #: a contact at sample j stays on its edge when rolling +dθ (to j−1) / −dθ (to j+1)
+        self._same_edge_ccw = (edges == np.roll(edges, 1)).tolist()
+        self._same_edge_cw = (edges == np.roll(edges, -1)).tolist()
         self.tables = model.tables
 
     # -- states ------------------------------------------------------------------------------
@@ -200,11 +204,22 @@ class LatticeRules:
     def _stable(self, contacts: tuple[int, ...]) -> bool:
         return self.model._stable(contacts)
 
+    def _contacts_can_roll(self, contacts: Grasp, direction: int) -> bool:
+        """:meth:`HandModel.can_roll` on contacts already validated (the hot path of plans)."""
+        c = tuple(j for j in contacts if j is not None)
+        if len(c) < 2 or not self._stable(c):
+            return False
+        same_edge = self._same_edge_ccw if direction == 1 else self._same_edge_cw
+        if not all(same_edge[j] for j in c):
+            return False
+        return self._stable(tuple((j - direction) % self.n_samples for j in c))
+
     def can_roll(self, state: LatticeState, direction: int) -> bool:
-        return not state.resting and self.model.can_roll(state.contacts, direction)
+        return not state.resting and self._contacts_can_roll(state.contacts, direction)
 
     def _rolled(self, state: LatticeState, direction: int) -> LatticeState:
-        contacts = self.model.roll(state.contacts, direction)
+        l = self.n_samples
+        contacts = tuple(None if j is None else (j - direction) % l for j in state.contacts)
         k = state.k + direction
         return LatticeState(k, contacts, state.parks, False, self.theta_of(k))
 
@@ -221,7 +236,7 @@ class LatticeRules:
         moved = False
         for _ in range(self.n_samples + 1):
             remaining = direction * (theta_goal - cur.theta)
-            if not self.model.can_roll(cur.contacts, direction):
+            if not self._contacts_can_roll(cur.contacts, direction):
                 break
             if remaining <= self.dtheta:
                 return replace(cur, theta=float(theta_goal))
@@ -302,8 +317,8 @@ class LatticeRules:
         if state.resting:
             mask[LIFT] = self.model.can_pick_up(c)
         else:
-            mask[ROTATE_CCW] = self.model.can_roll(c, 1)
-            mask[ROTATE_CW] = self.model.can_roll(c, -1)
+            mask[ROTATE_CCW] = self._contacts_can_roll(c, 1)
+            mask[ROTATE_CW] = self._contacts_can_roll(c, -1)
             mask[ROTATE_TO_GOAL] = self.rotate_toward(state, theta_goal) is not None
         for f in range(N_FINGERS):
             if c[f] is not None:
