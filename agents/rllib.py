@@ -408,7 +408,7 @@ def train_rllib(
     :param config_path: an RLlib PPO configuration file (``configs/agents/rllib_ppo.yaml``).
     :param timesteps: environment steps, overriding the file's ``n_timesteps``.
     :param seed: seed of the environments, the networks and the sampling.
-    :param address: the Ray cluster, as in :func:`agents.distributed.connect` (default: a local
+    :param address: the Ray cluster, as in :func:`micromanip_env.distributed.connect` (default: a local
         Ray instance); the env runners run on its nodes.
     :param out: the run folder (default ``runs/rllib_ppo/<env id>-seed<seed>``).
     :param env_id: the file's entry to train on, when it has several.

@@ -1,7 +1,7 @@
 """Agents (issue 5): every algorithm trains briefly and is evaluated end to end; seeding.
 
 Tiny budgets (a few hundred environment steps, a dozen demonstrations, a handful of goals):
-these check the plumbing, not the learning (``agents/RESULTS.md`` holds the real runs).
+these check the plumbing, not the learning (the README holds the real runs).
 """
 
 from __future__ import annotations
