@@ -140,24 +140,3 @@ def seed_bounds(
             f -= 1e-9 * max(1.0, abs(f))
         out[i] = f
     return out
-
-
-@njit
-def seed_gait_bounds(
-    pos: np.ndarray, tri: np.ndarray, tri_node: np.ndarray, pair_node: np.ndarray, slot: np.ndarray,
-    one_edge: np.ndarray, start_k: int, goal_index: int, offset_lo: int, tri_table: np.ndarray,
-    pair_table: np.ndarray, use_table: bool,
-) -> np.ndarray:
-    """The bound :func:`seed_bounds` adds to ``g + rotation_bound`` where the chain does not
-    hold the goal: the larger of the one-edge bound and (``use_table``) the gait table's value
-    (it does not depend on ``θ_goal`` beyond its lattice index ``goal_index``)."""
-    out = np.empty(len(pos))
-    for i in range(len(pos)):
-        bound = one_edge[i]
-        if use_table:
-            col = goal_index - (start_k - pos[i]) - offset_lo
-            table = tri_table[tri_node[i], col] if tri[i] else pair_table[pair_node[i], slot[i], col]
-            if table > bound:
-                bound = table
-        out[i] = bound
-    return out

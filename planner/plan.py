@@ -164,26 +164,18 @@ def empty_plan(rules: LatticeRules, start: LatticeState, stats: dict[str, Any]) 
 def plan_from_actions(
     rules: LatticeRules, start: LatticeState, actions: list[int], theta_goal: float,
     expected_cost: float, stats: dict[str, Any],
-    replayed: tuple[list[LatticeState], list[float]] | None = None,
 ) -> Plan:
     """Replay ``actions`` through :meth:`LatticeRules.apply` and build the :class:`Plan`; the
-    replayed cost must match the search's ``expected_cost``. ``replayed``: the states (from
-    ``start``) and step costs of that replay where the caller has already made it."""
-    if replayed is not None:
-        states = list(replayed[0])
-        cost = 0.0
-        for c in replayed[1]:
-            cost += c
-    else:
-        states = [start]
-        cost = 0.0
-        for a in actions:
-            try:
-                new, c = rules.apply(states[-1], a, theta_goal)
-            except IllegalActionError as exc:  # pragma: no cover - a planner bug
-                raise RuntimeError(f"planned action {a} is illegal in {states[-1]}: {exc}") from exc
-            states.append(new)
-            cost += c
+    replayed cost must match the search's ``expected_cost``."""
+    states = [start]
+    cost = 0.0
+    for a in actions:
+        try:
+            new, c = rules.apply(states[-1], a, theta_goal)
+        except IllegalActionError as exc:  # pragma: no cover - a planner bug
+            raise RuntimeError(f"planned action {a} is illegal in {states[-1]}: {exc}") from exc
+        states.append(new)
+        cost += c
     if not math.isclose(cost, expected_cost, rel_tol=1e-9, abs_tol=1e-9):  # pragma: no cover
         raise RuntimeError(f"replayed cost {cost} differs from the searched cost {expected_cost}")
     if not rules.at_goal(states[-1], theta_goal):  # pragma: no cover

@@ -162,7 +162,7 @@ class StableRotationPlanner:
         if result is None:
             return no_plan(search.failure_reason(), stats)
         actions, cost = result
-        plan = plan_from_actions(self.rules, start, actions, float(theta_goal), cost, stats, search.replayed)
+        plan = plan_from_actions(self.rules, start, actions, float(theta_goal), cost, stats)
         stats["seconds_with_replay"] = time.perf_counter() - t0
         return plan
 

@@ -91,9 +91,11 @@ class LabelFreeSearch(SettledSeeds):
         self.seed_index = self.seed_settled = 0
         self.seed_rows: dict[str, np.ndarray] = {}
         self.seed_fixed: dict[str, Any] = {}
-        self.seed_heap: list[tuple[float, int]] = []  #: scored lift states waiting: (f, index)
-        self.seed_walk: dict[str, Any] = {}  #: the lift states in order of a bound of f
-        self.seed_cursor = 0  #: how far along it
+        self.seed_f = np.zeros(0)
+        self.seed_block = 0  #: settled lift states scored so far (a prefix in order of g)
+        self.seed_rest = np.zeros(0, dtype=np.int64)  #: scored, not yet pooled
+        self.seed_pool: list[int] = []  #: the cheapest scored ones, in order of f
+        self.seed_cursor = 0
         self.theta_h0 = 0.0
         #: per node placement, the cheapest cost offered so far to each of its edges
         self.offered: dict[tuple, np.ndarray] = {}
@@ -112,7 +114,6 @@ class LabelFreeSearch(SettledSeeds):
         self.relaxed = 0
         self.exhausted = ""
         self.start_k = 0
-        self.replayed: tuple[list[LatticeState], list[float]] | None = None
 
     # -- bookkeeping -----------------------------------------------------------------------------
     def _push(self, key: tuple, g: float, h: float, parent: tuple | None, move: tuple) -> None:
@@ -444,16 +445,11 @@ class LabelFreeSearch(SettledSeeds):
         rules = self.rules
         state = start
         actions: list[int] = []
-        states, costs = [start], []
-        #: the replay's states and step costs (for :func:`~planner.plan.plan_from_actions`)
-        self.replayed = (states, costs)
 
         def do(action: int) -> None:
             nonlocal state
-            state, c = rules.apply(state, action, self.bounds.theta_goal)
+            state, _ = rules.apply(state, action, self.bounds.theta_goal)
             actions.append(action)
-            states.append(state)
-            costs.append(c)
 
         def finger_parked_at(row: int) -> int:
             return next(f for f in range(3) if state.contacts[f] is None and rules.park_row(f, state.parks[f]) == row)
