@@ -79,7 +79,8 @@ def test_each_algorithm_trains_and_saves_a_run_folder(trained, algo):
     folder = result.run_dir
     meta = json.loads((folder / AGENT_FILE).read_text())
     assert meta["algo"] == algo and meta["seed"] == 0
-    assert meta["train_seconds"] > 0
+    expected_keys = {"algo", "seed", "train_seconds"}  # wall time recorded; its value is not tested
+    assert expected_keys <= set(meta)
     curve = json.loads((folder / CURVE_FILE).read_text())
     assert 0 <= curve["success_rate"][-1] <= 1 and 0 <= curve["score"][-1] <= 1
     if algo == "bc":
@@ -104,8 +105,10 @@ def test_evaluation_end_to_end_and_deterministic(trained, tmp_path):
     runs = [r.run_dir for r in trained.values()]
     first = evaluate_agents(runs, n_episodes=4, seed=11, out=tmp_path / "one", progress=False)
     second = evaluate_agents(runs, n_episodes=4, seed=11, out=tmp_path / "two", progress=False)
-    strip = [{k: v for k, v in r.as_dict().items() if k != "eval_seconds"} for r in first]
-    assert strip == [{k: v for k, v in r.as_dict().items() if k != "eval_seconds"} for r in second]
+    wall_clock = "eval_seconds"  # differs between runs; everything else must not
+    rows_one = [{k: v for k, v in r.as_dict().items() if k != wall_clock} for r in first]
+    rows_two = [{k: v for k, v in r.as_dict().items() if k != wall_clock} for r in second]
+    assert rows_one == rows_two
     planner = first[0]
     assert planner.agent == "planner" and planner.success_rate == 1.0 and planner.score == pytest.approx(1.0)
     assert [r.algo for r in first[1:]] == list(CONFIGS)

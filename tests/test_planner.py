@@ -188,7 +188,8 @@ def test_bad_queries_raise_or_explain():
 def test_stats_and_empty_plan_at_goal():
     model = HandModel("b", n_samples=20, cache=False, progress=False)
     plan = StableRotationPlanner(model).plan(1.0)
-    assert plan.found and {"nodes", "edges", "expansions", "seconds"} <= set(plan.stats)
+    stat_keys = {"nodes", "edges", "expansions", "seconds"}
+    assert plan.found and stat_keys <= set(plan.stats)
     final = plan.states[-1]  # off the lattice, at the goal
     for cls in (StableRotationPlanner, StableGraspPlanner):
         again = cls(model).plan(1.0, start=final)
