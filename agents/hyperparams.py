@@ -35,6 +35,7 @@ __all__ = [
     "algorithm_class",
     "known_keys",
     "load_agent_config",
+    "read_zoo_file",
 ]
 
 #: algorithm name -> (module, class) of the learner; ``bc`` is this project's trainer
@@ -161,6 +162,19 @@ def _check(where: str, entry: Mapping[str, Any], known: tuple[str, ...]) -> None
         raise ValueError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(known)}")
 
 
+def read_zoo_file(path: Path) -> dict[str, Any]:
+    """The non-empty mapping keyed by environment id of an rl-zoo3-style YAML file."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"cannot parse {path}: {exc}") from None
+    if not isinstance(data, dict) or not data:
+        raise ValueError(f"{path}: expected a mapping keyed by environment id")
+    return data
+
+
 def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | None = None) -> AgentConfig:
     """Read and validate one entry of an rl-zoo3-style file.
 
@@ -168,7 +182,6 @@ def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | N
     :param algo: the algorithm; default the file's stem (``ppo.yml`` -> ``ppo``).
     :param env_id: the entry to use; default the only one, else ``MicroHand-v0``.
     """
-    import yaml
 
     from micromanip_env.envs import MicroHandConfig
 
@@ -179,12 +192,7 @@ def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | N
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r} (from {'--algo' if algo != path.stem else path.name}); "
                          f"known: {sorted(ALGORITHMS)}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"cannot parse {path}: {exc}") from None
-    if not isinstance(data, dict) or not data:
-        raise ValueError(f"{path}: expected a mapping keyed by environment id")
+    data = read_zoo_file(path)
     if env_id is None:
         env_id = next(iter(data)) if len(data) == 1 else "MicroHand-v0"
     if env_id not in data:

@@ -32,6 +32,8 @@ from gymnasium import spaces
 
 from micromanip_env.distributed import connect, require_ray
 
+from .hyperparams import read_zoo_file
+
 __all__ = [
     "RLLIB_ENV",
     "MaskedObservation",
@@ -252,17 +254,11 @@ def load_rllib_config(path: str | Path, env_id: str | None = None) -> RLlibPPOSe
 
     :param env_id: the entry to read; may be left out when the file has only one.
     """
-    import yaml
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"RLlib config not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"cannot parse {path}: {exc}") from None
-    if not isinstance(data, dict) or not data:
-        raise ValueError(f"{path}: expected a mapping keyed by environment id")
+    data = read_zoo_file(path)
     if env_id is None:
         if len(data) != 1:
             raise ValueError(f"{path} holds several environments {sorted(data)}: choose one (env_id)")

@@ -38,7 +38,7 @@ from .plan import (
     start_problem,
     structural_reason,
 )
-from .search import check_budget
+from .search import PlannerSettings
 
 __all__ = ["StableGraspPlanner"]
 
@@ -46,7 +46,7 @@ Key = tuple[int, tuple, tuple, bool]  # (k, contacts, parks, resting)
 _GOAL: Key = (0, (), (), False)
 
 
-class StableGraspPlanner:
+class StableGraspPlanner(PlannerSettings):
     """Lazy A* over the stable-grasp lattice graph (the baseline).
 
     :param model: the hand model.
@@ -62,13 +62,7 @@ class StableGraspPlanner:
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 5_000_000,
         time_budget: float = 120.0, heuristic: bool = True,
     ) -> None:
-        self.rules = LatticeRules(model, w_rot)
-        check_budget(max_expansions, time_budget)
-        self.model = model
-        self.w_rot = self.rules.w_rot
-        self.max_expansions = int(max_expansions)
-        self.time_budget = float(time_budget)
-        self.heuristic = bool(heuristic)
+        super().__init__(model, w_rot, max_expansions, time_budget, heuristic)
 
     def plan(self, theta_goal: float, start: LatticeState | None = None) -> Plan:
         """The cheapest plan from ``start`` (default: the rest start) to ``theta_goal``.

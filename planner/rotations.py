@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from micromanip_env.hand import HandModel
-from micromanip_env.lattice import LatticeRules, LatticeState
+from micromanip_env.lattice import LatticeState
 
 from .graph import StableRotationGraph
 from .heuristic import GaitHeuristic
@@ -42,14 +42,14 @@ from .plan import (
     structural_reason,
 )
 from .resting import RestingTree
-from .search import LabelFreeSearch, check_budget
+from .search import LabelFreeSearch, PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
 
 _KEPT_TREES = 8  #: resting trees kept per planner (the rest start and recent resting starts)
 
 
-class StableRotationPlanner:
+class StableRotationPlanner(PlannerSettings):
     """A* (or Dijkstra) over the stable-rotation graph.
 
     :param model: the hand model.
@@ -68,13 +68,7 @@ class StableRotationPlanner:
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 2_000_000,
         time_budget: float = 60.0, heuristic: bool = True,
     ) -> None:
-        self.rules = LatticeRules(model, w_rot)
-        check_budget(max_expansions, time_budget)
-        self.model = model
-        self.w_rot = self.rules.w_rot
-        self.max_expansions = int(max_expansions)
-        self.time_budget = float(time_budget)
-        self.heuristic = bool(heuristic)
+        super().__init__(model, w_rot, max_expansions, time_budget, heuristic)
         self._graph: StableRotationGraph | None = None
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from micromanip_env.hand import HandModel
 from micromanip_env.lattice import (
     LIFT,
     ROTATE_CCW,
@@ -46,7 +47,7 @@ from .plan import QueryBounds, final_action
 from .resting import RestingTree
 from .seeds import SettledSeeds, covered_many
 
-__all__ = ["LabelFreeSearch", "check_budget"]
+__all__ = ["LabelFreeSearch", "PlannerSettings", "check_budget"]
 
 _GOAL = ("goal",)
 
@@ -57,6 +58,22 @@ def check_budget(max_expansions: int, time_budget: float) -> None:
         raise ValueError(f"max_expansions must be an int ≥ 1, got {max_expansions!r}")
     if not (isinstance(time_budget, int | float) and math.isfinite(time_budget) and time_budget > 0):
         raise ValueError(f"time_budget must be a finite number of seconds > 0, got {time_budget!r}")
+
+
+class PlannerSettings:
+    """What both planners hold: the lattice rules (costs, legality), the search budgets and
+    whether the heuristic is used (``False``: Dijkstra)."""
+
+    def __init__(
+        self, model: HandModel, w_rot: float, max_expansions: int, time_budget: float, heuristic: bool,
+    ) -> None:
+        self.rules = LatticeRules(model, w_rot)
+        check_budget(max_expansions, time_budget)
+        self.model = model
+        self.w_rot = self.rules.w_rot
+        self.max_expansions = int(max_expansions)
+        self.time_budget = float(time_budget)
+        self.heuristic = bool(heuristic)
 
 
 class LabelFreeSearch(SettledSeeds):
