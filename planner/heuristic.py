@@ -18,9 +18,11 @@ cost plus its rotation cost, so
 ``h = table[chain, K − a] + w_rot·ρ·|θ_goal − θ|``
 
 is admissible, and consistent (each edge lowers the table by at most its gait cost). 2-finger
-states, whose park row fixes the next attach cost, look one attach ahead
-(:func:`planner._kernels.pair_lookahead`). Values are stored as ``float32``, scaled down by a
-relative margin that keeps them consistent despite the rounding.
+states, whose park row fixes the next attach cost, read the same table's rows of the chain
+graph's ``(2-finger chain, park row)`` nodes (:attr:`GaitHeuristic.pair`, indexed by
+:attr:`GaitHeuristic.pair_index`); those it lacks (lift states and starts parked elsewhere)
+look one attach ahead (:func:`planner._kernels.pair_lookahead`). Values are stored as
+``float32``, scaled down by a relative margin that keeps them consistent despite the rounding.
 
 The table covers goals with ``|θ_goal| ≤ max_goal`` (default ``4π``) and search bounds up to
 ``max_goal + 2π``; queries beyond it fall back to the one-edge lookahead heuristic. It does not
@@ -47,7 +49,7 @@ from .graph import StableRotationGraph
 
 __all__ = ["GaitHeuristic", "chain_graph"]
 
-HEURISTIC_VERSION = 4
+HEURISTIC_VERSION = 5
 DEFAULT_MAX_GOAL = 4 * math.pi  #: rad
 
 
@@ -146,11 +148,11 @@ class GaitHeuristic:
         loaded = self._load(path) if path is not None else None
         self.from_cache = loaded is not None
         if loaded is None:
-            self.tri, self.pair_seed = self._build()
+            self.tri, self.pair_seed, self.pair, self.pair_index = self._build()
             if path is not None:
                 self._save(path)
         else:
-            self.tri, self.pair_seed = loaded
+            self.tri, self.pair_seed, self.pair, self.pair_index = loaded
         self.build_seconds = time.perf_counter() - t0
 
     # -- build -----------------------------------------------------------------------------------
@@ -161,6 +163,11 @@ class GaitHeuristic:
         # a goal between lattice indices K and K + 1 is held by chains covering both
         full = _kernels.backward_gait_dijkstra(g["lengths"] - 1, *rev, self.offset_lo, self.n_offsets)
         tri = _round_down(full[: self.n_tri], g["cost"])
+        # 2-finger states reached by a detach: the chain graph's (2-finger chain, park row) nodes
+        pair = _round_down(full[self.n_tri:], g["cost"])
+        pair_index = np.full((len(self.graph.pair_length), self.graph.rules.attach_cost_held.shape[0]), -1,
+                             dtype=np.int64)
+        pair_index[g["pair_chain"], g["park"]] = np.arange(len(g["pair_chain"]))
         # 2-finger lift states: the first attach from each home, or the cheapest from any row
         a = self.graph.attach_edges
         rules = self.graph.rules
@@ -177,7 +184,7 @@ class GaitHeuristic:
                 table, start, dst, shift, cost, self.graph.pair_length.astype(np.int64) - 1, self.offset_lo,
             )
             pair_seed[:, slot] = _round_down(bound, g["cost"])
-        return tri, pair_seed
+        return tri, pair_seed, pair, pair_index
 
     # -- queries ---------------------------------------------------------------------------------
     def covers(self, goal_index: int, k_min: int, k_max: int) -> bool:
@@ -203,24 +210,27 @@ class GaitHeuristic:
             "detach_edges": len(g.detach_edges["q"]), "attach_edges": len(g.attach_edges["q"]),
         }
 
-    def _load(self, path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    def _load(self, path: Path) -> tuple[np.ndarray, ...] | None:
         try:
             with np.load(path, allow_pickle=False) as data:
                 if json.loads(str(data["meta"])) != self._meta():
                     return None
-                tri, pair_seed = data["tri"], data["pair_seed"]
+                tri, pair_seed, pair, pair_index = data["tri"], data["pair_seed"], data["pair"], data["pair_index"]
         except (OSError, ValueError, KeyError, json.JSONDecodeError):
             return None
-        n_pair = len(self.graph.pair_length)
-        if tri.shape != (self.n_tri, self.n_offsets) or pair_seed.shape != (n_pair, 4, self.n_offsets):
+        n_pair, n_rows = len(self.graph.pair_length), self.graph.rules.attach_cost_held.shape[0]
+        if (tri.shape != (self.n_tri, self.n_offsets) or pair_seed.shape != (n_pair, 4, self.n_offsets)
+                or pair.ndim != 2 or pair.shape[1] != self.n_offsets or pair_index.shape != (n_pair, n_rows)
+                or pair_index.dtype != np.int64 or pair_index.max(initial=-1) >= len(pair)):
             return None
-        return tri, pair_seed
+        return tri, pair_seed, pair, pair_index
 
     def _save(self, path: Path) -> None:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, meta=np.array(json.dumps(self._meta())), tri=self.tri, pair_seed=self.pair_seed)
+                np.savez(fh, meta=np.array(json.dumps(self._meta())), tri=self.tri, pair_seed=self.pair_seed,
+                         pair=self.pair, pair_index=self.pair_index)
             os.replace(tmp, path)
         except OSError:
             Path(tmp).unlink(missing_ok=True)

@@ -15,6 +15,12 @@ is reached exactly inside a node whose interval holds ``θ_goal``. The heuristic
 goal-relative gait table of :mod:`planner.heuristic` (built once per model, cached on disk),
 or, for goals outside its range, the cheapest edge out of the node (one edge ahead). Both are
 admissible; ``heuristic=False`` gives Dijkstra over the same graph.
+
+A query runs as one compiled call (:mod:`planner.held`; ``engine="python"`` runs its plain
+Python reference, :mod:`planner.search`); the resting phase, which does not depend on the goal,
+is a Dijkstra tree kept across queries, whose lift states are ordered once per goal offset.
+``stats["seconds"]`` is the whole query: search, labelling and the replay through the lattice
+rules (``stats["search_seconds"]``: the search alone).
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeState
 
 from .graph import StableRotationGraph
+from .held import CompiledSearch, gait_offsets, seed_orders
 from .heuristic import GaitHeuristic
 from .plan import (
     Plan,
@@ -46,6 +53,8 @@ from .search import LabelFreeSearch, PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
 
+_ENGINES = {"numba": CompiledSearch, "python": LabelFreeSearch}
+_WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
 _KEPT_TREES = 8  #: resting trees kept per planner (the rest start and recent resting starts)
 
 
@@ -57,6 +66,8 @@ class StableRotationPlanner(PlannerSettings):
     :param max_expansions: expansion budget per query.
     :param time_budget: wall-clock budget per query, s.
     :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
+    :param engine: ``"numba"`` (the compiled search, :mod:`planner.held`) or ``"python"`` (its
+        plain Python reference, :class:`~planner.search.LabelFreeSearch`): same costs.
 
     The graph and the gait table are built on first use (or by :meth:`prepare`) and kept on
     the planner (``graph_seconds``, ``gait_seconds`` in the stats, never in ``seconds``).
@@ -66,9 +77,12 @@ class StableRotationPlanner(PlannerSettings):
 
     def __init__(
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 2_000_000,
-        time_budget: float = 60.0, heuristic: bool = True,
+        time_budget: float = 60.0, heuristic: bool = True, engine: str = "numba",
     ) -> None:
         super().__init__(model, w_rot, max_expansions, time_budget, heuristic)
+        if engine not in _ENGINES:
+            raise ValueError(f"engine must be one of {sorted(_ENGINES)}, got {engine!r}")
+        self.engine = engine
         self._graph: StableRotationGraph | None = None
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
@@ -89,7 +103,9 @@ class StableRotationPlanner(PlannerSettings):
 
     def prepare(self, warm_up: Sequence[float] = ()) -> float:
         """Build the graph and, for A*, the gait table now rather than on the first query; plan
-        the ``warm_up`` goals to grow the goal-independent resting tree of the rest start.
+        the ``warm_up`` goals and grow the goal-independent resting tree of the rest start to
+        ``1.25×`` their costliest plan, then order its lift states for every goal the gait table
+        covers (so that later queries near those goals do no resting or ordering work).
 
         :param warm_up: goal orientations, rad.
         :returns: seconds spent.
@@ -98,10 +114,16 @@ class StableRotationPlanner(PlannerSettings):
         _ = self.graph
         if self.heuristic:
             _ = self.gait
-        for theta_goal in warm_up:
-            self.plan(float(theta_goal))
+        costs = [self.plan(float(theta_goal)).cost for theta_goal in warm_up]
         if warm_up:
-            self._tree(self.rules.initial_state()).seed_table(self.graph)
+            start = self.rules.initial_state()
+            tree = self._tree(start)
+            found = [c for c in costs if math.isfinite(c)]
+            if found:  # goals near the warm-up ones then find their lift states settled
+                tree.grow(_WARM_UP_MARGIN * max(found))
+            tree.seed_table(self.graph)
+            if self.heuristic and self.engine == "numba":
+                seed_orders(tree, self.gait, self.graph, start.k, gait_offsets(self.gait, start.k))
         return time.perf_counter() - t0
 
     def _tree(self, start: LatticeState) -> RestingTree:
@@ -140,7 +162,7 @@ class StableRotationPlanner(PlannerSettings):
             return no_plan(reason, stats)
         bounds = QueryBounds.of(self.rules, float(theta_goal), start)
         t0 = time.perf_counter()
-        search = LabelFreeSearch(
+        search = _ENGINES[self.engine](
             self.rules, graph, bounds, use_heuristic=self.heuristic,
             max_expansions=self.max_expansions, time_budget=self.time_budget,
             gait=gait,
@@ -157,7 +179,8 @@ class StableRotationPlanner(PlannerSettings):
             return no_plan(search.failure_reason(), stats)
         actions, cost = result
         plan = plan_from_actions(self.rules, start, actions, float(theta_goal), cost, stats)
-        stats["seconds_with_replay"] = time.perf_counter() - t0
+        stats["search_seconds"] = stats["seconds"]
+        stats["seconds"] = time.perf_counter() - t0  # the whole query: search, labelling and replay
         return plan
 
 

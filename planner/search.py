@@ -1,4 +1,6 @@
-"""The label-free A* behind :class:`~planner.rotations.StableRotationPlanner`.
+"""The label-free A* behind :class:`~planner.rotations.StableRotationPlanner`, in plain Python:
+the reference of the compiled search (:mod:`planner.held`, the default ``engine="numba"``),
+and the planner's ``engine="python"``.
 
 States (keys of the search):
 
@@ -171,7 +173,8 @@ class LabelFreeSearch(SettledSeeds):
 
     def _pair_h(self, node: int, park: int, k0: int, k_entry: int, covered: bool) -> float:
         """A 2-finger node not holding the goal must attach; if no 3-finger node it leads to
-        can hold the goal either, a detach follows."""
+        can hold the goal either, a detach follows. With the gait table: its row of the node
+        and park, or one attach ahead where it has none."""
         if not self.use_heuristic:
             return 0.0
         h = self._theta_h(k_entry)
@@ -179,6 +182,9 @@ class LabelFreeSearch(SettledSeeds):
             return h
         g = self.graph
         if self.gait is not None:
+            row = int(self.gait.pair_index[node, park])
+            if row >= 0:  # a (2-finger chain, park row) node of the chain graph
+                return h + float(self.gait.pair[row, self.goal_index - k0 - self.gait.offset_lo])
             e = g.attach_edges
             a, b = e["start"][node], e["start"][node + 1]
             lo, hi = self._span(int(g.pair_length[node]), k0)

@@ -1,9 +1,10 @@
 """Planners: optimality, completeness and validity (DESIGN §3, issue 3).
 
-``StableRotationPlanner`` (A*), the same search with ``h = 0`` (Dijkstra) and the baseline
-``StableGraspPlanner`` must return the same optimal cost, or all say there is no plan, on random
-queries over the built-in objects and random polygons (small sample counts keep the baseline
-fast). Every plan is replayed through the lattice rules and checked against the hand model.
+``StableRotationPlanner`` (A*, compiled and its Python reference), the same search with
+``h = 0`` (Dijkstra) and the baseline ``StableGraspPlanner`` must return the same optimal cost,
+or all say there is no plan, on random queries over the built-in objects and random polygons
+(small sample counts keep the baseline fast). Every plan is replayed through the lattice rules
+and checked against the hand model.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def small_models() -> list[HandModel]:
 def planners(model: HandModel, w_rot: float):
     return (
         StableRotationPlanner(model, w_rot=w_rot),
+        StableRotationPlanner(model, w_rot=w_rot, engine="python"),
         StableRotationPlanner(model, w_rot=w_rot, heuristic=False),
         StableGraspPlanner(model, w_rot=w_rot),
     )

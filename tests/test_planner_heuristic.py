@@ -121,9 +121,11 @@ def test_heuristic_never_exceeds_the_cost_to_go(planner, w_rot):
             row = rules.park_row(2, park)
             e = graph.attach_edges
             a, b = e["start"][node], e["start"][node + 1]
-            bound = _kernels.pair_lookahead(gait.tri, e["q"][a:b], e["pos"][a:b], e["chain"][a:b],
-                                            rules.attach_cost_held[row], e["sample"][a:b], 0,
-                                            int(graph.pair_length[node]) - 1, goal_index - (k - pos), gait.offset_lo)
+            table_row = int(gait.pair_index[node, row])
+            bound = float(gait.pair[table_row, goal_index - (k - pos) - gait.offset_lo]) if table_row >= 0 else \
+                _kernels.pair_lookahead(gait.tri, e["q"][a:b], e["pos"][a:b], e["chain"][a:b],
+                                        rules.attach_cost_held[row], e["sample"][a:b], 0,
+                                        int(graph.pair_length[node]) - 1, goal_index - (k - pos), gait.offset_lo)
             start = LatticeState(k, (pair[0], pair[1], None), (None, None, park), False, k * model.dtheta)
         plan = dijkstra.plan(theta_goal, start)
         if not plan.found:
@@ -148,6 +150,8 @@ def test_gait_table_cache_round_trip(tmp_path, monkeypatch):
     assert again.gait.from_cache
     assert np.array_equal(again.gait.tri, first.gait.tri)
     assert np.array_equal(again.gait.pair_seed, first.gait.pair_seed)
+    assert np.array_equal(again.gait.pair, first.gait.pair)
+    assert np.array_equal(again.gait.pair_index, first.gait.pair_index)
     files[0].write_bytes(b"not a table")
     corrupt = StableRotationPlanner(model)
     corrupt.prepare()
@@ -173,3 +177,35 @@ def test_goals_beyond_the_table_fall_back_exactly():
         assert len({p.found for p in plans}) == 1
         if plans[0].found:
             assert np.allclose([p.cost for p in plans], plans[0].cost, rtol=1e-9)
+
+
+def test_pair_rows_are_the_one_attach_lookahead(planner):
+    """Each (2-finger chain, park row) row of the table is, off the chain's own span, the
+    cheapest attach plus the 3-finger value it leads to (the lookahead kernel over the whole
+    chain), rounded down by the table's margin; 0 where the chain itself holds the goal."""
+    gait, graph, rules = planner.gait, planner.graph, planner.rules
+    e = graph.attach_edges
+    nodes, parks = np.nonzero(gait.pair_index >= 0)
+    assert len(nodes) > 0
+    rng = np.random.default_rng(3)
+    checked = 0
+    for i in rng.choice(len(nodes), size=min(60, len(nodes)), replace=False):
+        node, park = int(nodes[i]), int(parks[i])
+        row = int(gait.pair_index[node, park])
+        a, b = e["start"][node], e["start"][node + 1]
+        length = int(graph.pair_length[node])
+        for col in rng.integers(0, gait.n_offsets, 8):
+            delta = int(col) + gait.offset_lo
+            got = float(gait.pair[row, col])
+            if 0 <= delta <= length - 2:
+                assert got == 0.0
+                continue
+            want = _kernels.pair_lookahead(gait.tri, e["q"][a:b], e["pos"][a:b], e["chain"][a:b],
+                                           rules.attach_cost_held[park], e["sample"][a:b], 0, length - 1, delta,
+                                           gait.offset_lo)
+            if math.isinf(want):
+                assert math.isinf(got)
+            else:
+                assert got <= want * (1 + 1e-6) and got == pytest.approx(want, rel=1e-3)
+            checked += 1
+    assert checked > 50

@@ -1,0 +1,622 @@
+"""numba kernel of the stable-rotation planner's held search (private).
+
+:func:`held_search` is one query of :class:`planner.search.LabelFreeSearch` (its plain Python
+reference twin, compared in the tests) compiled whole: the release of the settled lift states
+in order of ``f``, the open list ordered by ``(f bucket, −g, counter)``, the 3-finger and
+2-finger expansions, the attach batches of the gait heuristic, the entry dominance test and the
+stop rule. States are integers (see :func:`placement_key`), kept in growable arrays:
+
+- ``states[s]``: kind (0: 3-finger, 1: 2-finger), node, park row (2-finger), ``k0``, entry
+  position, parent state (``-1``: a root), and the move that reached it (kind and four
+  fields, the tuples of the Python twin);
+- ``cost[s]``: the best ``g`` found so far.
+
+The resting tree stays in Python: the kernel sees its settled lift states and its frontier,
+and returns :data:`NEED_RESTING` when the search reaches the frontier; the caller grows the
+tree and runs the kernel again.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+
+import numba
+import numpy as np
+from numba import types
+from numba.typed import Dict
+
+from ._kernels import JIT, pair_lookahead
+
+#: the package's kernel policy; without ``nogil``, which the clock read (object mode) cannot keep
+njit = numba.njit(**{**JIT, "nogil": False})
+
+#: statuses
+FOUND, NO_PLAN, NEED_RESTING, OUT_OF_EXPANSIONS, OUT_OF_TIME = 0, 1, 2, 3, 4
+#: move kinds (``states[:, 6]``; fields in columns 7 … 10)
+MOVE_START, MOVE_LIFT, MOVE_HDETACH, MOVE_HATTACH, MOVE_GOAL = 0, 1, 2, 3, 4
+_POOL = 32  #: lift states selected per release round (as the twin's ``argpartition`` chunks)
+
+
+@njit
+def _grow_rows(a: np.ndarray, n: int) -> np.ndarray:
+    if n < a.shape[0]:
+        return a
+    b = np.empty((2 * a.shape[0], a.shape[1]), a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+@njit
+def _grow(a: np.ndarray, n: int) -> np.ndarray:
+    if n < a.shape[0]:
+        return a
+    b = np.empty(2 * a.shape[0], a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+@njit
+def _lookup(d, key: int) -> int:
+    """``d[key]``, or ``-1`` (numba's typed ``Dict.get`` returns an optional, unusable as an index)."""
+    return d[key] if key in d else -1  # noqa: SIM401
+
+
+@njit
+def _covered(k_lo: int, k_hi: int, dtheta: float, theta_goal: float, eps: float) -> bool:
+    return k_lo * dtheta - eps <= theta_goal <= k_hi * dtheta + eps
+
+
+@njit
+def _span(length: int, k0: int, k_min: int, k_max: int) -> tuple[int, int]:
+    lo, hi = k_min - k0, k_max - k0
+    return (lo if lo > 0 else 0), (hi if hi < length - 1 else length - 1)
+
+
+@njit
+def placement_key(kind: int, node: int, park: int, k0: int, k0_min: int, n_k: int, n_park: int) -> int:
+    """Integer of a node placement: ``(3-finger node, k0)`` or ``(2-finger node, park, k0)``."""
+    if kind == 0:
+        return (node * n_k + (k0 - k0_min)) * 2
+    return ((node * n_park + park) * n_k + (k0 - k0_min)) * 2 + 1
+
+
+@njit
+def seed_select(f: np.ndarray, rest: np.ndarray, n_rest: int, take: int) -> np.ndarray:
+    """The ``take`` lift states of ``rest[:n_rest]`` with the smallest ``(f, index)``, in that
+    order (a bounded max-heap over one pass)."""
+    heap = [(0.0, np.int64(0))]
+    heap.pop()
+    for r in range(n_rest):
+        i = rest[r]
+        if len(heap) < take:
+            heapq.heappush(heap, (-f[i], -i))
+        else:
+            top_f, top_i = -heap[0][0], -heap[0][1]
+            if f[i] < top_f or (f[i] == top_f and i < top_i):
+                heapq.heapreplace(heap, (-f[i], -i))
+    out = np.empty(len(heap), dtype=np.int64)
+    for j in range(len(out) - 1, -1, -1):
+        out[j] = -heapq.heappop(heap)[1]
+    return out
+
+
+@njit
+def held_search(
+    # graph
+    tri_length, pair_length, d_start, d_q, d_chain, d_pos, d_park, a_start, a_q, a_sample, a_chain, a_pos,
+    tri_reach_lo, tri_reach_hi, tri_next_cost, pair_reach_lo, pair_reach_hi, pair_out_cost, attach_held,
+    # costs and query
+    detach_cost, w_rho, step_cost, theta_goal, dtheta, k_min, k_max, goal_eps, goal_index, use_heuristic,
+    use_gait, gait_tri, gait_pair, pair_index, offset_lo, keep_entry, bucket, max_len, n_park,
+    # lift states (or the held start as one state of cost 0)
+    seed_g, seed_tri, seed_node, seed_pos, seed_park, seed_one_edge, seed_length,
+    seed_order, seed_lower, use_order, theta_h0, start_k, frontier, held_start,
+    # budgets
+    max_expansions, deadline,
+):
+    """One held search; returns ``(status, cost, moves, seed, expansions, relaxed, nodes,
+    stop_level)``: ``moves`` the ``(m, 5)`` moves from the root to the goal (kind, fields),
+    ``seed`` the lift state the plan starts from (``-1`` for a held start), ``nodes`` the search
+    states created (the goal included), ``stop_level`` the open list's bound when the search
+    needed more of the resting tree."""
+    inf = np.inf
+    k0_min = k_min - max_len
+    n_k = k_max - k0_min + 1
+    n_e = max_len + 1
+    keys = Dict.empty(key_type=types.int64, value_type=types.int64)
+    slots = Dict.empty(key_type=types.int64, value_type=types.int64)
+    states = np.empty((256, 11), dtype=np.int64)
+    cost = np.empty(256)
+    n_states = 0
+    # per placement slot: offered-cost block start, its length, head of the expanded-entry list
+    slot_rows = np.empty((64, 3), dtype=np.int64)
+    n_slots = 0
+    offered = np.empty(1024)
+    n_offered = 0
+    exp_entry = np.empty(64, dtype=np.int64)
+    exp_g = np.empty(64)
+    exp_next = np.empty(64, dtype=np.int64)
+    n_exp = 0
+    # attach batches: parent state, cursor, first edge, edge count; edges: f, h, g / q, sample, chain, pos
+    batches = np.empty((64, 4), dtype=np.int64)
+    n_batches = 0
+    b_f = np.empty((256, 3))
+    b_i = np.empty((256, 4), dtype=np.int64)
+    n_b = 0
+    heap = [(0.0, 0.0, np.int64(0), np.int64(0), 0.0)]
+    heap.pop()
+    counter = 0
+    relaxed = 0
+    expansions = 0
+    found = inf
+    goal_parent = -1
+    goal_k = 0
+    goal_set = False
+    # lift-state release (order of f): scored prefix, pool (sorted), rest (scored, unpooled)
+    n_seeds = len(seed_g)
+    n_scored = 1 if use_order else max(n_seeds, 1)  # the precomputed order needs no scoring
+    seed_f = np.full(n_scored, inf)
+    rest = np.empty(n_scored, dtype=np.int64)
+    n_rest = 0
+    pool = np.empty(0, dtype=np.int64)
+    cursor = 0
+    block = 0
+    status = NO_PLAN
+    stop_level = inf
+    in_pool = np.zeros(n_scored, dtype=np.bool_)
+    edge_idx = np.empty(64, dtype=np.int64)
+    edge_cost = np.empty(64)
+    while True:
+        # -- the next settled lift state's f (the twin's _next_settled_f) -----------------------
+        pre = inf
+        while not use_order:
+            start = block
+            lower = (seed_g[start] + theta_h0) * (1 - 1e-9) - 1e-9 if start < n_seeds else inf
+            pooled = cursor < len(pool)
+            if pooled and seed_f[pool[cursor]] <= lower:
+                pre = seed_f[pool[cursor]]
+                break
+            if pooled or n_rest == 0:
+                if start >= n_seeds:
+                    break
+                stop = min(n_seeds, start + max(64, start))
+                for i in range(start, stop):
+                    if not use_heuristic:
+                        seed_f[i] = seed_g[i]
+                        continue
+                    k0 = start_k - seed_pos[i]
+                    lo = max(k0, k_min)
+                    hi = min(k0 + seed_length[i] - 1, k_max)
+                    f = seed_g[i] + theta_h0
+                    if not _covered(lo, hi, dtheta, theta_goal, goal_eps):
+                        f += seed_one_edge[i]
+                    if np.isfinite(f):
+                        f -= 1e-9 * max(1.0, abs(f))
+                    seed_f[i] = f
+                for j in range(cursor, len(pool)):
+                    rest[n_rest] = pool[j]
+                    n_rest += 1
+                for i in range(start, stop):
+                    if np.isfinite(seed_f[i]):
+                        rest[n_rest] = i
+                        n_rest += 1
+                pool = np.empty(0, dtype=np.int64)
+                cursor = 0
+                block = stop
+                continue
+            take = min(n_rest, _POOL)
+            if take < n_rest:
+                pool = seed_select(seed_f, rest, n_rest, take)
+                in_pool[pool] = True
+                kept = 0
+                for r in range(n_rest):
+                    if not in_pool[rest[r]]:
+                        rest[kept] = rest[r]
+                        kept += 1
+                in_pool[pool] = False
+                n_rest = kept
+            else:
+                pool = seed_select(seed_f, rest, n_rest, n_rest)
+                n_rest = 0
+            cursor = 0
+        if use_order and cursor < len(seed_order):  # lift states in a precomputed order of f bounds
+            pre = seed_lower[cursor] + theta_h0
+            pre -= 1e-9 * max(1.0, abs(pre))
+        seed_cost = frontier
+        top = heap[0][0] if len(heap) > 0 else inf
+        if found <= min(top, pre, seed_cost):
+            status = FOUND if found < inf else NO_PLAN
+            break
+        # -- release a lift state into the held search (the twin's _enter_held) ------------------
+        if pre < inf and pre <= top:
+            i = seed_order[cursor] if use_order else pool[cursor]
+            cursor += 1
+            g = seed_g[i]
+            pos = seed_pos[i]
+            node = seed_node[i]
+            k0 = start_k - pos
+            if seed_tri[i]:
+                kind, park = 0, 0
+                lo, hi = _span(tri_length[node], k0, k_min, k_max)
+                h = _tri_h(node, k0, start_k, _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps),
+                           use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
+                           goal_index, offset_lo, tri_reach_lo, tri_reach_hi, tri_next_cost)
+            else:
+                kind, park = 1, seed_park[i]
+                lo, hi = _span(pair_length[node], k0, k_min, k_max)
+                h = _pair_h(node, park, k0, start_k, _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps),
+                            use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
+                            gait_pair, pair_index, goal_index, offset_lo, pair_reach_lo, pair_reach_hi, pair_out_cost,
+                            attach_held, pair_length, a_start, a_q, a_pos, a_chain, a_sample, k_min, k_max)
+            relaxed += 1
+            if h < inf:
+                key = placement_key(kind, node, park, k0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
+                s = _lookup(keys, key)
+                if s < 0 or g < cost[s]:
+                    if s < 0:
+                        states = _grow_rows(states, n_states)
+                        cost = _grow(cost, n_states)
+                        s = n_states
+                        n_states += 1
+                        keys[key] = s
+                    row = states[s]
+                    row[0], row[1], row[2], row[3], row[4], row[5] = kind, node, park, k0, pos, -1
+                    row[6], row[7], row[8], row[9], row[10] = MOVE_START if held_start else MOVE_LIFT, i, 0, 0, 0
+                    cost[s] = g
+                    counter += 1
+                    heapq.heappush(heap, (np.floor((g + h) / bucket) * bucket, -g, np.int64(counter), np.int64(s),
+                                          g + h))
+            continue
+        if seed_cost < inf and seed_cost <= top:
+            status = NEED_RESTING
+            stop_level = top
+            break
+        _, neg_g, _, ref, f = heapq.heappop(heap)
+        if f >= found:
+            continue
+        if ref < 0:  # the next edge of an attach batch (the twin's _release_batch_edge)
+            bi = -ref - 1
+            parent, i, first, count = batches[bi, 0], batches[bi, 1], batches[bi, 2], batches[bi, 3]
+            batches[bi, 1] = i + 1
+            if i + 1 < count:
+                counter += 1
+                e = first + i + 1
+                heapq.heappush(heap, (np.floor(b_f[e, 0] / bucket) * bucket, -b_f[e, 2], np.int64(counter),
+                                      np.int64(ref), b_f[e, 0]))
+            e = first + i
+            q, sample, chain, pos = b_i[e, 0], b_i[e, 1], b_i[e, 2], b_i[e, 3]
+            pk0, ppark, pentry = states[parent, 3], states[parent, 2], states[parent, 4]
+            nk0 = pk0 + q - pos
+            c = b_f[e, 2]
+            key = placement_key(0, chain, 0, nk0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
+            s = _lookup(keys, key)
+            relaxed += 1
+            if s >= 0 and c >= cost[s]:
+                continue
+            if s < 0:
+                states = _grow_rows(states, n_states)
+                cost = _grow(cost, n_states)
+                s = n_states
+                n_states += 1
+                keys[key] = s
+            row = states[s]
+            row[0], row[1], row[2], row[3], row[4], row[5] = 0, chain, 0, nk0, pos, parent
+            row[6], row[7], row[8], row[9], row[10] = MOVE_HATTACH, pk0 + pentry, pk0 + q, ppark, sample
+            cost[s] = c
+            counter += 1
+            heapq.heappush(heap, (np.floor((c + b_f[e, 1]) / bucket) * bucket, -c, np.int64(counter), np.int64(s),
+                                  c + b_f[e, 1]))
+            continue
+        s = ref
+        g = cost[s]
+        if -neg_g > g:  # superseded by a cheaper entry
+            continue
+        expansions += 1
+        if expansions > max_expansions:
+            status = OUT_OF_EXPANSIONS
+            break
+        if expansions % 256 == 0:
+            with numba.objmode(now="float64"):
+                now = time.perf_counter()
+            if now > deadline:
+                status = OUT_OF_TIME
+                break
+        kind, node, park, k0, entry = states[s, 0], states[s, 1], states[s, 2], states[s, 3], states[s, 4]
+        pkey = placement_key(kind, node, park, k0, k0_min, n_k, n_park)
+        slot = _lookup(slots, pkey)
+        if slot < 0:
+            slot_rows = _grow_rows(slot_rows, n_slots)
+            slot = n_slots
+            n_slots += 1
+            slots[pkey] = slot
+            n_edges = (d_start[node + 1] - d_start[node]) if kind == 0 else (a_start[node + 1] - a_start[node])
+            while n_offered + n_edges > offered.shape[0]:
+                offered = _grow(offered, offered.shape[0])
+            offered[n_offered:n_offered + n_edges] = inf
+            slot_rows[slot, 0], slot_rows[slot, 1], slot_rows[slot, 2] = n_offered, n_edges, -1
+            n_offered += n_edges
+        if keep_entry:  # the twin's _dominated
+            dominated = False
+            x = slot_rows[slot, 2]
+            while x >= 0:
+                if exp_g[x] + step_cost * abs(entry - exp_entry[x]) <= g:
+                    dominated = True
+                    break
+                x = exp_next[x]
+            if dominated:
+                continue
+            # appended after the earlier ones (the twin scans in order of expansion)
+            exp_entry = _grow(exp_entry, n_exp)
+            exp_g = _grow(exp_g, n_exp)
+            exp_next = _grow(exp_next, n_exp)
+            exp_entry[n_exp], exp_g[n_exp], exp_next[n_exp] = entry, g, -1
+            x = slot_rows[slot, 2]
+            if x < 0:
+                slot_rows[slot, 2] = n_exp
+            else:
+                while exp_next[x] >= 0:
+                    x = exp_next[x]
+                exp_next[x] = n_exp
+            n_exp += 1
+        length = tri_length[node] if kind == 0 else pair_length[node]
+        lo, hi = _span(length, k0, k_min, k_max)
+        if _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps):
+            d = theta_goal - (k0 + entry) * dtheta
+            gg = g + (0.0 if abs(d) <= goal_eps else w_rho * abs(d))
+            relaxed += 1
+            if gg < found:
+                found, goal_parent, goal_k, goal_set = gg, s, k0 + entry, True
+        off = slot_rows[slot, 0]
+        if kind == 0:  # the twin's _expand_tri
+            a, b = d_start[node], d_start[node + 1]
+            for e in range(a, b):
+                qq = d_q[e]
+                if qq < lo or qq > hi:
+                    continue
+                c = g + detach_cost + step_cost * abs(qq - entry)
+                if not c < offered[off + e - a]:
+                    continue
+                offered[off + e - a] = c
+                # the twin's _enter_pair
+                chain, pos, pk = d_chain[e], d_pos[e], d_park[e]
+                nk0 = k0 + qq - pos
+                key = placement_key(1, chain, pk, nk0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
+                t = _lookup(keys, key)
+                relaxed += 1
+                if t >= 0 and c >= cost[t]:
+                    continue
+                nlo, nhi = _span(pair_length[chain], nk0, k_min, k_max)
+                h = _pair_h(chain, pk, nk0, k0 + qq, _covered(nk0 + nlo, nk0 + nhi, dtheta, theta_goal, goal_eps),
+                            use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
+                            gait_pair, pair_index, goal_index, offset_lo, pair_reach_lo, pair_reach_hi, pair_out_cost,
+                            attach_held, pair_length, a_start, a_q, a_pos, a_chain, a_sample, k_min, k_max)
+                if h == inf:
+                    continue
+                if t < 0:
+                    states = _grow_rows(states, n_states)
+                    cost = _grow(cost, n_states)
+                    t = n_states
+                    n_states += 1
+                    keys[key] = t
+                row = states[t]
+                row[0], row[1], row[2], row[3], row[4], row[5] = 1, chain, pk, nk0, pos, s
+                row[6], row[7], row[8], row[9], row[10] = MOVE_HDETACH, k0 + entry, k0 + qq, pk, 0
+                cost[t] = c
+                counter += 1
+                heapq.heappush(heap, (np.floor((c + h) / bucket) * bucket, -c, np.int64(counter), np.int64(t), c + h))
+            continue
+        # the twin's _expand_pair
+        a, b = a_start[node], a_start[node + 1]
+        n_better = 0
+        if edge_idx.shape[0] < b - a:
+            edge_idx = np.empty(b - a, dtype=np.int64)
+            edge_cost = np.empty(b - a)
+        for e in range(a, b):
+            qq = a_q[e]
+            if qq < lo or qq > hi:
+                continue
+            c = g + attach_held[park, a_sample[e]] + step_cost * abs(qq - entry)
+            if not c < offered[off + e - a]:
+                continue
+            offered[off + e - a] = c
+            edge_idx[n_better] = e
+            edge_cost[n_better] = c
+            n_better += 1
+        if use_gait:  # the twin's _batch_attaches
+            bf = np.empty(n_better)
+            bh = np.empty(n_better)
+            n_keep = 0
+            keep = np.empty(n_better, dtype=np.int64)
+            for r in range(n_better):
+                e = edge_idx[r]
+                qq, chain, pos = a_q[e], a_chain[e], a_pos[e]
+                nk0 = k0 + qq - pos
+                nlo = max(0, k_min - nk0)
+                nhi = min(tri_length[chain] - 1, k_max - nk0)
+                if _covered(nk0 + nlo, nk0 + nhi, dtheta, theta_goal, goal_eps):
+                    h = 0.0
+                else:
+                    t = np.float64(gait_tri[chain, goal_index - nk0 - offset_lo])
+                    h = t if t > detach_cost else detach_cost
+                h += w_rho * abs(theta_goal - (k0 + qq) * dtheta)
+                f = edge_cost[r] + h
+                bf[r], bh[r] = f, h
+                if np.isfinite(f):
+                    keep[n_keep] = r
+                    n_keep += 1
+            if n_keep == 0:
+                continue
+            keep = keep[:n_keep]
+            order = keep[np.argsort(bf[keep], kind="mergesort")]
+            while n_b + n_keep > b_f.shape[0]:
+                b_f = _grow_rows(b_f, b_f.shape[0])
+                b_i = _grow_rows(b_i, b_i.shape[0])
+            for r in range(n_keep):
+                o = order[r]
+                e = edge_idx[o]
+                b_f[n_b + r, 0], b_f[n_b + r, 1], b_f[n_b + r, 2] = bf[o], bh[o], edge_cost[o]
+                b_i[n_b + r, 0], b_i[n_b + r, 1] = a_q[e], a_sample[e]
+                b_i[n_b + r, 2], b_i[n_b + r, 3] = a_chain[e], a_pos[e]
+            batches = _grow_rows(batches, n_batches)
+            batches[n_batches, 0], batches[n_batches, 1] = s, 0
+            batches[n_batches, 2], batches[n_batches, 3] = n_b, n_keep
+            counter += 2
+            heapq.heappush(heap, (np.floor(b_f[n_b, 0] / bucket) * bucket, -b_f[n_b, 2], np.int64(counter),
+                                  np.int64(-n_batches - 1), b_f[n_b, 0]))
+            n_batches += 1
+            n_b += n_keep
+            continue
+        for r in range(n_better):
+            e = edge_idx[r]
+            c = edge_cost[r]
+            qq, j, chain, pos = a_q[e], a_sample[e], a_chain[e], a_pos[e]
+            nk0 = k0 + qq - pos
+            key = placement_key(0, chain, 0, nk0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
+            t = _lookup(keys, key)
+            relaxed += 1
+            if t >= 0 and c >= cost[t]:
+                continue
+            nlo, nhi = _span(tri_length[chain], nk0, k_min, k_max)
+            h = _tri_h(chain, nk0, k0 + qq, _covered(nk0 + nlo, nk0 + nhi, dtheta, theta_goal, goal_eps),
+                       use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
+                       goal_index, offset_lo, tri_reach_lo, tri_reach_hi, tri_next_cost)
+            if h == inf:
+                continue
+            if t < 0:
+                states = _grow_rows(states, n_states)
+                cost = _grow(cost, n_states)
+                t = n_states
+                n_states += 1
+                keys[key] = t
+            row = states[t]
+            row[0], row[1], row[2], row[3], row[4], row[5] = 0, chain, 0, nk0, pos, s
+            row[6], row[7], row[8], row[9], row[10] = MOVE_HATTACH, k0 + entry, k0 + qq, park, j
+            cost[t] = c
+            counter += 1
+            heapq.heappush(heap, (np.floor((c + h) / bucket) * bucket, -c, np.int64(counter), np.int64(t), c + h))
+    # -- the moves of the plan, root first -----------------------------------------------------------
+    seed = -1
+    if status != FOUND:
+        nodes = n_states + (1 if goal_set else 0)
+        return status, found, np.zeros((0, 5), dtype=np.int64), seed, expansions, relaxed, nodes, stop_level
+    n_moves = 1
+    s = goal_parent
+    while s >= 0:
+        n_moves += 1
+        s = states[s, 5]
+    moves = np.zeros((n_moves, 5), dtype=np.int64)
+    moves[n_moves - 1, 0], moves[n_moves - 1, 1] = MOVE_GOAL, goal_k
+    s = goal_parent
+    m = n_moves - 2
+    while s >= 0:
+        moves[m] = states[s, 6:11]
+        if states[s, 5] < 0 and states[s, 6] == MOVE_LIFT:
+            seed = states[s, 7]
+        s = states[s, 5]
+        m -= 1
+    return status, found, moves, seed, expansions, relaxed, n_states + (1 if goal_set else 0), stop_level
+
+
+@njit
+def _tri_h(node, k0, k_entry, covered, use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait,
+           gait_tri, goal_index, offset_lo, reach_lo, reach_hi, next_cost):
+    """The twin's ``_tri_h``."""
+    if not use_heuristic:
+        return 0.0
+    h = w_rho * abs(theta_goal - k_entry * dtheta)
+    if covered:
+        return h
+    if use_gait:
+        t = np.float64(gait_tri[node, goal_index - k0 - offset_lo])
+        return h + (detach_cost if detach_cost >= t else t)
+    h += detach_cost
+    lo, hi = reach_lo[node], reach_hi[node]
+    if not (lo <= hi and _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps)):
+        h += next_cost[node]
+    return h
+
+
+@njit
+def _pair_h(node, park, k0, k_entry, covered, use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost,
+            use_gait, gait_tri, gait_pair, pair_index, goal_index, offset_lo, reach_lo, reach_hi, out_cost,
+            attach_held, pair_length, a_start, a_q, a_pos, a_chain, a_sample, k_min, k_max):
+    """The twin's ``_pair_h``."""
+    if not use_heuristic:
+        return 0.0
+    h = w_rho * abs(theta_goal - k_entry * dtheta)
+    if covered:
+        return h
+    if use_gait:
+        row = pair_index[node, park]
+        if row >= 0:
+            return h + np.float64(gait_pair[row, goal_index - k0 - offset_lo])
+        a, b = a_start[node], a_start[node + 1]
+        lo, hi = _span(pair_length[node], k0, k_min, k_max)
+        return h + pair_lookahead(gait_tri, a_q[a:b], a_pos[a:b], a_chain[a:b], attach_held[park], a_sample[a:b],
+                                  lo, hi, goal_index - k0, offset_lo)
+    h += out_cost[node, park]
+    lo, hi = reach_lo[node], reach_hi[node]
+    if not (lo <= hi and _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps)):
+        h += detach_cost
+    return h
+
+
+@njit
+def seed_table_values(
+    tri_table: np.ndarray, pair_table: np.ndarray, tri: np.ndarray, tri_node: np.ndarray, pair_node: np.ndarray,
+    slot: np.ndarray, pos: np.ndarray, d_lo: int, n_d: int, offset_lo: int,
+) -> np.ndarray:
+    """Gait-table values of lift states for goal offsets ``D = goal index − start index`` in
+    ``[d_lo, d_lo + n_d)``: row ``D − d_lo`` holds each lift state's value (column ``D + pos −
+    offset_lo`` of its chain's row), so that a query reads one contiguous row. Columns outside
+    the table hold 0 (no information)."""
+    n = len(tri)
+    out = np.zeros((n_d, n), dtype=np.float32)
+    m = tri_table.shape[1]
+    for i in range(n):
+        for r in range(n_d):
+            col = d_lo + r + pos[i] - offset_lo
+            if 0 <= col < m:
+                out[r, i] = tri_table[tri_node[i], col] if tri[i] else pair_table[pair_node[i], slot[i], col]
+    return out
+
+
+@njit
+def seed_orders(
+    table: np.ndarray, g: np.ndarray, one_edge: np.ndarray, pos: np.ndarray, length: np.ndarray, d_lo: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per goal offset ``D = d_lo + r`` (``table`` from :func:`seed_table_values`), the lift
+    states in order of a goal-independent lower bound of ``f − w_rot·ρ·|θ_goal − θ_start|``:
+    ``g`` where the chain can hold a goal between lattice indices ``D`` and ``D + 1`` relative to
+    the start (``−pos − 1 ≤ D ≤ length − 1 − pos``, a superset of the query's exact test), else
+    ``g`` plus the larger of the one-edge bound and the gait value. States without a plan are
+    left out. Returns CSR rows ``(start, index, bound)``, ties in order of index."""
+    n_d, n = table.shape
+    start = np.zeros(n_d + 1, dtype=np.int64)
+    bound = np.empty(n)
+    rows_idx = []
+    rows_bound = []
+    for r in range(n_d):
+        d = d_lo + r
+        m = 0
+        idx = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            b = g[i]
+            if not (-pos[i] - 1 <= d <= length[i] - 1 - pos[i]):
+                t = np.float64(table[r, i])
+                b += t if t > one_edge[i] else one_edge[i]
+            if np.isfinite(b):
+                idx[m] = i
+                bound[m] = b
+                m += 1
+        order = np.argsort(bound[:m], kind="mergesort")
+        rows_idx.append(idx[:m][order])
+        rows_bound.append(bound[:m][order])
+        start[r + 1] = start[r] + m
+    out_idx = np.empty(start[n_d], dtype=np.int64)
+    out_bound = np.empty(start[n_d])
+    for r in range(n_d):
+        out_idx[start[r]:start[r + 1]] = rows_idx[r]
+        out_bound[start[r]:start[r + 1]] = rows_bound[r]
+    return start, out_idx, out_bound
