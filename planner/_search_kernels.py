@@ -74,6 +74,25 @@ def _span(length: int, k0: int, k_min: int, k_max: int) -> tuple[int, int]:
 
 
 @njit
+def _record(keys, key, s, states, cost, n_states, heap, counter, bucket, g, h, kind, node, park, k0, entry, parent,
+            move, m1, m2, m3, m4):
+    """Create (``s < 0``) or improve state ``s``: its fields, the move that reached it, its cost
+    ``g``; queue it at ``f = g + h``. Returns the (possibly grown) arrays and the state count."""
+    if s < 0:
+        states = _grow_rows(states, n_states)
+        cost = _grow(cost, n_states)
+        s = n_states
+        n_states += 1
+        keys[key] = s
+    row = states[s]
+    row[0], row[1], row[2], row[3], row[4], row[5] = kind, node, park, k0, entry, parent
+    row[6], row[7], row[8], row[9], row[10] = move, m1, m2, m3, m4
+    cost[s] = g
+    heapq.heappush(heap, (np.floor((g + h) / bucket) * bucket, -g, np.int64(counter), np.int64(s), g + h))
+    return states, cost, n_states
+
+
+@njit
 def placement_key(kind: int, node: int, park: int, k0: int, k0_min: int, n_k: int, n_park: int) -> int:
     """Integer of a node placement: ``(3-finger node, k0)`` or ``(2-finger node, park, k0)``."""
     if kind == 0:
@@ -254,19 +273,10 @@ def held_search(
                 key = placement_key(kind, node, park, k0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
                 s = _lookup(keys, key)
                 if s < 0 or g < cost[s]:
-                    if s < 0:
-                        states = _grow_rows(states, n_states)
-                        cost = _grow(cost, n_states)
-                        s = n_states
-                        n_states += 1
-                        keys[key] = s
-                    row = states[s]
-                    row[0], row[1], row[2], row[3], row[4], row[5] = kind, node, park, k0, pos, -1
-                    row[6], row[7], row[8], row[9], row[10] = MOVE_START if held_start else MOVE_LIFT, i, 0, 0, 0
-                    cost[s] = g
                     counter += 1
-                    heapq.heappush(heap, (np.floor((g + h) / bucket) * bucket, -g, np.int64(counter), np.int64(s),
-                                          g + h))
+                    states, cost, n_states = _record(
+                        keys, key, s, states, cost, n_states, heap, counter, bucket, g, h, kind, node, park, k0, pos,
+                        -1, MOVE_START if held_start else MOVE_LIFT, i, 0, 0, 0)
             continue
         if seed_cost < inf and seed_cost <= top:
             status = NEED_RESTING
@@ -294,19 +304,10 @@ def held_search(
             relaxed += 1
             if s >= 0 and c >= cost[s]:
                 continue
-            if s < 0:
-                states = _grow_rows(states, n_states)
-                cost = _grow(cost, n_states)
-                s = n_states
-                n_states += 1
-                keys[key] = s
-            row = states[s]
-            row[0], row[1], row[2], row[3], row[4], row[5] = 0, chain, 0, nk0, pos, parent
-            row[6], row[7], row[8], row[9], row[10] = MOVE_HATTACH, pk0 + pentry, pk0 + q, ppark, sample
-            cost[s] = c
             counter += 1
-            heapq.heappush(heap, (np.floor((c + b_f[e, 1]) / bucket) * bucket, -c, np.int64(counter), np.int64(s),
-                                  c + b_f[e, 1]))
+            states, cost, n_states = _record(
+                keys, key, s, states, cost, n_states, heap, counter, bucket, c, b_f[e, 1], 0, chain, 0, nk0, pos,
+                parent, MOVE_HATTACH, pk0 + pentry, pk0 + q, ppark, sample)
             continue
         s = ref
         g = cost[s]
@@ -393,18 +394,10 @@ def held_search(
                             attach_held, pair_length, a_start, a_q, a_pos, a_chain, a_sample, k_min, k_max)
                 if h == inf:
                     continue
-                if t < 0:
-                    states = _grow_rows(states, n_states)
-                    cost = _grow(cost, n_states)
-                    t = n_states
-                    n_states += 1
-                    keys[key] = t
-                row = states[t]
-                row[0], row[1], row[2], row[3], row[4], row[5] = 1, chain, pk, nk0, pos, s
-                row[6], row[7], row[8], row[9], row[10] = MOVE_HDETACH, k0 + entry, k0 + qq, pk, 0
-                cost[t] = c
                 counter += 1
-                heapq.heappush(heap, (np.floor((c + h) / bucket) * bucket, -c, np.int64(counter), np.int64(t), c + h))
+                states, cost, n_states = _record(
+                    keys, key, t, states, cost, n_states, heap, counter, bucket, c, h, 1, chain, pk, nk0, pos, s,
+                    MOVE_HDETACH, k0 + entry, k0 + qq, pk, 0)
             continue
         # the twin's _expand_pair
         a, b = a_start[node], a_start[node + 1]
@@ -483,18 +476,10 @@ def held_search(
                        goal_index, offset_lo, tri_reach_lo, tri_reach_hi, tri_next_cost)
             if h == inf:
                 continue
-            if t < 0:
-                states = _grow_rows(states, n_states)
-                cost = _grow(cost, n_states)
-                t = n_states
-                n_states += 1
-                keys[key] = t
-            row = states[t]
-            row[0], row[1], row[2], row[3], row[4], row[5] = 0, chain, 0, nk0, pos, s
-            row[6], row[7], row[8], row[9], row[10] = MOVE_HATTACH, k0 + entry, k0 + qq, park, j
-            cost[t] = c
             counter += 1
-            heapq.heappush(heap, (np.floor((c + h) / bucket) * bucket, -c, np.int64(counter), np.int64(t), c + h))
+            states, cost, n_states = _record(
+                keys, key, t, states, cost, n_states, heap, counter, bucket, c, h, 0, chain, 0, nk0, pos, s,
+                MOVE_HATTACH, k0 + entry, k0 + qq, park, j)
     # -- the moves of the plan, root first -----------------------------------------------------------
     seed = -1
     if status != FOUND:

@@ -33,6 +33,7 @@ from .graph import StableRotationGraph
 from .heuristic import GaitHeuristic
 from .plan import GOAL_EPS, QueryBounds, final_action
 from .resting import RestingTree
+from .search import SearchQuery
 from .seeds import _seed_columns
 
 __all__ = ["CompiledSearch", "gait_offsets", "labelled_actions", "seed_orders"]
@@ -96,37 +97,17 @@ def gait_offsets(gait: GaitHeuristic, start_k: int) -> range:
     return range(-top - start_k, top - start_k + 1)
 
 
-class CompiledSearch:
-    """One query of the stable-rotation search, compiled (see the module docstring).
-
-    :param rules: lattice rules.
-    :param graph: the stable-rotation graph of ``rules``.
-    :param bounds: goal and search bound.
-    :param use_heuristic: A* (``True``) or Dijkstra (``False``).
-    :param max_expansions: expansion budget.
-    :param time_budget: time budget, s.
-    :param gait: the gait-cost table (used by A* when it covers the query).
-    """
+class CompiledSearch(SearchQuery):
+    """One query of the stable-rotation search, compiled (see the module docstring; parameters
+    of :class:`~planner.search.SearchQuery`)."""
 
     def __init__(
         self, rules: LatticeRules, graph: StableRotationGraph, bounds: QueryBounds, *,
         use_heuristic: bool, max_expansions: int, time_budget: float, gait: GaitHeuristic | None = None,
     ) -> None:
-        self.rules, self.graph, self.bounds = rules, graph, bounds
-        self.use_heuristic = use_heuristic
-        self.goal_index = math.floor(bounds.theta_goal / bounds.dtheta)
-        on_lattice = bounds.goal_direction(round(bounds.theta_goal / bounds.dtheta)) == 0
-        self.gait = gait if use_heuristic and gait is not None and not on_lattice and gait.covers(
-            self.goal_index, bounds.k_min, bounds.k_max) else None
-        self.max_expansions, self.time_budget = max_expansions, time_budget
-        self.w_rho = rules.w_rot * rules.rho
-        self.expansions = self.relaxed = self.nodes = self.runs = 0
-        self.exhausted = ""
-        self.tree: RestingTree | None = None
-        self.tree_expansions0 = 0
-
-    def _theta_h(self, k: int) -> float:
-        return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta) if self.use_heuristic else 0.0
+        super().__init__(rules, graph, bounds, use_heuristic=use_heuristic, max_expansions=max_expansions,
+                         time_budget=time_budget, gait=gait)
+        self.nodes = self.runs = 0
 
     def _seeds(self, start: LatticeState, present: tuple[int, ...], parks: tuple[int, ...]) -> tuple:
         """The kernel's lift-state arguments: the tree's settled lift states, or the held start."""
@@ -213,15 +194,6 @@ class CompiledSearch:
             assert self.tree is not None
             resting = self.tree.moves_to(self.tree.seeds[int(seed)][1])
         return labelled_actions(rules, start, resting, moves, b), float(cost)
-
-    def failure_reason(self) -> str:
-        if self.exhausted:
-            return self.exhausted
-        b = self.bounds
-        return (
-            f"goal unreachable within the search bound |θ| ≤ {b.bound:.6g} rad "
-            f"(lattice k ∈ [{b.k_min}, {b.k_max}])"
-        )
 
     def stats(self, seconds: float) -> dict[str, Any]:
         tree = self.tree

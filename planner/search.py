@@ -49,7 +49,7 @@ from .plan import QueryBounds, final_action
 from .resting import RestingTree
 from .seeds import SettledSeeds, covered_many
 
-__all__ = ["LabelFreeSearch", "PlannerSettings", "check_budget"]
+__all__ = ["LabelFreeSearch", "PlannerSettings", "SearchQuery", "check_budget"]
 
 _GOAL = ("goal",)
 
@@ -78,8 +78,11 @@ class PlannerSettings:
         self.heuristic = bool(heuristic)
 
 
-class LabelFreeSearch(SettledSeeds):
-    """One A* query over the stable-rotation graph.
+class SearchQuery:
+    """What one stable-rotation query holds whichever engine runs it: the rules, graph and
+    bounds, the goal's floor lattice index, the gait table when it covers the query (off-lattice
+    goals within its range), the budgets, the resting tree of a resting start and the reason of
+    a failure.
 
     :param rules: lattice rules.
     :param graph: the stable-rotation graph of ``rules``.
@@ -103,10 +106,39 @@ class LabelFreeSearch(SettledSeeds):
             self.goal_index, bounds.k_min, bounds.k_max) else None
         self.max_expansions, self.time_budget = max_expansions, time_budget
         self.w_rho = rules.w_rot * rules.rho
-        self.step_cost = self.w_rho * rules.dtheta
-        self.keep_entry = rules.w_rot > 0
         self.tree: RestingTree | None = None
         self.tree_expansions0 = 0
+        self.expansions = 0
+        self.relaxed = 0
+        self.exhausted = ""
+
+    def _theta_h(self, k: int) -> float:
+        if not self.use_heuristic:
+            return 0.0
+        return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta)
+
+    def failure_reason(self) -> str:
+        if self.exhausted:
+            return self.exhausted
+        b = self.bounds
+        return (
+            f"goal unreachable within the search bound |θ| ≤ {b.bound:.6g} rad "
+            f"(lattice k ∈ [{b.k_min}, {b.k_max}])"
+        )
+
+
+class LabelFreeSearch(SearchQuery, SettledSeeds):
+    """One A* query over the stable-rotation graph, in plain Python (parameters of
+    :class:`SearchQuery`)."""
+
+    def __init__(
+        self, rules: LatticeRules, graph: StableRotationGraph, bounds: QueryBounds, *,
+        use_heuristic: bool, max_expansions: int, time_budget: float, gait: GaitHeuristic | None = None,
+    ) -> None:
+        super().__init__(rules, graph, bounds, use_heuristic=use_heuristic, max_expansions=max_expansions,
+                         time_budget=time_budget, gait=gait)
+        self.step_cost = self.w_rho * rules.dtheta
+        self.keep_entry = rules.w_rot > 0
         self.seed_index = self.seed_settled = 0
         self.seed_rows: dict[str, np.ndarray] = {}
         self.seed_fixed: dict[str, Any] = {}
@@ -129,9 +161,6 @@ class LabelFreeSearch(SettledSeeds):
         self.heap: list[tuple[float, float, int, tuple, float]] = []
         self.bucket = rules.detach_cost / 32 if rules.detach_cost > 0 else 1.0
         self.counter = 0
-        self.expansions = 0
-        self.relaxed = 0
-        self.exhausted = ""
         self.start_k = 0
 
     # -- bookkeeping -----------------------------------------------------------------------------
@@ -148,11 +177,6 @@ class LabelFreeSearch(SettledSeeds):
     def _queue(self, key: tuple, g: float, f: float) -> None:
         self.counter += 1
         heapq.heappush(self.heap, (math.floor(f / self.bucket) * self.bucket, -g, self.counter, key, f))
-
-    def _theta_h(self, k: int) -> float:
-        if not self.use_heuristic:
-            return 0.0
-        return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta)
 
     def _tri_h(self, node: int, k0: int, k_entry: int, covered: bool) -> float:
         """A 3-finger node not holding the goal must detach (``C``); if no 2-finger node it
@@ -297,15 +321,6 @@ class LabelFreeSearch(SettledSeeds):
                 self._expand_tri(key, g)
             else:
                 self._expand_pair(key, g)
-
-    def failure_reason(self) -> str:
-        if self.exhausted:
-            return self.exhausted
-        b = self.bounds
-        return (
-            f"goal unreachable within the search bound |θ| ≤ {b.bound:.6g} rad "
-            f"(lattice k ∈ [{b.k_min}, {b.k_max}])"
-        )
 
     def stats(self, seconds: float) -> dict[str, Any]:
         tree = self.tree
