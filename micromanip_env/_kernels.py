@@ -120,10 +120,10 @@ def _degenerate_distance(tri, ids, k, x):
 
 @njit
 def _edge(t, e):
-    """Edge ``e`` of triangle ``t`` (from vertex e to e+1) and the dot-free third vertex index."""
-    i = e
+    """Edge ``e`` of triangle ``t``, the vector from vertex ``e`` to vertex ``e + 1`` (mod 3),
+    and the index of the third vertex."""
     j = (e + 1) % 3
-    return t[j, 0] - t[i, 0], t[j, 1] - t[i, 1], t[j, 2] - t[i, 2], i, (e + 2) % 3
+    return t[j, 0] - t[e, 0], t[j, 1] - t[e, 1], t[j, 2] - t[e, 2], (e + 2) % 3
 
 
 @njit
@@ -143,7 +143,7 @@ def _directions_test(tri, ids, k, x, facets_only):
     # 1. normals of each contact's triangle plane: always facet normals of the sum
     for a in range(k):
         t = tri[ids[a]]
-        e10, e11, e12, _, _ = _edge(t, 0)
+        e10, e11, e12, _ = _edge(t, 0)
         f0, f1, f2 = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1], t[2, 2] - t[0, 2]
         c0 = e11 * f2 - e12 * f1
         c1 = e12 * f0 - e10 * f2
@@ -166,12 +166,12 @@ def _directions_test(tri, ids, k, x, facets_only):
         for b in range(a + 1, k):
             tb = tri[ids[b]]
             for ea in range(3):
-                d0, d1, d2, ia, ka = _edge(ta, ea)
+                d0, d1, d2, ka = _edge(ta, ea)
                 la = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
                 if la <= tol:
                     continue
                 for eb in range(3):
-                    g0, g1, g2, ib, kb = _edge(tb, eb)
+                    g0, g1, g2, kb = _edge(tb, eb)
                     lb = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
                     if lb <= tol:
                         continue
@@ -183,8 +183,8 @@ def _directions_test(tri, ids, k, x, facets_only):
                         continue
                     u0, u1, u2 = c0 / nrm, c1 / nrm, c2 / nrm
                     # the third vertex relative to the edge's first, for the facet test
-                    pa = (ta[ka, 0] - ta[ia, 0]) * u0 + (ta[ka, 1] - ta[ia, 1]) * u1 + (ta[ka, 2] - ta[ia, 2]) * u2
-                    pb = (tb[kb, 0] - tb[ib, 0]) * u0 + (tb[kb, 1] - tb[ib, 1]) * u1 + (tb[kb, 2] - tb[ib, 2]) * u2
+                    pa = (ta[ka, 0] - ta[ea, 0]) * u0 + (ta[ka, 1] - ta[ea, 1]) * u1 + (ta[ka, 2] - ta[ea, 2]) * u2
+                    pb = (tb[kb, 0] - tb[eb, 0]) * u0 + (tb[kb, 1] - tb[eb, 1]) * u1 + (tb[kb, 2] - tb[eb, 2]) * u2
                     for sign in (1.0, -1.0):
                         # a facet normal iff both edges are the faces of their triangles in
                         # direction u: the third vertices lie on the far side

@@ -22,18 +22,14 @@ __all__ = ["load_object", "register"]
 
 
 def load_object(spec: str) -> PlanarObject:
-    """A built-in name or a path to a YAML/JSON/DXF file."""
-    if spec in BUILTIN_OBJECTS:
-        return PlanarObject.builtin(spec)
-    if Path(spec).suffix:
-        return PlanarObject.from_file(spec)
-    raise ValueError(f"unknown object {spec!r}: use a built-in {sorted(BUILTIN_OBJECTS)} or a file path")
+    """A built-in name or a path to a YAML/JSON/DXF file (:meth:`PlanarObject.from_spec`)."""
+    return PlanarObject.from_spec(spec)
 
 
 def _grasp_map(args: argparse.Namespace) -> int:
     from .plotting import grasp_map_figure
 
-    obj = load_object(args.object)
+    obj = PlanarObject.from_spec(args.object)
     model = HandModel(obj, HandParams(), args.samples)
     out = grasp_map_figure(model, args.out)
     counts = model.tables.counts()

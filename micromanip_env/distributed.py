@@ -34,6 +34,7 @@ __all__ = [
     "LOCAL",
     "RAY_INSTALL_HINT",
     "add_ray_option",
+    "available_cpus",
     "connect",
     "disconnect",
     "distributed_map",
@@ -67,12 +68,15 @@ def require_ray() -> ModuleType:
     return ray
 
 
-def _available_cpus() -> int:
+def available_cpus() -> int:
     """CPUs this process may run on (its affinity mask, not the machine's count)."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         return os.cpu_count() or 1
+
+
+_available_cpus = available_cpus
 
 
 def _runtime_env() -> dict[str, Any]:
@@ -105,7 +109,7 @@ def connect(address: str | None = None, *, num_cpus: int | None = None) -> str:
     if not ray.is_initialized():
         options: dict[str, Any] = {"runtime_env": _runtime_env(), "logging_level": logging.WARNING}
         if address is None or address == LOCAL:
-            ray.init(address=LOCAL, num_cpus=num_cpus or _available_cpus(), include_dashboard=False, **options)
+            ray.init(address=LOCAL, num_cpus=num_cpus or available_cpus(), include_dashboard=False, **options)
         else:
             try:
                 ray.init(address=address, **options)
@@ -182,28 +186,32 @@ def ray_map(
     chunks = _chunks(items, chunksize)
     refs = [task.remote(fn_ref, chunk, star) for chunk in chunks]
     sizes = {ref: len(chunk) for ref, chunk in zip(refs, chunks, strict=True)}
+    results: dict[Any, list[R]] = {}
     pending = list(refs)
     with tqdm(total=len(items), desc=desc, unit="item", disable=not progress) as bar:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             try:
-                ray.get(done)
+                values = ray.get(done)
             except BaseException:
                 for ref in pending:
                     ray.cancel(ref)
                 raise
+            results.update(zip(done, values, strict=True))
             bar.update(sum(sizes[ref] for ref in done))
-    return list(itertools.chain.from_iterable(ray.get(refs)))
+    return list(itertools.chain.from_iterable(results[ref] for ref in refs))
 
 
-def add_ray_option(parser: Any) -> None:
+_RAY_HELP = (
+    "run the work items as Ray tasks: nothing or 'local' (a Ray instance on this machine), "
+    "'auto' (RAY_ADDRESS or the cluster on this machine) or HOST:PORT of a head node "
+    "(needs the 'ray' extra); same results as without it"
+)
+
+
+def add_ray_option(parser: Any, help: str = _RAY_HELP) -> None:
     """Add ``--ray [ADDRESS]`` to an argparse parser (``--ray`` alone means ``"local"``)."""
-    parser.add_argument(
-        "--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
-        help="run the work items as Ray tasks: nothing or 'local' (a Ray instance on this machine), "
-             "'auto' (RAY_ADDRESS or the cluster on this machine) or HOST:PORT of a head node "
-             "(needs the 'ray' extra); same results as without it",
-    )
+    parser.add_argument("--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS", help=help)
 
 
 def distributed_map(

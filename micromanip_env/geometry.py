@@ -163,6 +163,16 @@ class PlanarObject:
         return cls.from_vertices(verts, name=name, default_samples=samples)
 
     @classmethod
+    def from_spec(cls, spec: str) -> PlanarObject:
+        """A built-in object by its name, or a part loaded from the path (with its suffix) of a
+        YAML/JSON vertex list or a DXF drawing (:meth:`from_file`); ``ValueError`` otherwise."""
+        if spec in BUILTIN_OBJECTS:
+            return cls.builtin(spec)
+        if Path(spec).suffix:
+            return cls.from_file(spec)
+        raise ValueError(f"unknown object {spec!r}: use a built-in {sorted(BUILTIN_OBJECTS)} or a file path")
+
+    @classmethod
     def from_file(cls, path: str | Path, name: str | None = None) -> PlanarObject:
         """Load a part from a YAML/JSON vertex list or a DXF drawing (closed LWPOLYLINE).
 

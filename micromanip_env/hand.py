@@ -59,6 +59,10 @@ class HandModel:
         self.dtheta = self.samples.ds / params.finger_radius
         self.centres = finger_centres(self.samples.points, self.samples.normals, params.finger_radius)
         self.triangles = contact_wrench_triangles(self.samples.points, self.samples.normals, params, self.rho)
+        edges = self.samples.edges
+        #: a contact at sample j stays on its edge when rolling +dθ (to j−1) / −dθ (to j+1)
+        self._same_edge_ccw: list[bool] = (edges == np.roll(edges, 1)).tolist()
+        self._same_edge_cw: list[bool] = (edges == np.roll(edges, -1)).tolist()
         key = table_key(obj, params, self.n_samples)
         with _SHARED_LOCK:
             tables = _SHARED.get(key)
@@ -134,6 +138,29 @@ class HandModel:
             return bool(self.tables.stable3[c])
         return False
 
+    def _can_pick_up(self, c: tuple[int, ...]) -> bool:
+        """:meth:`can_pick_up` of the contacts ``c`` of a validated grasp."""
+        if len(c) == 2:
+            return bool(self.tables.pickup2[c])
+        if len(c) == 3:
+            return bool(self.tables.pickup3[c])
+        return False
+
+    def _can_roll(self, c: tuple[int, ...], direction: int) -> bool:
+        """:meth:`can_roll` of the contacts ``c`` of a validated grasp, ``direction`` +1 or −1
+        (the hot path of plans)."""
+        if len(c) < 2 or not self._stable(c):
+            return False
+        same_edge = self._same_edge_ccw if direction == 1 else self._same_edge_cw
+        if not all(same_edge[j] for j in c):
+            return False
+        return self._stable(tuple((j - direction) % self.n_samples for j in c))
+
+    def _rolled(self, grasp: Grasp, steps: int) -> Grasp:
+        """:meth:`roll` of a validated grasp by an int number of ``steps``."""
+        l = self.n_samples
+        return tuple(None if j is None else (j - steps) % l for j in grasp)  # type: ignore[return-value]
+
     def can_detach(self, grasp: Sequence[int | None], finger: int) -> bool:
         """Finger ``finger`` may leave the held, stable 3-finger grasp: the remaining pair is
         stable and resists the detaching pull ``f_po·n`` at the leaving contact."""
@@ -161,12 +188,7 @@ class HandModel:
     def can_pick_up(self, grasp: Sequence[int | None]) -> bool:
         """The grasp (2 or 3 fingers on accessible samples, object resting at ``θ = 0``) is
         stable and resists the substrate pull-off, so it can lift the object."""
-        c = self.contacts_of(self.check_grasp(grasp))
-        if len(c) == 2:
-            return bool(self.tables.pickup2[c])
-        if len(c) == 3:
-            return bool(self.tables.pickup3[c])
-        return False
+        return self._can_pick_up(self.contacts_of(self.check_grasp(grasp)))
 
     def is_accessible(self, sample: int) -> bool:
         """Sample can be touched while the object rests on the substrate."""
@@ -180,22 +202,14 @@ class HandModel:
         g = self.check_grasp(grasp)
         if isinstance(steps, bool) or not isinstance(steps, int | np.integer):
             raise TypeError(f"steps must be an int, got {steps!r}")
-        return tuple(None if j is None else (j - int(steps)) % self.n_samples for j in g)  # type: ignore[return-value]
+        return self._rolled(g, int(steps))
 
     def can_roll(self, grasp: Sequence[int | None], direction: int) -> bool:
         """One lattice step in ``direction`` (+1 CCW, −1 CW) from a stable grasp is legal: no
         contact crosses a vertex and the rolled grasp is stable."""
         if direction not in (1, -1):
             raise ValueError(f"direction must be +1 or -1, got {direction!r}")
-        g = self.check_grasp(grasp)
-        c = self.contacts_of(g)
-        if len(c) < 2 or not self._stable(c):
-            return False
-        edges = self.samples.edges
-        moved = tuple((j - direction) % self.n_samples for j in c)
-        if any(edges[a] != edges[b] for a, b in zip(c, moved, strict=True)):
-            return False
-        return self._stable(moved)
+        return self._can_roll(self.contacts_of(self.check_grasp(grasp)), direction)
 
     def rotation_limits(self, grasp: Sequence[int | None]) -> tuple[int, int]:
         """Lattice limits ``(n_cw, n_ccw)`` of the stable rotation through a stable grasp: it can

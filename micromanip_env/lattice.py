@@ -20,6 +20,7 @@ contact's finger centre around the surrounding polygon; rotation ``w_rot·ρ·|�
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -34,6 +35,7 @@ from .hand import N_FINGERS, Grasp, HandModel
 __all__ = [
     "ATTACH",
     "DETACH",
+    "GOAL_EPS",
     "LIFT",
     "ROTATE_CCW",
     "ROTATE_CW",
@@ -53,7 +55,7 @@ DETACH = 4  # 4 + finger
 ATTACH = 7  # 7 + finger·l + sample
 HOME = -1  #: park code of a finger at its home position
 HOME_ANGLES_DEG = (30.0, 90.0, 150.0)
-_GOAL_EPS = 1e-12
+GOAL_EPS = 1e-12  #: a lattice state this close to the goal is at the goal, rad
 
 
 def n_actions(n_samples: int) -> int:
@@ -162,10 +164,6 @@ class LatticeRules:
         min_sep = 2 * p.finger_radius + p.clearance
         gap = np.linalg.norm(model.centres[:, None] - model.centres[None], axis=2)
         self.separated = gap >= min_sep  # (l, l); False on the diagonal
-        edges = smp.edges
-        #: a contact at sample j stays on its edge when rolling +dθ (to j−1) / −dθ (to j+1)
-        self._same_edge_ccw = (edges == np.roll(edges, 1)).tolist()
-        self._same_edge_cw = (edges == np.roll(edges, -1)).tolist()
         self.tables = model.tables
 
     # -- states ------------------------------------------------------------------------------
@@ -206,22 +204,14 @@ class LatticeRules:
 
     def _contacts_can_roll(self, contacts: Grasp, direction: int) -> bool:
         """:meth:`HandModel.can_roll` on contacts already validated (the hot path of plans)."""
-        c = tuple(j for j in contacts if j is not None)
-        if len(c) < 2 or not self._stable(c):
-            return False
-        same_edge = self._same_edge_ccw if direction == 1 else self._same_edge_cw
-        if not all(same_edge[j] for j in c):
-            return False
-        return self._stable(tuple((j - direction) % self.n_samples for j in c))
+        return self.model._can_roll(tuple(j for j in contacts if j is not None), direction)
 
     def can_roll(self, state: LatticeState, direction: int) -> bool:
         return not state.resting and self._contacts_can_roll(state.contacts, direction)
 
     def _rolled(self, state: LatticeState, direction: int) -> LatticeState:
-        l = self.n_samples
-        contacts = tuple(None if j is None else (j - direction) % l for j in state.contacts)
         k = state.k + direction
-        return LatticeState(k, contacts, state.parks, False, self.theta_of(k))
+        return LatticeState(k, self.model._rolled(state.contacts, direction), state.parks, False, self.theta_of(k))
 
     def rotate_toward(self, state: LatticeState, theta_goal: float) -> LatticeState | None:
         """Where action 3 ends: at ``θ_goal`` if it lies inside the current stable rotation, else
@@ -230,7 +220,7 @@ class LatticeRules:
             return None
         cur = state
         delta = theta_goal - cur.theta
-        if abs(delta) <= _GOAL_EPS:
+        if abs(delta) <= GOAL_EPS:
             return None
         direction = 1 if delta > 0 else -1
         moved = False
@@ -302,13 +292,18 @@ class LatticeRules:
             return np.zeros(self.n_samples, dtype=bool)
         present = [j for j in state.contacts if j is not None]
         if state.resting:
-            mask = t.accessible.copy()
-            for j in present:
-                mask &= self.separated[j]
-            return mask
+            return self.resting_attach_mask(present)
         if len(present) != 2 or not t.stable2[present[0], present[1]]:
             return np.zeros(self.n_samples, dtype=bool)
         return t.stable3[present[0], present[1]].copy()
+
+    def resting_attach_mask(self, present: Sequence[int]) -> np.ndarray:
+        """Samples where a free finger may attach to the resting object touched at the samples
+        ``present``: accessible and separated from every present contact (bool ``(l,)``)."""
+        mask = self.tables.accessible.copy()
+        for j in present:
+            mask &= self.separated[j]
+        return mask
 
     def action_mask(self, state: LatticeState, theta_goal: float) -> np.ndarray:
         """``int8`` mask of the legal actions."""

@@ -8,7 +8,7 @@ import numpy as np
 
 from .hand import HandModel
 
-__all__ = ["draw_object", "grasp_map_figure", "pyplot"]
+__all__ = ["draw_object", "grasp_map_figure", "pyplot", "save_figure"]
 
 
 def pyplot():
@@ -21,6 +21,19 @@ def pyplot():
     except ImportError:  # pragma: no cover - depends on the install
         raise ImportError("figures need matplotlib: pip install 'microhand[plot]'") from None
     return plt
+
+
+def save_figure(fig, path: str | Path, dpi: float = 130) -> Path:
+    """Lay out ``fig``, write it to ``path`` (creating its folders) at ``dpi`` and close it.
+
+    :returns: ``path`` as a :class:`~pathlib.Path`.
+    """
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    return path
 
 
 def vertex_arc_lengths(model: HandModel) -> np.ndarray:
@@ -56,20 +69,20 @@ def grasp_map_figure(model: HandModel, out: str | Path) -> Path:
     smp = model.samples
     length = model.obj.perimeter
     fig, (ax_map, ax_obj) = plt.subplots(1, 2, figsize=(12, 5.6), gridspec_kw={"width_ratios": [1.1, 1]})
-    stable = np.where(t.stable2, 1.0, np.nan)
     quality = np.where(t.stable2, t.quality2, np.nan)
     extent = (0, length, 0, length)
     ax_map.imshow(np.isfinite(t.quality2), origin="lower", extent=extent, cmap="Greys", vmin=0,
                   vmax=4, interpolation="nearest")
-    im = ax_map.imshow(quality * stable, origin="lower", extent=extent, cmap="viridis",
+    im = ax_map.imshow(quality, origin="lower", extent=extent, cmap="viridis",
                        interpolation="nearest")
     fig.colorbar(im, ax=ax_map, label="ε-quality of stable grasps (µN)", shrink=0.8)
-    for s_v in vertex_arc_lengths(model):
+    ticks = vertex_arc_lengths(model)
+    for s_v in ticks:
         ax_map.axvline(s_v, color="tab:red", lw=0.6, alpha=0.7)
         ax_map.axhline(s_v, color="tab:red", lw=0.6, alpha=0.7)
-    ticks = vertex_arc_lengths(model)
-    ax_map.set_xticks(ticks, [f"v{i}" for i in range(len(ticks))])
-    ax_map.set_yticks(ticks, [f"v{i}" for i in range(len(ticks))])
+    labels = [f"v{i}" for i in range(len(ticks))]
+    ax_map.set_xticks(ticks, labels)
+    ax_map.set_yticks(ticks, labels)
     ax_map.set_xlabel("contact 1: arc length s₁ (vertices marked)")
     ax_map.set_ylabel("contact 2: arc length s₂")
     counts = t.counts()
@@ -80,9 +93,4 @@ def grasp_map_figure(model: HandModel, out: str | Path) -> Path:
     draw_object(ax_obj, model)
     ax_obj.legend(loc="upper right", fontsize=8)
     ax_obj.set_title(f"'{model.obj.name}': samples and outward normals", fontsize=9)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=130)

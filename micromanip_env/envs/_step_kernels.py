@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 
 from .._kernels import njit
+from ..lattice import GOAL_EPS
 
 STABLE, DETACH_OK, PICKUP, SEPARATED = 1, 2, 4, 8
 K, C0, P0, RESTING, ACTION = 0, 1, 4, 7, 8
@@ -32,7 +33,6 @@ N_FLOATS = 7
 IN_CONTACT, HOME = -2, -1
 SC_DTHETA, SC_RHO, SC_W_ROT, SC_DETACH, SC_Q_SCALE, SC_Q_LOW, SC_Q_HIGH, SC_THETA_MAX = range(8)
 N_SCALARS = 8
-GOAL_EPS = 1e-12  # as LatticeRules.rotate_toward
 OBS_GOAL = 8  # obs buffer: achieved_goal[0:4], desired_goal[4:8], observation[8:]
 
 
@@ -99,8 +99,9 @@ def _roll(st, fs, direction, dtheta, l):
 
 
 @njit
-def _attach_allowed(st, finger, flags2, flags3, per_sample, out, offset):
-    """Write the attach mask of free ``finger`` into ``out[offset : offset + l]``."""
+def _attach_allowed(st, flags2, flags3, per_sample, out, offset):
+    """Write the attach mask of a free finger (the same for every free finger) into
+    ``out[offset : offset + l]`` and return its number of legal samples."""
     l = per_sample.shape[0]
     n, a, b, _ = _present(st)
     count = 0
@@ -143,11 +144,12 @@ def refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask,
                 mask[slot] = 1
                 legal += 1
         delta = fs[GOAL] - fs[THETA]
-        toward = 1 if delta > 0 else -1
-        if n >= 2 and abs(delta) > GOAL_EPS and _can_roll(st, toward, flags2, flags3, per_sample):
+        # rotate_toward moves iff the first roll step toward the goal is legal
+        if n >= 2 and abs(delta) > GOAL_EPS and mask[1 if delta > 0 else 2] != 0:
             mask[3] = 1
             legal += 1
     three_stable = n == 3 and (flags3[a, b, c] & STABLE) != 0
+    attach_start, attach_count = -1, 0
     for f in range(3):
         j = st[C0 + f]
         if j >= 0:
@@ -165,7 +167,13 @@ def refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask,
                 mask[4 + f] = 1
                 legal += 1
         else:
-            legal += _attach_allowed(st, f, flags2, flags3, per_sample, mask, 7 + f * l)
+            start = 7 + f * l
+            if attach_start < 0:
+                attach_start = start
+                attach_count = _attach_allowed(st, flags2, flags3, per_sample, mask, start)
+            else:
+                mask[start : start + l] = mask[attach_start : attach_start + l]
+            legal += attach_count
     fs[N_LEGAL] = legal
     quality = -math.inf
     if n == 2:

@@ -81,7 +81,9 @@ def _finish_row(i, success, st, fs, steps, params, out_f, out_b):
             reward -= params[P_DROP]
         if noop:
             reward -= params[P_NOOP]
-        reward = reward + 0.0  # the shaping term, added by the caller in planner mode
+        # RewardTerms.step's `+ shaping` with shaping 0.0 (not a no-op: it turns -0.0 into 0.0);
+        # planner mode adds the real shaping term in the caller
+        reward = reward + 0.0
     out_f[i, F_REWARD] = reward
     out_b[i, O_TERMINATED] = terminated
     out_b[i, O_TRUNCATED] = truncated
@@ -120,11 +122,10 @@ def _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs,
     success = False
     if feasible and st[i, kern.RESTING] == 0:
         distance = abs(fs[i, kern.THETA] - fs[i, kern.GOAL])
-        if distance > params[P_SURE_FAILURE]:
-            success = False
-        elif distance <= params[P_SURE_SUCCESS]:
+        if distance <= params[P_SURE_SUCCESS]:
             success = True
-        else:  # decided by the caller on the float32 goals, as the single environment does
+        elif not distance > params[P_SURE_FAILURE]:
+            # decided by the caller on the float32 goals, as the single environment does
             out_b[i, O_PENDING] = 1
             return
     _finish_row(i, success, st, fs, steps, params, out_f, out_b)

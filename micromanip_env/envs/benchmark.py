@@ -192,9 +192,6 @@ def format_bench(rows: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-VECTOR_KINDS = ("batched", "sync", "async")
-
-
 def vector_steps_per_second(kind: str, num_envs: int, n_steps: int, max_seconds: float, seed: int = 0,
                             threads: int = 1, **kwargs: Any) -> dict[str, float]:
     """Environment steps per second of a vector env of ``num_envs`` ``MicroHand-v0`` copies

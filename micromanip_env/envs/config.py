@@ -155,9 +155,7 @@ class MicroHandConfig:
 
     def planar_object(self) -> PlanarObject:
         """The configured object (built-in or loaded from its file)."""
-        if self.object in BUILTIN_OBJECTS:
-            return PlanarObject.builtin(self.object)
-        return PlanarObject.from_file(self.object)
+        return PlanarObject.from_spec(self.object)
 
     @property
     def goal_bound(self) -> float:
@@ -183,9 +181,6 @@ class MicroHandConfig:
         if not isinstance(values, Mapping):
             raise TypeError(f"a configuration is a mapping, got {type(values).__name__}")
         cls.check_keys(values)
-        values = dict(values)
-        if isinstance(values.get("goal_range"), list):
-            values["goal_range"] = tuple(values["goal_range"])
         return cls(**values)
 
     @classmethod
@@ -216,8 +211,6 @@ class MicroHandConfig:
         if not overrides:
             return self
         self.check_keys(overrides)
-        if isinstance(overrides.get("goal_range"), list):
-            overrides["goal_range"] = tuple(overrides["goal_range"])
         return dataclasses.replace(self, **overrides)
 
     @classmethod

@@ -272,15 +272,13 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             st[kern.ACTION] = a
             kern.step(st, fs, *self._args, self._mask_buf, self._obs_buf)
         self._steps += 1
-        theta, goal, cost, quality, n_legal, after, goal_scaled = fs.tolist()
-        _, c0, c1, c2, _, _, _, resting, _ = st.tolist()
+        theta, goal, cost, _, n_legal, after, goal_scaled = fs.tolist()
         if feasible:
             self._cost += cost
         else:
             cost = 0.0
-        buf = self._obs_buf.copy()
-        obs = {"achieved_goal": buf[0:4], "desired_goal": buf[4:8], "observation": buf[8:]}
-        success = feasible and not resting and self._succeeded(abs(theta - goal), obs)
+        obs = self._observation()
+        success = feasible and not st[kern.RESTING] and self._succeeded(abs(theta - goal), obs)
         dropped = not feasible and self._drop_on_infeasible
         dead_end = not success and n_legal == 0.0
         terminated = success or dropped or dead_end
@@ -288,21 +286,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         shaping = 0.0 if self._planner_potential is None else self._shaping(terminated)
         noop = not feasible and not dropped
         reward = self._terms.step(success, before, after, goal_scaled, cost, dropped or dead_end, noop, shaping)
-        info = {
-            "is_success": success,
-            "cost_so_far": self._cost,
-            "step_cost": cost,
-            "grasp_quality": quality,
-            "contacts": (None if c0 < 0 else c0, None if c1 < 0 else c1, None if c2 < 0 else c2),
-            "resting": resting != 0,
-            "theta": theta,
-            "feasible": feasible,
-            "dropped": dropped,
-            "dead_end": dead_end,
-            "action_mask": self._mask_buf.copy(),
-            "previous_scaled_theta": before,
-            "shaping": shaping,
-        }
+        info = self._info(cost, feasible, success, dropped, dead_end, before, shaping)
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..lattice import LatticeState
 
-__all__ = ["PlannerPotential", "RewardTerms", "goal_success", "sparse_reward"]
+__all__ = ["PlannerPotential", "RewardTerms", "goal_success"]
 
 #: Band (rad) around the tolerance inside which the environment defers its own success test
 #: to :func:`goal_success` on the float32 goals, so ``reward == compute_reward(...)`` holds
@@ -45,13 +45,6 @@ def goal_success(
     angle = 2.0 * np.arcsin(np.minimum(chord * 0.5, 1.0))
     same_turn = np.abs(a[..., 2] - d[..., 2]) * theta_max < math.pi
     return (a[..., 3] > 0.5) & same_turn & (angle <= tolerance)
-
-
-def sparse_reward(
-    achieved_goal: np.ndarray, desired_goal: np.ndarray, tolerance: float, theta_max: float
-) -> np.ndarray:
-    """``0`` where :func:`goal_success`, else ``−1`` (float64, the batch shape)."""
-    return goal_success(achieved_goal, desired_goal, tolerance, theta_max).astype(np.float64) - 1.0
 
 
 @dataclass(frozen=True)
@@ -111,8 +104,9 @@ class RewardTerms:
             np.isnan(prev := column("previous_scaled_theta", np.nan, np.float64)), after, prev
         )
         cost = column("step_cost", 0.0, np.float64)
-        failed = column("dropped", False, bool) | column("dead_end", False, bool)
-        noop = ~column("feasible", True, bool) & ~column("dropped", False, bool)
+        dropped = column("dropped", False, bool)
+        failed = dropped | column("dead_end", False, bool)
+        noop = ~column("feasible", True, bool) & ~dropped
         goal = d[..., 2]
         reward = (self.progress_weight * ((np.abs(before - goal) - np.abs(after - goal)) * self.theta_max)
                   - self.travel_weight * cost / self.rho)
