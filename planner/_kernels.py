@@ -112,31 +112,42 @@ def pair_lookahead(
 
 
 @njit
+def seed_bound(
+    g: float, pos: int, length: int, gait_bound: float, start_k: int, k_min: int, k_max: int, dtheta: float,
+    theta_goal: float, goal_eps: float, rotation_bound: float,
+) -> float:
+    """``f`` lower bound of one lift state (cost ``g``, chain position ``pos`` at ``start_k``, the
+    chain ``length`` positions long): ``g + rotation_bound``, plus ``gait_bound`` where the
+    chain's span within ``[k_min, k_max]`` does not hold the goal; lowered by a relative
+    ``1e-9`` so that none is released late."""
+    k0 = start_k - pos
+    lo = max(k0, k_min)
+    hi = min(k0 + length - 1, k_max)
+    f = g + rotation_bound
+    if not (lo * dtheta - goal_eps <= theta_goal <= hi * dtheta + goal_eps):
+        f += gait_bound
+    if np.isfinite(f):
+        f -= 1e-9 * max(1.0, abs(f))
+    return f
+
+
+@njit
 def seed_bounds(
     g: np.ndarray, pos: np.ndarray, tri: np.ndarray, tri_node: np.ndarray, pair_node: np.ndarray,
     slot: np.ndarray, one_edge: np.ndarray, length: np.ndarray, start_k: int, k_min: int, k_max: int,
     dtheta: float, theta_goal: float, goal_eps: float, goal_index: int, offset_lo: int,
     tri_table: np.ndarray, pair_table: np.ndarray, use_table: bool, rotation_bound: float,
 ) -> np.ndarray:
-    """``f`` lower bounds of lift states (cost ``g``, chain position ``pos`` at ``start_k``):
-    ``g + rotation_bound`` plus, where the chain's span within ``[k_min, k_max]`` does not hold
-    the goal, the larger of the one-edge bound and (``use_table``) the gait table's value;
-    lowered by a relative ``1e-9`` so that none is released late."""
+    """:func:`seed_bound` of lift states, the gait bound being the larger of the one-edge bound
+    and (``use_table``) the gait table's value."""
     out = np.empty(len(g))
     for i in range(len(g)):
-        k0 = start_k - pos[i]
-        lo = max(k0, k_min)
-        hi = min(k0 + length[i] - 1, k_max)
-        f = g[i] + rotation_bound
-        if not (lo * dtheta - goal_eps <= theta_goal <= hi * dtheta + goal_eps):
-            bound = one_edge[i]
-            if use_table:
-                col = goal_index - k0 - offset_lo
-                table = tri_table[tri_node[i], col] if tri[i] else pair_table[pair_node[i], slot[i], col]
-                if table > bound:
-                    bound = table
-            f += bound
-        if np.isfinite(f):
-            f -= 1e-9 * max(1.0, abs(f))
-        out[i] = f
+        bound = one_edge[i]
+        if use_table:
+            col = goal_index - (start_k - pos[i]) - offset_lo
+            table = tri_table[tri_node[i], col] if tri[i] else pair_table[pair_node[i], slot[i], col]
+            if table > bound:
+                bound = table
+        out[i] = seed_bound(g[i], pos[i], length[i], bound, start_k, k_min, k_max, dtheta, theta_goal, goal_eps,
+                            rotation_bound)
     return out

@@ -26,7 +26,7 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-from ._kernels import JIT, pair_lookahead
+from ._kernels import JIT, pair_lookahead, seed_bound
 
 #: the package's kernel policy; without ``nogil``, which the clock read (object mode) cannot keep
 njit = numba.njit(**{**JIT, "nogil": False})
@@ -201,18 +201,9 @@ def held_search(
                     break
                 stop = min(n_seeds, start + max(64, start))
                 for i in range(start, stop):
-                    if not use_heuristic:
-                        seed_f[i] = seed_g[i]
-                        continue
-                    k0 = start_k - seed_pos[i]
-                    lo = max(k0, k_min)
-                    hi = min(k0 + seed_length[i] - 1, k_max)
-                    f = seed_g[i] + theta_h0
-                    if not _covered(lo, hi, dtheta, theta_goal, goal_eps):
-                        f += seed_one_edge[i]
-                    if np.isfinite(f):
-                        f -= 1e-9 * max(1.0, abs(f))
-                    seed_f[i] = f
+                    seed_f[i] = seed_bound(
+                        seed_g[i], seed_pos[i], seed_length[i], seed_one_edge[i], start_k, k_min, k_max, dtheta,
+                        theta_goal, goal_eps, theta_h0) if use_heuristic else seed_g[i]
                 for j in range(cursor, len(pool)):
                     rest[n_rest] = pool[j]
                     n_rest += 1
@@ -257,17 +248,15 @@ def held_search(
             k0 = start_k - pos
             if seed_tri[i]:
                 kind, park = 0, 0
-                lo, hi = _span(tri_length[node], k0, k_min, k_max)
-                h = _tri_h(node, k0, start_k, _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps),
+                h = _tri_h(node, k0, start_k, tri_length, k_min, k_max,
                            use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
                            goal_index, offset_lo, tri_reach_lo, tri_reach_hi, tri_next_cost)
             else:
                 kind, park = 1, seed_park[i]
-                lo, hi = _span(pair_length[node], k0, k_min, k_max)
-                h = _pair_h(node, park, k0, start_k, _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps),
+                h = _pair_h(node, park, k0, start_k, pair_length, k_min, k_max,
                             use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
                             gait_pair, pair_index, goal_index, offset_lo, pair_reach_lo, pair_reach_hi, pair_out_cost,
-                            attach_held, pair_length, a_start, a_q, a_pos, a_chain, a_sample, k_min, k_max)
+                            attach_held, a_start, a_q, a_pos, a_chain, a_sample)
             relaxed += 1
             if h < inf:
                 key = placement_key(kind, node, park, k0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
@@ -347,18 +336,11 @@ def held_search(
                 x = exp_next[x]
             if dominated:
                 continue
-            # appended after the earlier ones (the twin scans in order of expansion)
-            exp_entry = _grow(exp_entry, n_exp)
+            exp_entry = _grow(exp_entry, n_exp)  # the twin's list, linked (its order is irrelevant)
             exp_g = _grow(exp_g, n_exp)
             exp_next = _grow(exp_next, n_exp)
-            exp_entry[n_exp], exp_g[n_exp], exp_next[n_exp] = entry, g, -1
-            x = slot_rows[slot, 2]
-            if x < 0:
-                slot_rows[slot, 2] = n_exp
-            else:
-                while exp_next[x] >= 0:
-                    x = exp_next[x]
-                exp_next[x] = n_exp
+            exp_entry[n_exp], exp_g[n_exp], exp_next[n_exp] = entry, g, slot_rows[slot, 2]
+            slot_rows[slot, 2] = n_exp
             n_exp += 1
         length = tri_length[node] if kind == 0 else pair_length[node]
         lo, hi = _span(length, k0, k_min, k_max)
@@ -387,11 +369,10 @@ def held_search(
                 relaxed += 1
                 if t >= 0 and c >= cost[t]:
                     continue
-                nlo, nhi = _span(pair_length[chain], nk0, k_min, k_max)
-                h = _pair_h(chain, pk, nk0, k0 + qq, _covered(nk0 + nlo, nk0 + nhi, dtheta, theta_goal, goal_eps),
+                h = _pair_h(chain, pk, nk0, k0 + qq, pair_length, k_min, k_max,
                             use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
                             gait_pair, pair_index, goal_index, offset_lo, pair_reach_lo, pair_reach_hi, pair_out_cost,
-                            attach_held, pair_length, a_start, a_q, a_pos, a_chain, a_sample, k_min, k_max)
+                            attach_held, a_start, a_q, a_pos, a_chain, a_sample)
                 if h == inf:
                     continue
                 counter += 1
@@ -454,7 +435,7 @@ def held_search(
             batches = _grow_rows(batches, n_batches)
             batches[n_batches, 0], batches[n_batches, 1] = s, 0
             batches[n_batches, 2], batches[n_batches, 3] = n_b, n_keep
-            counter += 2
+            counter += 1
             heapq.heappush(heap, (np.floor(b_f[n_b, 0] / bucket) * bucket, -b_f[n_b, 2], np.int64(counter),
                                   np.int64(-n_batches - 1), b_f[n_b, 0]))
             n_batches += 1
@@ -470,8 +451,7 @@ def held_search(
             relaxed += 1
             if t >= 0 and c >= cost[t]:
                 continue
-            nlo, nhi = _span(tri_length[chain], nk0, k_min, k_max)
-            h = _tri_h(chain, nk0, k0 + qq, _covered(nk0 + nlo, nk0 + nhi, dtheta, theta_goal, goal_eps),
+            h = _tri_h(chain, nk0, k0 + qq, tri_length, k_min, k_max,
                        use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
                        goal_index, offset_lo, tri_reach_lo, tri_reach_hi, tri_next_cost)
             if h == inf:
@@ -482,8 +462,8 @@ def held_search(
                 MOVE_HATTACH, k0 + entry, k0 + qq, park, j)
     # -- the moves of the plan, root first -----------------------------------------------------------
     seed = -1
+    nodes = n_states + (1 if goal_set else 0)
     if status != FOUND:
-        nodes = n_states + (1 if goal_set else 0)
         return status, found, np.zeros((0, 5), dtype=np.int64), seed, expansions, relaxed, nodes, stop_level
     n_moves = 1
     s = goal_parent
@@ -500,17 +480,18 @@ def held_search(
             seed = states[s, 7]
         s = states[s, 5]
         m -= 1
-    return status, found, moves, seed, expansions, relaxed, n_states + (1 if goal_set else 0), stop_level
+    return status, found, moves, seed, expansions, relaxed, nodes, stop_level
 
 
 @njit
-def _tri_h(node, k0, k_entry, covered, use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait,
-           gait_tri, goal_index, offset_lo, reach_lo, reach_hi, next_cost):
+def _tri_h(node, k0, k_entry, lengths, k_min, k_max, use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost,
+           use_gait, gait_tri, goal_index, offset_lo, reach_lo, reach_hi, next_cost):
     """The twin's ``_tri_h``."""
     if not use_heuristic:
         return 0.0
     h = w_rho * abs(theta_goal - k_entry * dtheta)
-    if covered:
+    lo, hi = _span(lengths[node], k0, k_min, k_max)
+    if _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps):
         return h
     if use_gait:
         t = np.float64(gait_tri[node, goal_index - k0 - offset_lo])
@@ -523,21 +504,21 @@ def _tri_h(node, k0, k_entry, covered, use_heuristic, w_rho, theta_goal, dtheta,
 
 
 @njit
-def _pair_h(node, park, k0, k_entry, covered, use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost,
-            use_gait, gait_tri, gait_pair, pair_index, goal_index, offset_lo, reach_lo, reach_hi, out_cost,
-            attach_held, pair_length, a_start, a_q, a_pos, a_chain, a_sample, k_min, k_max):
+def _pair_h(node, park, k0, k_entry, lengths, k_min, k_max, use_heuristic, w_rho, theta_goal, dtheta, goal_eps,
+            detach_cost, use_gait, gait_tri, gait_pair, pair_index, goal_index, offset_lo, reach_lo, reach_hi,
+            out_cost, attach_held, a_start, a_q, a_pos, a_chain, a_sample):
     """The twin's ``_pair_h``."""
     if not use_heuristic:
         return 0.0
     h = w_rho * abs(theta_goal - k_entry * dtheta)
-    if covered:
+    lo, hi = _span(lengths[node], k0, k_min, k_max)
+    if _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps):
         return h
     if use_gait:
         row = pair_index[node, park]
         if row >= 0:
             return h + np.float64(gait_pair[row, goal_index - k0 - offset_lo])
         a, b = a_start[node], a_start[node + 1]
-        lo, hi = _span(pair_length[node], k0, k_min, k_max)
         return h + pair_lookahead(gait_tri, a_q[a:b], a_pos[a:b], a_chain[a:b], attach_held[park], a_sample[a:b],
                                   lo, hi, goal_index - k0, offset_lo)
     h += out_cost[node, park]

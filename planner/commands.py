@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from micromanip_env.distributed import add_ray_option
+from micromanip_env.distributed import add_ray_option, available_cpus
 
 __all__ = ["register"]
 
@@ -46,13 +46,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 def _model(name: str, samples: int | None):
     from micromanip_env import HandModel, PlanarObject
-    from micromanip_env.geometry import BUILTIN_OBJECTS
 
-    if name in BUILTIN_OBJECTS or not Path(name).suffix:
-        obj = PlanarObject.builtin(name)
-    else:
-        obj = PlanarObject.from_file(name)
-    return HandModel(obj, n_samples=samples)
+    return HandModel(PlanarObject.from_spec(name), n_samples=samples)
 
 
 def _plan(args: argparse.Namespace) -> int:
@@ -92,7 +87,7 @@ def _bench(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    report: dict[str, Any] = {"cores": _cores(), "w_rot": args.w_rot}
+    report: dict[str, Any] = {"cores": available_cpus(), "w_rot": args.w_rot}
     report["graphs"] = [graph_row(name, w_rot=args.w_rot) for name in tqdm(args.objects, desc="graphs")]
     if not args.no_growth:
         growth = []
@@ -121,12 +116,6 @@ def _bench(args: argparse.Namespace) -> int:
 
         return int(pytest.main(["-q", "-m", "slow", str(Path(__file__).resolve().parents[1] / "tests")]))
     return 0
-
-
-def _cores() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def _markdown(report: dict[str, Any]) -> str:

@@ -20,6 +20,7 @@ Edges leave a node anywhere along it:
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -33,7 +34,7 @@ __all__ = ["StableRotationGraph"]
 def _chains(stable: np.ndarray, ids: np.ndarray, edges: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
     """Maximal rolling chains of the sorted grasps ``ids`` (``(s, m)`` samples, ``m`` = 2 or 3).
 
-    :returns: ``chain[s]``, ``pos[s]`` per grasp, and per chain its first grasp index and length.
+    :returns: ``chain[s]``, ``pos[s]`` per grasp, and per chain its length.
     """
     s = len(ids)
     rolled = (ids - 1) % n  # one step counter-clockwise
@@ -49,7 +50,7 @@ def _chains(stable: np.ndarray, ids: np.ndarray, edges: np.ndarray, n: int) -> t
     nxt = np.full(s, -1, dtype=np.int64)
     where = np.searchsorted(sorted_codes, next_code[has_next])
     nxt[has_next] = order[where]
-    heads = np.flatnonzero(~has_prev)
+    heads = np.flatnonzero(~has_prev)  # clockwise limits
     chain = np.full(s, -1, dtype=np.int64)
     pos = np.full(s, -1, dtype=np.int64)
     cur = heads.copy()
@@ -69,7 +70,7 @@ def _chains(stable: np.ndarray, ids: np.ndarray, edges: np.ndarray, n: int) -> t
             raise RuntimeError("stable rolling chain longer than a turn")
     if np.any(chain < 0):  # pragma: no cover - every grasp has a head behind it
         raise RuntimeError("rolling chain without a clockwise limit")
-    return chain, pos, heads, lengths
+    return chain, pos, lengths
 
 
 def _codes(ids: np.ndarray, n: int) -> np.ndarray:
@@ -95,8 +96,7 @@ class StableRotationGraph:
         tri = np.argwhere(tables.stable3)
         tri = tri[(tri[:, 0] < tri[:, 1]) & (tri[:, 1] < tri[:, 2])]
         self.tri_ids = tri
-        self.tri_chain, self.tri_pos, heads, self.tri_length = _chains(tables.stable3, tri, edges, n)
-        self.tri_head = tri[heads]
+        self.tri_chain, self.tri_pos, self.tri_length = _chains(tables.stable3, tri, edges, n)
         self.tri_lookup = np.full((n, n, n), -1, dtype=np.int64)  # grasp -> row of tri_ids
         for perm in ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)):
             self.tri_lookup[tri[:, perm[0]], tri[:, perm[1]], tri[:, perm[2]]] = np.arange(len(tri))
@@ -104,16 +104,13 @@ class StableRotationGraph:
         pair = np.argwhere(tables.stable2)
         pair = pair[pair[:, 0] < pair[:, 1]]
         self.pair_ids = pair
-        self.pair_chain, self.pair_pos, heads, self.pair_length = _chains(tables.stable2, pair, edges, n)
-        self.pair_head = pair[heads]
+        self.pair_chain, self.pair_pos, self.pair_length = _chains(tables.stable2, pair, edges, n)
         self.pair_lookup = np.full((n, n), -1, dtype=np.int64)
         self.pair_lookup[pair[:, 0], pair[:, 1]] = np.arange(len(pair))
         self.pair_lookup[pair[:, 1], pair[:, 0]] = np.arange(len(pair))
         self._build_detach_edges(tables.detach3)
         self._build_attach_edges(tables.stable3)
         held = rules.attach_cost_held
-        #: cheapest attach from each park row onto a held grasp (heuristic bound)
-        self.min_attach_from = held.min(axis=1)
         #: ``(2-finger node, park row)``: cheapest edge out of that node (heuristic bound)
         e = self.attach_edges
         self.pair_out_cost = np.full((len(self.pair_length), held.shape[0]), np.inf)
@@ -123,21 +120,35 @@ class StableRotationGraph:
                 self.pair_out_cost[node] = held[:, samples].min(axis=1)
         self._build_lookahead()
         self.resting_detach_useless = _resting_detach_useless(rules)
+        #: the longest rolling chain (positions)
+        self.max_length = int(max(self.tri_length.max(initial=1), self.pair_length.max(initial=1)))
         self.build_seconds = time.perf_counter() - t0
+
+    @functools.cached_property
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays of :func:`planner._search_kernels.held_search`'s graph arguments, in order."""
+        d, a = self.detach_edges, self.attach_edges
+        arrays = (
+            self.tri_length, self.pair_length, d["start"], d["q"], d["chain"], d["pos"], d["park"],
+            a["start"], a["q"], a["sample"], a["chain"], a["pos"], self.tri_reach_lo, self.tri_reach_hi,
+            self.tri_next_cost, self.pair_reach_lo, self.pair_reach_hi, self.pair_out_cost,
+            self.rules.attach_cost_held,
+        )
+        return tuple(np.ascontiguousarray(x) for x in arrays)
 
     def _build_lookahead(self) -> None:
         """One-edge lookahead for the heuristic: relative to a node's placement, the lattice
         span covered by the nodes its edges lead to, and the cheapest edge out of those."""
         d, a = self.detach_edges, self.attach_edges
         n_tri, n_pair = len(self.tri_length), len(self.pair_length)
-        src = np.repeat(np.arange(n_tri), np.diff(d["start"]))
+        src = d["src"]
         shift = d["q"] - d["pos"]
         top, bottom = np.iinfo(np.int64).max, np.iinfo(np.int64).min  # no edge: nothing reachable
         self.tri_reach_lo = _group(np.minimum, src, shift, n_tri, top)
         self.tri_reach_hi = _group(np.maximum, src, shift + self.pair_length[d["chain"]] - 1, n_tri, bottom)
         nxt = self.pair_out_cost[d["chain"], d["park"]] if len(src) else np.zeros(0)
         self.tri_next_cost = _group(np.minimum, src, nxt, n_tri, np.inf)
-        src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+        src = a["src"]
         shift = a["q"] - a["pos"]
         self.pair_reach_lo = _group(np.minimum, src, shift, n_pair, top)
         self.pair_reach_hi = _group(np.maximum, src, shift + self.tri_length[a["chain"]] - 1, n_pair, bottom)
@@ -192,7 +203,7 @@ class StableRotationGraph:
         park_codes = n + 1
         det = len(self.detach_edges["q"])  # each position parks the finger elsewhere: distinct edges
         a = self.attach_edges
-        src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+        src = a["src"]
         # an attach edge joins two rotations at a fixed relative shift, usable anywhere along
         # their overlap: count each (2-finger node, 3-finger node, shift) once
         att = len(np.unique(np.column_stack([src, a["chain"], a["q"] - a["pos"]]), axis=0)) if len(src) else 0
@@ -237,8 +248,10 @@ def _group(ufunc: np.ufunc, src: np.ndarray, values: np.ndarray, n: int, empty: 
 
 
 def _csr(n_nodes: int, src: np.ndarray, **columns: list[np.ndarray]) -> dict[str, np.ndarray]:
-    """Edges grouped by source node: ``start[v] … start[v+1]`` index every column."""
+    """Edges grouped by source node: ``start[v] … start[v+1]`` index every column (``src``: the
+    source node of each edge)."""
     order = np.argsort(src, kind="stable")
     out = {name: np.concatenate(parts)[order].astype(np.int64) for name, parts in columns.items()}
+    out["src"] = np.asarray(src, dtype=np.int64)[order]
     out["start"] = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n_nodes))]).astype(np.int64)
     return out

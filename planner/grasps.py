@@ -31,12 +31,8 @@ from micromanip_env.lattice import (
 from .plan import (
     Plan,
     QueryBounds,
-    check_start,
-    empty_plan,
     no_plan,
     plan_from_actions,
-    start_problem,
-    structural_reason,
 )
 from .search import PlannerSettings
 
@@ -72,17 +68,10 @@ class StableGraspPlanner(PlannerSettings):
         :returns: the :class:`Plan`, or a no-plan result with its reason.
         """
         stats: dict[str, Any] = {"planner": self.name}
-        if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.floating):
-            raise TypeError(f"theta_goal must be a real number, got {type(theta_goal).__name__}")
-        if not math.isfinite(theta_goal):
-            return no_plan(f"non-finite goal θ = {theta_goal!r}", stats)
-        start = check_start(self.rules, start, float(theta_goal))
-        if self.rules.at_goal(start, float(theta_goal)):
-            return empty_plan(self.rules, start, stats | {"nodes": 0, "edges": 0, "expansions": 0, "seconds": 0.0})
-        reason = start_problem(self.rules, start) or structural_reason(self.rules, start)
-        if reason:
-            return no_plan(reason, stats)
-        bounds = QueryBounds.of(self.rules, float(theta_goal), start)
+        query = self._open_query(theta_goal, start, stats)
+        if isinstance(query, Plan):
+            return query
+        start, bounds = query
         t0 = time.perf_counter()
         result, reason, counts = self._search(bounds, start, t0)
         stats.update(counts, seconds=time.perf_counter() - t0)
@@ -115,10 +104,7 @@ class StableGraspPlanner(PlannerSettings):
                 search.expand_resting(key, g)
             else:
                 search.expand_held(key, g)
-        b = bounds
-        reason = (f"goal unreachable within the search bound |θ| ≤ {b.bound:.6g} rad "
-                  f"(lattice k ∈ [{b.k_min}, {b.k_max}])")
-        return None, reason, search.counts(expansions)
+        return None, bounds.unreachable_reason(), search.counts(expansions)
 
 
 class _GraspSearch:
@@ -127,7 +113,6 @@ class _GraspSearch:
     def __init__(self, rules: LatticeRules, bounds: QueryBounds, use_heuristic: bool) -> None:
         self.rules, self.tables, self.bounds = rules, rules.tables, bounds
         self.n = rules.n_samples
-        self.edges = rules.model.samples.edges
         self.w_rho = rules.w_rot * rules.rho
         self.step = self.w_rho * rules.dtheta
         self.use_heuristic = use_heuristic
@@ -139,7 +124,7 @@ class _GraspSearch:
         self.relaxed = 0
 
     def h(self, k: int) -> float:
-        if not self.use_heuristic or k is None:
+        if not self.use_heuristic:
             return 0.0
         return self.w_rho * abs(self.bounds.theta_goal - k * self.rules.dtheta)
 
@@ -151,19 +136,11 @@ class _GraspSearch:
             self.counter += 1
             heapq.heappush(self.heap, (g + (0.0 if key == _GOAL else self.h(key[0])), self.counter, key))
 
-    def stable(self, c: tuple[int, ...]) -> bool:
-        t = self.tables
-        return bool(t.stable2[c]) if len(c) == 2 else len(c) == 3 and bool(t.stable3[c])
-
-    def can_roll(self, c: tuple[int, ...], d: int) -> bool:
-        moved = tuple((j - d) % self.n for j in c)
-        return all(self.edges[a] == self.edges[b] for a, b in zip(c, moved, strict=True)) and self.stable(moved)
-
     def expand_resting(self, key: Key, g: float) -> None:
-        rules, tables = self.rules, self.tables
+        rules = self.rules
         k, contacts, parks, _ = key
         present = tuple(j for j in contacts if j is not None)
-        if len(present) >= 2 and (tables.pickup2[present] if len(present) == 2 else tables.pickup3[present]):
+        if rules.model._can_pick_up(present):
             self.push((k, contacts, parks, False), g, key, LIFT)
         for f in range(3):
             if contacts[f] is not None:
@@ -172,10 +149,7 @@ class _GraspSearch:
         free = [f for f in range(3) if contacts[f] is None]
         if not free:
             return
-        mask = tables.accessible.copy()
-        for j in present:
-            mask &= rules.separated[j]
-        samples = np.flatnonzero(mask).tolist()
+        samples = np.flatnonzero(rules.resting_attach_mask(present)).tolist()
         for f in free:
             row = rules.attach_cost_resting[rules.park_row(f, parks[f])]
             for j in samples:
@@ -189,10 +163,10 @@ class _GraspSearch:
         direction = bounds.goal_direction(k)
         if direction == 0:
             self.push(_GOAL, g, key, -1)
-        elif direction is not None and self.can_roll(present, direction):
+        elif direction is not None and rules.model._can_roll(present, direction):
             self.push(_GOAL, g + bounds.final_cost(k, self.w_rho), key, ROTATE_TO_GOAL)
         for d, action in ((1, ROTATE_CCW), (-1, ROTATE_CW)):
-            if bounds.k_min <= k + d <= bounds.k_max and self.can_roll(present, d):
+            if bounds.k_min <= k + d <= bounds.k_max and rules.model._can_roll(present, d):
                 rolled = tuple(None if j is None else (j - d) % self.n for j in contacts)
                 self.push((k + d, rolled, parks, False), g + self.step, key, action)
         if len(present) == 3:

@@ -66,7 +66,7 @@ def chain_graph(graph: StableRotationGraph) -> dict[str, np.ndarray]:
     n_tri, n_pair = len(graph.tri_length), len(graph.pair_length)
     held = rules.attach_cost_held
     d, a = graph.detach_edges, graph.attach_edges
-    d_src = np.repeat(np.arange(n_tri), np.diff(d["start"]))
+    d_src = d["src"]
     pair_park = np.unique(np.column_stack([d["chain"], d["park"]]), axis=0).reshape(-1, 2)
     node_of = {(int(b), int(x)): n_tri + i for i, (b, x) in enumerate(pair_park.tolist())}
     d_dst = np.array([node_of[(b, x)] for b, x in zip(d["chain"].tolist(), d["park"].tolist(), strict=True)],
@@ -75,7 +75,7 @@ def chain_graph(graph: StableRotationGraph) -> dict[str, np.ndarray]:
     src, dst, shift, cost = ([part] for part in detaches)
     # attach edges of each 2-finger chain, grouped by (target chain, shift): from park row x,
     # the group costs the cheapest of its samples
-    a_src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+    a_src = a["src"]
     a_shift = a["q"] - a["pos"]
     order = np.lexsort((a_shift, a["chain"], a_src))
     g_src, g_dst, g_shift, g_sample = a_src[order], a["chain"][order], a_shift[order], a["sample"][order]
@@ -139,7 +139,7 @@ class GaitHeuristic:
         self.max_goal = float(max_goal)
         goal = math.ceil(self.max_goal / dtheta) + 1
         self.max_bound_index = math.floor((self.max_goal + 2 * math.pi) / dtheta + 1e-12)
-        length = int(max(graph.tri_length.max(initial=1), graph.pair_length.max(initial=1)))
+        length = graph.max_length
         # offsets Δ = K − a of every state a query within these bounds can create (and Δ + 1)
         self.offset_lo = -(goal + self.max_bound_index) - 1
         self.n_offsets = 2 * (goal + self.max_bound_index) + length + 3
@@ -173,7 +173,7 @@ class GaitHeuristic:
         rules = self.graph.rules
         held = rules.attach_cost_held
         n_pair = len(self.graph.pair_length)
-        a_src = np.repeat(np.arange(n_pair), np.diff(a["start"]))
+        a_src = a["src"]
         rows = [*held[rules.n_samples:rules.n_samples + 3], held.min(axis=0)]
         pair_seed = np.empty((n_pair, len(rows), self.n_offsets), dtype=np.float32)
         table = tri.astype(np.float64)
@@ -190,8 +190,7 @@ class GaitHeuristic:
     def covers(self, goal_index: int, k_min: int, k_max: int) -> bool:
         """Whether every state of a query with floor goal index ``goal_index`` (a goal between
         it and the next index) and lattice bound ``[k_min, k_max]`` has its offset in the table."""
-        length = max(int(self.graph.tri_length.max(initial=1)), int(self.graph.pair_length.max(initial=1)))
-        lo, hi = goal_index - k_max, goal_index - k_min + length - 1
+        lo, hi = goal_index - k_max, goal_index - k_min + self.graph.max_length - 1
         return lo >= self.offset_lo and hi < self.offset_lo + self.n_offsets - 1
 
     # -- cache -----------------------------------------------------------------------------------

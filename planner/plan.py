@@ -16,19 +16,25 @@ from typing import Any
 import numpy as np
 
 from micromanip_env.lattice import (
+    GOAL_EPS,
+    LIFT,
+    ROTATE_CCW,
+    ROTATE_CW,
     ROTATE_TO_GOAL,
     IllegalActionError,
     LatticeRules,
     LatticeState,
+    attach_action,
+    detach_action,
 )
 
+from ._search_kernels import MOVE_GOAL, MOVE_HATTACH, MOVE_HDETACH, MOVE_LIFT
+
 __all__ = [
-    "GOAL_EPS", "Plan", "QueryBounds", "check_start", "empty_plan", "no_plan", "plan_from_actions",
-    "start_problem", "structural_reason",
+    "GOAL_EPS", "Plan", "QueryBounds", "check_start", "empty_plan", "labelled_actions", "no_plan",
+    "plan_from_actions", "start_problem", "structural_reason",
 ]
 
-#: A lattice state this close to the goal is at the goal (the lattice's own tolerance).
-GOAL_EPS = 1e-12
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,13 @@ class QueryBounds:
         if abs(d) <= self.dtheta:
             return 1 if d > 0 else -1
         return None
+
+    def unreachable_reason(self) -> str:
+        """Why a search that ran out of states found no plan."""
+        return (
+            f"goal unreachable within the search bound |θ| ≤ {self.bound:.6g} rad "
+            f"(lattice k ∈ [{self.k_min}, {self.k_max}])"
+        )
 
     def covered(self, k_lo: int, k_hi: int) -> bool:
         """The goal is reached from inside the stable rotation over lattice ``[k_lo, k_hi]``."""
@@ -187,3 +200,51 @@ def plan_from_actions(
 def final_action(bounds: QueryBounds, k: int) -> list[int]:
     """The closing action list at lattice ``k``: nothing at the goal, else rotate toward it."""
     return [] if bounds.goal_direction(k) == 0 else [ROTATE_TO_GOAL]
+
+
+def labelled_actions(rules: LatticeRules, start: LatticeState, resting: list[tuple], moves: list,
+                     bounds: QueryBounds) -> list[int]:
+    """Labelled actions of a label-free plan: the resting moves of the tree (``("attach",
+    park row, sample)``, ``("detach", sample)``), then the held moves as ``(kind, fields)`` rows
+    (:data:`planner._search_MOVE_LIFT` …), tracking which finger is where (the replay of
+    :func:`plan_from_actions` checks every step afterwards)."""
+    n = rules.n_samples
+    contacts = list(start.contacts)
+    parks = list(start.parks)
+    out: list[int] = []
+
+    def attach(row: int, sample: int) -> None:
+        f = next(f for f in range(3) if contacts[f] is None and rules.park_row(f, parks[f]) == row)
+        out.append(attach_action(f, sample, n))
+        contacts[f], parks[f] = sample, None
+
+    def detach(sample: int) -> None:
+        f = contacts.index(sample)
+        out.append(detach_action(f))
+        contacts[f], parks[f] = None, sample
+
+    def roll(k_from: int, k_to: int) -> None:
+        step = 1 if k_to > k_from else -1
+        for _ in range(abs(k_to - k_from)):
+            out.append(ROTATE_CCW if step > 0 else ROTATE_CW)
+            for f in range(3):
+                if contacts[f] is not None:
+                    contacts[f] = (contacts[f] - step) % n
+
+    for move in resting:
+        if move[0] == "attach":
+            attach(move[1], move[2])
+        else:
+            detach(move[1])
+    for kind, m1, m2, m3, m4 in moves:
+        if kind == MOVE_LIFT:
+            out.append(LIFT)
+        elif kind == MOVE_HDETACH:
+            roll(m1, m2)
+            detach(m3)
+        elif kind == MOVE_HATTACH:
+            roll(m1, m2)
+            attach(m3, m4)
+        elif kind == MOVE_GOAL:
+            out.extend(final_action(bounds, m1))
+    return out

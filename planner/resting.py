@@ -16,11 +16,19 @@ import math
 
 import numpy as np
 
-from micromanip_env.lattice import LatticeRules
+from micromanip_env.lattice import LatticeRules, LatticeState
 
-__all__ = ["RestingKey", "RestingTree"]
+__all__ = ["RestingKey", "RestingTree", "resting_root"]
 
 RestingKey = tuple[tuple[int, ...], tuple[int, ...]]
+
+
+def resting_root(rules: LatticeRules, start: LatticeState) -> RestingKey:
+    """The label-free key of a start: its sorted contact samples and the sorted park rows of its
+    free fingers."""
+    present = tuple(sorted(j for j in start.contacts if j is not None))
+    parks = tuple(sorted(rules.park_row(f, p) for f, p in enumerate(start.parks) if start.contacts[f] is None))
+    return present, parks
 
 
 class RestingTree:
@@ -90,24 +98,19 @@ class RestingTree:
     def settle_one(self) -> None:
         """Settle the cheapest unsettled resting state (call only when :meth:`frontier` is
         finite): record it if it can lift, relax its attaches and detaches."""
-        rules, tables = self.rules, self.rules.tables
+        rules = self.rules
         g, _, key = heapq.heappop(self.heap)
         self.closed.add(key)
         self.expansions += 1
         present, parks = key
-        if len(present) >= 2 and (
-            tables.pickup2[present] if len(present) == 2 else tables.pickup3[present]
-        ):
+        if rules.model._can_pick_up(present):
             self.seeds.append((g, key))
         for j in present if self.detaches else ():
             new = (tuple(x for x in present if x != j), tuple(sorted((*parks, j))))
             self._push(new, g + rules.detach_cost, key, ("detach", j))
         if not parks:
             return
-        mask = tables.accessible.copy()
-        for j in present:
-            mask &= rules.separated[j]
-        samples = np.flatnonzero(mask)
+        samples = np.flatnonzero(rules.resting_attach_mask(present))
         for i, row in enumerate(parks):
             if i and row == parks[i - 1]:
                 continue

@@ -30,8 +30,6 @@ import math
 import time
 from collections.abc import Sequence
 
-import numpy as np
-
 from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeState
 
@@ -40,15 +38,10 @@ from .held import CompiledSearch, gait_offsets, seed_orders
 from .heuristic import GaitHeuristic
 from .plan import (
     Plan,
-    QueryBounds,
-    check_start,
-    empty_plan,
     no_plan,
     plan_from_actions,
-    start_problem,
-    structural_reason,
 )
-from .resting import RestingTree
+from .resting import RestingTree, resting_root
 from .search import LabelFreeSearch, PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
@@ -123,17 +116,14 @@ class StableRotationPlanner(PlannerSettings):
                 tree.grow(_WARM_UP_MARGIN * max(found))
             tree.seed_table(self.graph)
             if self.heuristic and self.engine == "numba":
-                seed_orders(tree, self.gait, self.graph, start.k, gait_offsets(self.gait, start.k))
+                seed_orders(tree, self.gait, self.graph, gait_offsets(self.gait, start.k))
         return time.perf_counter() - t0
 
     def _tree(self, start: LatticeState) -> RestingTree:
         """The resting tree rooted at a resting start, kept for later queries (a few roots)."""
-        rules = self.rules
-        present = tuple(sorted(j for j in start.contacts if j is not None))
-        parks = tuple(sorted(rules.park_row(f, p) for f, p in enumerate(start.parks) if start.contacts[f] is None))
-        root = (present, parks)
-        detaches = bool(present) or not self.graph.resting_detach_useless
-        tree = self._trees.pop(root, None) or RestingTree(rules, root, detaches)
+        root = resting_root(self.rules, start)
+        detaches = bool(root[0]) or not self.graph.resting_detach_useless
+        tree = self._trees.pop(root, None) or RestingTree(self.rules, root, detaches)
         self._trees[root] = tree  # most recently used last
         while len(self._trees) > _KEPT_TREES:
             self._trees.pop(next(iter(self._trees)))
@@ -150,17 +140,10 @@ class StableRotationPlanner(PlannerSettings):
         gait = self.gait if self.heuristic else None
         stats = {"planner": self.name, "graph_seconds": graph.build_seconds,
                  "gait_seconds": gait.build_seconds if gait is not None else 0.0}
-        if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.floating):
-            raise TypeError(f"theta_goal must be a real number, got {type(theta_goal).__name__}")
-        if not math.isfinite(theta_goal):
-            return no_plan(f"non-finite goal θ = {theta_goal!r}", stats)
-        start = check_start(self.rules, start, float(theta_goal))
-        if self.rules.at_goal(start, float(theta_goal)):
-            return empty_plan(self.rules, start, stats | {"nodes": 0, "edges": 0, "expansions": 0, "seconds": 0.0})
-        reason = start_problem(self.rules, start) or structural_reason(self.rules, start)
-        if reason:
-            return no_plan(reason, stats)
-        bounds = QueryBounds.of(self.rules, float(theta_goal), start)
+        query = self._open_query(theta_goal, start, stats)
+        if isinstance(query, Plan):
+            return query
+        start, bounds = query
         t0 = time.perf_counter()
         search = _ENGINES[self.engine](
             self.rules, graph, bounds, use_heuristic=self.heuristic,

@@ -11,7 +11,8 @@ States (keys of the search):
 
 ``entry`` is the position the node was entered at, or ``-1`` when ``w_rot = 0`` (then every
 position of a node costs the same). Each key records its parent and the move that reached it;
-:meth:`LabelFreeSearch.actions` turns the moves back into labelled actions.
+:meth:`LabelFreeSearch.actions` turns the moves back into labelled actions
+(:func:`~planner.plan.labelled_actions`).
 
 The open list is ordered by ``f`` rounded down to a bucket of ``C/32`` µm and, inside a
 bucket, deepest (largest ``g``) first, which breaks the many near-ties of an exact heuristic
@@ -32,26 +33,30 @@ from typing import Any
 import numpy as np
 
 from micromanip_env.hand import HandModel
-from micromanip_env.lattice import (
-    LIFT,
-    ROTATE_CCW,
-    ROTATE_CW,
-    LatticeRules,
-    LatticeState,
-    attach_action,
-    detach_action,
-)
+from micromanip_env.lattice import LatticeRules, LatticeState
 
 from . import _kernels
+from ._search_kernels import MOVE_GOAL, MOVE_HATTACH, MOVE_HDETACH, MOVE_LIFT
 from .graph import StableRotationGraph
 from .heuristic import GaitHeuristic
-from .plan import QueryBounds, final_action
-from .resting import RestingTree
+from .plan import (
+    Plan,
+    QueryBounds,
+    check_start,
+    empty_plan,
+    labelled_actions,
+    no_plan,
+    start_problem,
+    structural_reason,
+)
+from .resting import RestingTree, resting_root
 from .seeds import SettledSeeds, covered_many
 
 __all__ = ["LabelFreeSearch", "PlannerSettings", "SearchQuery", "check_budget"]
 
 _GOAL = ("goal",)
+#: the held moves' kinds as the labelling (and the compiled search) number them
+_MOVE_KINDS = {"lift": MOVE_LIFT, "hdetach": MOVE_HDETACH, "hattach": MOVE_HATTACH, "goal": MOVE_GOAL}
 
 
 def check_budget(max_expansions: int, time_budget: float) -> None:
@@ -76,6 +81,24 @@ class PlannerSettings:
         self.max_expansions = int(max_expansions)
         self.time_budget = float(time_budget)
         self.heuristic = bool(heuristic)
+
+    def _open_query(self, theta_goal: float, start: LatticeState | None,
+                    stats: dict[str, Any]) -> Plan | tuple[LatticeState, QueryBounds]:
+        """The checks every query begins with: a real goal (``TypeError`` otherwise), a valid
+        start (``ValueError``). Returns the finished :class:`Plan` when no search is needed (a
+        non-finite goal, a start already at the goal, a start or object that cannot begin any
+        plan), else the start and the query's bounds."""
+        if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.floating):
+            raise TypeError(f"theta_goal must be a real number, got {type(theta_goal).__name__}")
+        if not math.isfinite(theta_goal):
+            return no_plan(f"non-finite goal θ = {theta_goal!r}", stats)
+        start = check_start(self.rules, start, float(theta_goal))
+        if self.rules.at_goal(start, float(theta_goal)):
+            return empty_plan(self.rules, start, stats | {"nodes": 0, "edges": 0, "expansions": 0, "seconds": 0.0})
+        reason = start_problem(self.rules, start) or structural_reason(self.rules, start)
+        if reason:
+            return no_plan(reason, stats)
+        return start, QueryBounds.of(self.rules, float(theta_goal), start)
 
 
 class SearchQuery:
@@ -106,11 +129,24 @@ class SearchQuery:
             self.goal_index, bounds.k_min, bounds.k_max) else None
         self.max_expansions, self.time_budget = max_expansions, time_budget
         self.w_rho = rules.w_rot * rules.rho
+        self.step_cost = self.w_rho * rules.dtheta  #: cost of one rotation step
+        #: with ``w_rot > 0`` a node's entry position is part of the state (it fixes later rotation costs)
+        self.keep_entry = rules.w_rot > 0
+        #: open-list bucket: ``f`` rounded down to it, deepest first among near-equal ``f`` (see ``run``)
+        self.bucket = rules.detach_cost / 32 if rules.detach_cost > 0 else 1.0
         self.tree: RestingTree | None = None
         self.tree_expansions0 = 0
         self.expansions = 0
         self.relaxed = 0
+        self.nodes = 0
         self.exhausted = ""
+
+    def use_tree(self, tree: RestingTree | None) -> RestingTree:
+        """Search from a resting start: the planner's resting tree rooted at it."""
+        if tree is None:
+            raise ValueError("a resting start needs its resting tree (StableRotationPlanner keeps one per start)")
+        self.tree, self.tree_expansions0 = tree, tree.expansions
+        return tree
 
     def _theta_h(self, k: int) -> float:
         if not self.use_heuristic:
@@ -118,13 +154,17 @@ class SearchQuery:
         return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta)
 
     def failure_reason(self) -> str:
-        if self.exhausted:
-            return self.exhausted
-        b = self.bounds
-        return (
-            f"goal unreachable within the search bound |θ| ≤ {b.bound:.6g} rad "
-            f"(lattice k ∈ [{b.k_min}, {b.k_max}])"
-        )
+        return self.exhausted or self.bounds.unreachable_reason()
+
+    def stats(self, seconds: float) -> dict[str, Any]:
+        """``nodes``: search states created (the goal included); ``edges``: edges relaxed."""
+        tree = self.tree
+        grown = tree.expansions - self.tree_expansions0 if tree is not None else 0
+        return {
+            "nodes": self.nodes, "edges": self.relaxed, "expansions": self.expansions,
+            "resting_expansions": grown, "resting_tree_size": len(tree.best) if tree else 0,
+            "seconds": seconds,
+        }
 
 
 class LabelFreeSearch(SearchQuery, SettledSeeds):
@@ -137,8 +177,6 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
     ) -> None:
         super().__init__(rules, graph, bounds, use_heuristic=use_heuristic, max_expansions=max_expansions,
                          time_budget=time_budget, gait=gait)
-        self.step_cost = self.w_rho * rules.dtheta
-        self.keep_entry = rules.w_rot > 0
         self.seed_index = self.seed_settled = 0
         self.seed_rows: dict[str, np.ndarray] = {}
         self.seed_fixed: dict[str, Any] = {}
@@ -159,7 +197,6 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         #: open list ``(f bucket, −g, counter, key, f)``: ``f`` rounded down to ``bucket``, so that
         #: among near-equal ``f`` the deepest state comes first (see :meth:`run`)
         self.heap: list[tuple[float, float, int, tuple, float]] = []
-        self.bucket = rules.detach_cost / 32 if rules.detach_cost > 0 else 1.0
         self.counter = 0
         self.start_k = 0
 
@@ -178,15 +215,16 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         self.counter += 1
         heapq.heappush(self.heap, (math.floor(f / self.bucket) * self.bucket, -g, self.counter, key, f))
 
-    def _tri_h(self, node: int, k0: int, k_entry: int, covered: bool) -> float:
+    def _tri_h(self, node: int, k0: int, k_entry: int) -> float:
         """A 3-finger node not holding the goal must detach (``C``); if no 2-finger node it
         leads to can hold the goal either, one more attach follows."""
         if not self.use_heuristic:
             return 0.0
         h = self._theta_h(k_entry)
-        if covered:
-            return h
         g = self.graph
+        lo, hi = self._span(int(g.tri_length[node]), k0)
+        if self.bounds.covered(k0 + lo, k0 + hi):
+            return h
         if self.gait is not None:
             gait = self.gait
             return h + max(self.rules.detach_cost, float(gait.tri[node, self.goal_index - k0 - gait.offset_lo]))
@@ -195,23 +233,23 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
             h += float(g.tri_next_cost[node])
         return h
 
-    def _pair_h(self, node: int, park: int, k0: int, k_entry: int, covered: bool) -> float:
+    def _pair_h(self, node: int, park: int, k0: int, k_entry: int) -> float:
         """A 2-finger node not holding the goal must attach; if no 3-finger node it leads to
         can hold the goal either, a detach follows. With the gait table: its row of the node
         and park, or one attach ahead where it has none."""
         if not self.use_heuristic:
             return 0.0
         h = self._theta_h(k_entry)
-        if covered:
-            return h
         g = self.graph
+        lo, hi = self._span(int(g.pair_length[node]), k0)
+        if self.bounds.covered(k0 + lo, k0 + hi):
+            return h
         if self.gait is not None:
             row = int(self.gait.pair_index[node, park])
             if row >= 0:  # a (2-finger chain, park row) node of the chain graph
                 return h + float(self.gait.pair[row, self.goal_index - k0 - self.gait.offset_lo])
             e = g.attach_edges
             a, b = e["start"][node], e["start"][node + 1]
-            lo, hi = self._span(int(g.pair_length[node]), k0)
             return h + _kernels.pair_lookahead(
                 self.gait.tri, e["q"][a:b], e["pos"][a:b], e["chain"][a:b], self.rules.attach_cost_held[park],
                 e["sample"][a:b], lo, hi, self.goal_index - k0, self.gait.offset_lo,
@@ -233,14 +271,12 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         if len(present) == 3:
             node, pos = graph.tri_at(present)  # type: ignore[arg-type]
             k0 = k - pos
-            lo, hi = self._span(int(graph.tri_length[node]), k0)
-            h = self._tri_h(node, k0, k, self.bounds.covered(k0 + lo, k0 + hi))
+            h = self._tri_h(node, k0, k)
             key = ("t", node, k0, pos if self.keep_entry else -1)
         else:
             node, pos = graph.pair_at(present)  # type: ignore[arg-type]
             k0 = k - pos
-            lo, hi = self._span(int(graph.pair_length[node]), k0)
-            h = self._pair_h(node, parks[0], k0, k, self.bounds.covered(k0 + lo, k0 + hi))
+            h = self._pair_h(node, parks[0], k0, k)
             key = ("p", node, parks[0], k0, pos if self.keep_entry else -1)
         if g < self.best.get(key, math.inf):
             self.entry[key] = pos
@@ -274,13 +310,10 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         :param start: the start state.
         :param tree: the resting tree rooted at ``start`` when it rests (kept by the caller).
         """
-        rules = self.rules
         self.start_k = start.k
-        present = tuple(sorted(j for j in start.contacts if j is not None))
-        parks = tuple(sorted(rules.park_row(f, p) for f, p in enumerate(start.parks) if start.contacts[f] is None))
+        present, parks = resting_root(self.rules, start)
         if start.resting:
-            self.tree = tree if tree is not None else RestingTree(rules, (present, parks))
-            self.tree_expansions0 = self.tree.expansions
+            self.use_tree(tree)
             self._order_settled_seeds()
         else:
             self._enter_held(present, parks, start.k, 0.0, None, ("start",))
@@ -292,6 +325,7 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
             top = heap[0][0] if heap else math.inf
             found = self.best.get(_GOAL, math.inf)
             if found <= min(top, pre, seed_cost):  # nothing left can be cheaper
+                self.nodes = len(self.best)
                 return None if found == math.inf else (self.actions(start), found)
             if pre < math.inf and pre <= top:
                 self._release_settled_seed()
@@ -311,9 +345,11 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
             self.expansions += 1
             if self.expansions > self.max_expansions:
                 self.exhausted = f"budget exhausted: {self.max_expansions} expansions"
+                self.nodes = len(self.best)
                 return None
             if self.expansions % 256 == 0 and time.perf_counter() - t0 > self.time_budget:
                 self.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                self.nodes = len(self.best)
                 return None
             if self.keep_entry and self._dominated(key, g):
                 continue
@@ -322,27 +358,24 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
             else:
                 self._expand_pair(key, g)
 
-    def stats(self, seconds: float) -> dict[str, Any]:
-        tree = self.tree
-        grown = tree.expansions - self.tree_expansions0 if tree is not None else 0
-        return {
-            "nodes": len(self.best), "edges": self.relaxed, "expansions": self.expansions,
-            "resting_expansions": grown, "resting_tree_size": len(tree.best) if tree else 0,
-            "seconds": seconds,
-        }
-
     # -- expansions ------------------------------------------------------------------------------
+    def _placed_edges(self, key: tuple, g: float, length: int, edges: dict[str, np.ndarray]) -> tuple:
+        """Offer the goal when the expanded node holds it; its entry position and its edges
+        ``a … b`` (positions ``q``) with the ones usable within the search bound (``idx``)."""
+        node, k0 = key[1], key[-2]
+        entry = self.entry[key]
+        lo, hi = self._span(length, k0)
+        if self.bounds.covered(k0 + lo, k0 + hi):
+            self._push(_GOAL, g + self.bounds.final_cost(k0 + entry, self.w_rho), 0.0, key, ("goal", k0 + entry))
+        a, b = edges["start"][node], edges["start"][node + 1]
+        q = edges["q"][a:b]
+        return entry, a, b, q, np.flatnonzero((q >= lo) & (q <= hi))
+
     def _expand_tri(self, key: tuple, g: float) -> None:
         graph, rules = self.graph, self.rules
         _, node, k0, _ = key
-        entry = self.entry[key]
-        lo, hi = self._span(int(graph.tri_length[node]), k0)
-        if self.bounds.covered(k0 + lo, k0 + hi):
-            self._push(_GOAL, g + self.bounds.final_cost(k0 + entry, self.w_rho), 0.0, key, ("goal", k0 + entry))
         e = graph.detach_edges
-        a, b = e["start"][node], e["start"][node + 1]
-        q = e["q"][a:b]
-        idx = np.flatnonzero((q >= lo) & (q <= hi))
+        entry, a, b, q, idx = self._placed_edges(key, g, int(graph.tri_length[node]), e)
         costs = g + rules.detach_cost + self.step_cost * np.abs(q[idx] - entry)
         better = self._improving(("t", node, k0), b - a, idx, costs)
         idx, costs = idx[better], costs[better]
@@ -382,22 +415,15 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         if g >= self.best.get(new_key, math.inf):
             self.relaxed += 1
             return
-        lo, hi = self._span(int(self.graph.pair_length[node]), k0)
-        h = self._pair_h(node, park, k0, k, self.bounds.covered(k0 + lo, k0 + hi))
+        h = self._pair_h(node, park, k0, k)
         self.entry[new_key] = pos
         self._push(new_key, g, h, parent, move)
 
     def _expand_pair(self, key: tuple, g: float) -> None:
         graph, rules = self.graph, self.rules
         _, node, park, k0, _ = key
-        entry = self.entry[key]
-        lo, hi = self._span(int(graph.pair_length[node]), k0)
-        if self.bounds.covered(k0 + lo, k0 + hi):
-            self._push(_GOAL, g + self.bounds.final_cost(k0 + entry, self.w_rho), 0.0, key, ("goal", k0 + entry))
         e = graph.attach_edges
-        a, b = e["start"][node], e["start"][node + 1]
-        q = e["q"][a:b]
-        idx = np.flatnonzero((q >= lo) & (q <= hi))
+        entry, a, b, q, idx = self._placed_edges(key, g, int(graph.pair_length[node]), e)
         samples = e["sample"][a:b][idx]
         costs = g + rules.attach_cost_held[park, samples] + self.step_cost * np.abs(q[idx] - entry)
         better = self._improving(("p", node, park, k0), b - a, idx, costs)
@@ -405,7 +431,6 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         if self.gait is not None:
             self._batch_attaches(key, q[idx], samples, e["chain"][a:b][idx], e["pos"][a:b][idx], costs)
             return
-        tri_len = graph.tri_length
         for qq, j, chain, pos, c in zip(
             q[idx].tolist(), samples.tolist(), e["chain"][a:b][idx].tolist(),
             e["pos"][a:b][idx].tolist(), costs.tolist(), strict=True,
@@ -415,8 +440,7 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
             if c >= self.best.get(new_key, math.inf):
                 self.relaxed += 1
                 continue
-            nlo, nhi = self._span(int(tri_len[chain]), nk0)
-            h = self._tri_h(chain, nk0, k0 + qq, self.bounds.covered(nk0 + nlo, nk0 + nhi))
+            h = self._tri_h(chain, nk0, k0 + qq)
             self.entry[new_key] = pos
             self._push(new_key, c, h, key, ("hattach", k0 + entry, k0 + qq, park, j))
 
@@ -445,7 +469,6 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         batch = (key, entry, f[order].tolist(), h[order].tolist(), costs[order].tolist(), q[order].tolist(),
                  samples[order].tolist(), chains[order].tolist(), pos[order].tolist())
         self.batches.append([0, batch])
-        self.counter += 1
         self._queue(("batch", len(self.batches) - 1), batch[4][0], batch[2][0])
 
     def _release_batch_edge(self, index: int) -> None:
@@ -464,57 +487,23 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         self._push(new_key, costs[i], h[i], key, ("hattach", k0 + entry, k0 + q[i], park, samples[i]))
 
     # -- plan ------------------------------------------------------------------------------------
-    def moves(self) -> list[tuple]:
-        """Moves from the start to the goal (resting moves from the tree, then held ones)."""
+    def moves(self) -> tuple[list[tuple], list[tuple[int, int, int, int, int]]]:
+        """Moves from the start to the goal: the resting moves of the tree, then the held ones as
+        ``(kind, fields)`` rows (the kinds of :mod:`planner._search_kernels`)."""
         out = []
         key: tuple | None = _GOAL
         while key is not None and key[0] != "r":
             parent, move = self.parent[key]
-            out.append(move)
+            if move[0] != "start":
+                out.append((_MOVE_KINDS[move[0]], *move[1:], *(0,) * (5 - len(move))))
             key = parent
-        out = out[::-1]
+        resting = []
         if key is not None:
             assert self.tree is not None
-            return self.tree.moves_to((key[1], key[2])) + out
-        return out[1:]  # drop ("start",)
+            resting = self.tree.moves_to((key[1], key[2]))
+        return resting, out[::-1]
 
     def actions(self, start: LatticeState) -> list[int]:
-        """Labelled actions of the found plan, replayed from ``start``."""
-        rules = self.rules
-        state = start
-        actions: list[int] = []
-
-        def do(action: int) -> None:
-            nonlocal state
-            state, _ = rules.apply(state, action, self.bounds.theta_goal)
-            actions.append(action)
-
-        def finger_parked_at(row: int) -> int:
-            return next(f for f in range(3) if state.contacts[f] is None and rules.park_row(f, state.parks[f]) == row)
-
-        def finger_at(sample: int) -> int:
-            return next(f for f in range(3) if state.contacts[f] == sample)
-
-        def roll(k_from: int, k_to: int) -> None:
-            for _ in range(abs(k_to - k_from)):
-                do(ROTATE_CCW if k_to > k_from else ROTATE_CW)
-
-        n = rules.n_samples
-        for move in self.moves():
-            kind = move[0]
-            if kind == "lift":
-                do(LIFT)
-            elif kind == "attach":
-                do(attach_action(finger_parked_at(move[1]), move[2], n))
-            elif kind == "detach":
-                do(detach_action(finger_at(move[1])))
-            elif kind == "hdetach":
-                roll(move[1], move[2])
-                do(detach_action(finger_at(move[3])))
-            elif kind == "hattach":
-                roll(move[1], move[2])
-                do(attach_action(finger_parked_at(move[3]), move[4], n))
-            elif kind == "goal":
-                for a in final_action(self.bounds, move[1]):
-                    do(a)
-        return actions
+        """Labelled actions of the found plan from ``start``."""
+        resting, held = self.moves()
+        return labelled_actions(self.rules, start, resting, held, self.bounds)

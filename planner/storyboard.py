@@ -9,6 +9,7 @@ import numpy as np
 
 from micromanip_env.geometry import rotation_matrix
 from micromanip_env.lattice import LatticeRules, decode_action
+from micromanip_env.plotting import save_figure
 
 from .plan import Plan
 
@@ -115,12 +116,7 @@ def save_storyboard(rules: LatticeRules, plan: Plan, path: str | Path, title: st
     for ax in list(axes.flat)[len(frames):]:
         ax.axis("off")
     fig.suptitle(title or f"plan cost {plan.cost:.1f} µm", fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def _stage_start(plan: Plan, index: int) -> float:

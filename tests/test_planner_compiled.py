@@ -13,7 +13,8 @@ from micromanip_env import HandModel
 from micromanip_env.lattice import LatticeRules
 from planner import StableRotationPlanner
 from planner import _search_kernels as kernels
-from planner.held import gait_offsets, labelled_actions, seed_orders
+from planner.held import gait_offsets, seed_orders
+from planner.plan import labelled_actions
 
 SMALL = [("b", 20), ("a", 24), ("c", 28), ("square120", 16)]
 
@@ -99,7 +100,7 @@ def test_labelled_actions_track_the_fingers(model):
                 state, _ = rules.apply(state, action, theta_goal)
                 assert state == expected
     rules = planner.rules
-    empty = labelled_actions(rules, rules.initial_state(), [], np.zeros((0, 5), dtype=np.int64), None)  # type: ignore[arg-type]
+    empty = labelled_actions(rules, rules.initial_state(), [], [], None)  # type: ignore[arg-type]
     assert empty == []
 
 
@@ -166,7 +167,7 @@ def test_seed_orders_are_lower_bounds_of_the_released_f(model):
     planner.prepare(warm_up=(1.5 * np.pi,))
     start = planner.rules.initial_state()
     tree = planner._tree(start)
-    orders = seed_orders(tree, planner.gait, planner.graph, start.k, gait_offsets(planner.gait, start.k))
+    orders = seed_orders(tree, planner.gait, planner.graph, gait_offsets(planner.gait, start.k))
     assert len(orders) == len(gait_offsets(planner.gait, start.k))
     rows = tree.seed_table(planner.graph)
     for d in (-5, 0, 3, 9):
