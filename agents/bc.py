@@ -113,9 +113,13 @@ class BCPolicy:
         self.offset = torch.zeros(self.n_inputs) if offset is None else torch.as_tensor(offset, dtype=torch.float32)
         self.scale = torch.ones(self.n_inputs) if scale is None else torch.as_tensor(scale, dtype=torch.float32)
 
+    def scaled(self, flat: Any) -> Any:
+        """The network's input of a batch of flattened observations (torch tensors): offset, then scaled."""
+        return (flat - self.offset) * self.scale
+
     def logits(self, flat: Any, masks: Any | None = None) -> Any:
         """Logits of a batch of flattened observations (torch tensors), infeasible ones masked."""
-        out = self.network((flat - self.offset) * self.scale)
+        out = self.network(self.scaled(flat))
         if masks is not None:
             out = out.masked_fill(masks == 0, MASKED_LOGIT)
         return out
@@ -189,13 +193,14 @@ def _split(demos: Demonstrations, fraction: float, rng: np.random.Generator) -> 
     return np.flatnonzero(~val), np.flatnonzero(val)
 
 
-def _accuracy(policy: BCPolicy, x: Any, masks: Any, actions: Any) -> float:
+def _accuracy(network: Any, inputs: Any, infeasible: Any, actions: Any) -> float:
+    """Share of ``actions`` that are the greedy masked actions of ``network`` on scaled ``inputs``."""
     import torch
 
-    if x.shape[0] == 0:
+    if inputs.shape[0] == 0:
         return math.nan
     with torch.no_grad():
-        return float((policy.logits(x, masks).argmax(-1) == actions).float().mean())
+        return float((network(inputs).masked_fill(infeasible, MASKED_LOGIT).argmax(-1) == actions).float().mean())
 
 
 def train_bc(
@@ -233,6 +238,10 @@ def train_bc(
     policy = BCPolicy(flat.shape[1], n_actions, config.hidden_sizes, keys,
                       {**dict(metadata or {}), "bc_config": asdict(config)}, offset, scale)
     net = policy.network
+    inputs = policy.scaled(flat)
+    infeasible = masks == 0
+    train_set = inputs[train_rows], infeasible[train_rows], actions[train_rows]
+    val_set = inputs[val_rows], infeasible[val_rows], actions[val_rows]
     optimiser = torch.optim.AdamW(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     history: dict[str, list[float]] = {"loss": [], "train_accuracy": [], "val_accuracy": []}
     tr = torch.as_tensor(train_rows)
@@ -243,7 +252,8 @@ def train_bc(
         total = 0.0
         for start in range(0, order.numel(), config.batch_size):
             rows = order[start : start + config.batch_size]
-            loss = torch.nn.functional.cross_entropy(policy.logits(flat[rows], masks[rows]), actions[rows])
+            logits = net(inputs[rows]).masked_fill(infeasible[rows], MASKED_LOGIT)
+            loss = torch.nn.functional.cross_entropy(logits, actions[rows])
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -251,8 +261,8 @@ def train_bc(
         net.eval()
         record = {
             "loss": total / max(1, tr.numel()),
-            "train_accuracy": _accuracy(policy, flat[train_rows], masks[train_rows], actions[train_rows]),
-            "val_accuracy": _accuracy(policy, flat[val_rows], masks[val_rows], actions[val_rows]),
+            "train_accuracy": _accuracy(net, *train_set),
+            "val_accuracy": _accuracy(net, *val_set),
         }
         for key, value in record.items():
             history[key].append(value)
@@ -305,7 +315,7 @@ def pretrain_maskable_ppo(
             total += loss.item() * rows.numel()
         policy.set_training_mode(False)
         with torch.no_grad():
-            dist = policy.get_distribution(obs, action_masks=masks.cpu().numpy())
+            dist = policy.get_distribution(obs, action_masks=demos.masks)
             greedy = dist.get_actions(deterministic=True)
         history["loss"].append(total / n)
         history["accuracy"].append(float((greedy == actions).float().mean()))

@@ -54,10 +54,10 @@ INFO_KEYS = ("action_mask", "is_success", "cost_so_far", "step_cost", "theta", "
 ALGORITHM_NAME = "A* over maximal stable rotations (planner.StableRotationPlanner), closed loop"
 
 
-def dataset_id_for(object_name: str, version: int = 0) -> str:
+def dataset_id_for(object_name: str) -> str:
     """The dataset id of an object's expert demonstrations: ``micromanip/<object>/astar-expert-v0``."""
     name = Path(object_name).stem if Path(object_name).suffix else object_name
-    return f"micromanip/{name}/astar-expert-v{version}"
+    return f"micromanip/{name}/astar-expert-v0"
 
 
 def default_code_permalink() -> str:
@@ -226,7 +226,7 @@ def record_expert_dataset(
     )
     returns = [float(np.sum(buffer.rewards)) for buffer in buffers]
     successes = sum(bool(buffer.infos["is_success"][-1]) for buffer in buffers)
-    ref_min = _random_policy_score(gym.make(env_id, **env_kwargs), min(n_episodes, 100), seed)
+    ref_min = _random_policy_score(env, min(n_episodes, 100), seed)
     description = (
         f"{n_episodes} episodes of the optimal planner (closed loop, re-planning off-plan) on "
         f"{env_id} with {env_kwargs or 'the default configuration'}; episode i is reset with seed "
@@ -267,7 +267,6 @@ class Demonstrations(NamedTuple):
     :param actions: ``(n,)`` int64 actions.
     :param masks: ``(n, n_actions)`` int8 feasible-action masks of the observations.
     :param rewards: ``(n,)`` reward of each transition.
-    :param returns_to_go: ``(n,)`` undiscounted return from each observation to the episode end.
     :param episodes: ``(n,)`` index of each transition's episode (episodes are contiguous).
     """
 
@@ -275,11 +274,15 @@ class Demonstrations(NamedTuple):
     actions: np.ndarray
     masks: np.ndarray
     rewards: np.ndarray
-    returns_to_go: np.ndarray
     episodes: np.ndarray
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
+
+    @property
+    def returns_to_go(self) -> np.ndarray:
+        """``(n,)`` undiscounted return from each observation to its episode's end."""
+        return self.discounted_returns(1.0)
 
     def discounted_returns(self, gamma: float) -> np.ndarray:
         """``(n,)`` discounted return from each observation to its episode's end."""
@@ -291,13 +294,6 @@ class Demonstrations(NamedTuple):
             running = float(self.rewards[i]) + gamma * running
             out[i] = running
         return out.astype(np.float32)
-
-    def subset(self, rows: np.ndarray) -> Demonstrations:
-        """The transitions at ``rows``."""
-        return Demonstrations(
-            {k: v[rows] for k, v in self.observations.items()}, self.actions[rows], self.masks[rows],
-            self.rewards[rows], self.returns_to_go[rows], self.episodes[rows],
-        )
 
 
 def load_demonstrations(dataset: Any) -> Demonstrations:
@@ -312,7 +308,7 @@ def load_demonstrations(dataset: Any) -> Demonstrations:
         dataset = minari.load_dataset(dataset)
     n_actions = int(dataset.action_space.n)
     obs_parts: dict[str, list[np.ndarray]] = {}
-    actions, masks, rewards_all, rtg, episodes = [], [], [], [], []
+    actions, masks, rewards_all, episodes = [], [], [], []
     for index, episode in enumerate(dataset.iterate_episodes()):
         n = len(episode.actions)
         for key, value in episode.observations.items():
@@ -323,14 +319,11 @@ def load_demonstrations(dataset: Any) -> Demonstrations:
             masks.append(np.asarray(infos["action_mask"][:n], dtype=np.int8))
         else:
             masks.append(np.ones((n, n_actions), dtype=np.int8))
-        rewards = np.asarray(episode.rewards, dtype=np.float64)
-        rewards_all.append(rewards)
-        rtg.append(np.cumsum(rewards[::-1])[::-1])
+        rewards_all.append(np.asarray(episode.rewards, dtype=np.float64))
         episodes.append(np.full(n, index, dtype=np.int64))
     if not actions:
         raise ValueError("the dataset holds no transitions")
     return Demonstrations(
         {k: np.concatenate(v) for k, v in obs_parts.items()}, np.concatenate(actions),
-        np.concatenate(masks), np.concatenate(rewards_all).astype(np.float32),
-        np.concatenate(rtg).astype(np.float32), np.concatenate(episodes),
+        np.concatenate(masks), np.concatenate(rewards_all).astype(np.float32), np.concatenate(episodes),
     )

@@ -71,14 +71,17 @@ class GoalSet:
     seed: int
 
     @classmethod
-    def draw(cls, env: gym.Env, n_goals: int, seed: int) -> GoalSet:
-        """``n_goals`` goals uniform over ``env``'s goal range, with their optimal costs."""
+    def draw(cls, env: gym.Env, n_goals: int, seed: int, planner: Any | None = None) -> GoalSet:
+        """``n_goals`` goals uniform over ``env``'s goal range, with their optimal costs.
+
+        :param planner: the planner of the optimal costs; default :class:`PlannerExpert`'s.
+        """
         if isinstance(n_goals, bool) or not isinstance(n_goals, int) or n_goals < 1:
             raise ValueError(f"the number of evaluation goals must be an integer ≥ 1, got {n_goals!r}")
         base = unwrap_microhand(env)
         low, high = base.config.goal_range
         goals = np.random.default_rng(seed).uniform(low, high, n_goals)
-        expert = PlannerExpert(env)
+        expert = PlannerExpert(env, planner)
         costs = tuple(expert.optimal_cost(float(g)) for g in goals)
         return cls(tuple(float(g) for g in goals), costs, int(seed))
 
@@ -177,7 +180,10 @@ def evaluate_policy(act: Policy, env: gym.Env, goals: GoalSet, agent: str, algo:
     return summarise(agent, algo, results, time.perf_counter() - t0, train_steps, train_seconds, demo_steps)
 
 
-def planner_policy(env: gym.Env) -> Policy:
-    """The closed-loop planner as a :data:`Policy` of ``env``."""
-    expert = PlannerExpert(env)
+def planner_policy(env: gym.Env, planner: Any | None = None) -> Policy:
+    """The closed-loop planner as a :data:`Policy` of ``env``.
+
+    :param planner: the planner it follows; default :class:`PlannerExpert`'s.
+    """
+    expert = PlannerExpert(env, planner)
     return lambda obs, mask: expert.next_action()

@@ -58,11 +58,11 @@ class PlannerExpert:
     Calling the expert, ``expert(obs)``, returns the action as an ``int`` (the Minari
     ``expert_policy`` convention); :meth:`predict` follows stable-baselines3. ``obs`` is not
     needed (the state is read from the bound environment) and only checked for a batch of
-    one. When no plan exists from the current state (:attr:`last_reason` says why) the
-    expert falls back to the lowest-numbered feasible action.
+    one. When no plan exists from the current state the expert falls back to the
+    lowest-numbered feasible action.
 
-    Counters: :attr:`n_plans` (planner calls), :attr:`n_replans` (calls made because the state
-    left the current plan), :attr:`n_failures` (calls that found no plan).
+    Counters: :attr:`n_plans` (planner calls) and :attr:`n_replans` (calls made because the
+    state left the current plan).
     """
 
     def __init__(self, env: gym.Env, planner: Any | None = None) -> None:
@@ -74,10 +74,8 @@ class PlannerExpert:
             planner = StableRotationPlanner(self.base.model, w_rot=self.base.config.w_rot)
         self.planner = planner
         self.plan: Any | None = None
-        self.last_reason = ""
         self.n_plans = 0
         self.n_replans = 0
-        self.n_failures = 0
         self._goal = math.nan
         self._index = 0
 
@@ -151,12 +149,7 @@ class PlannerExpert:
         self._goal = goal
         self._index = 0
         plan = self.planner.plan(goal, start=state)
-        if plan.found and plan.actions:
-            self.plan, self.last_reason = plan, ""
-        else:
-            self.plan = None
-            self.last_reason = plan.reason if not plan.found else "already at the goal"
-            self.n_failures += not plan.found
+        self.plan = plan if plan.found and plan.actions else None
 
     def _fallback(self) -> int:
         feasible = np.flatnonzero(self.base.action_masks())

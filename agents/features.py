@@ -13,7 +13,6 @@ This module imports torch and stable-baselines3 (the ``agents`` extra).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -21,7 +20,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-__all__ = ["EXTRACTORS", "BoundsScaledExtractor", "bounds_scale", "resolve_extractor", "scaled_flat"]
+__all__ = ["EXTRACTORS", "BoundsScaledExtractor", "bounds_scale", "resolve_extractor"]
 
 
 def bounds_scale(space: spaces.Space) -> tuple[np.ndarray, np.ndarray]:
@@ -79,9 +78,3 @@ def resolve_extractor(name: str | Any) -> Any:
         module, _, attr = name.partition(":")
         return getattr(importlib.import_module(module), attr)
     raise ValueError(f"unknown features_extractor_class {name!r}; known: {sorted(EXTRACTORS)} or 'module:Class'")
-
-
-def scaled_flat(observation: Mapping[str, Any], offset: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """Flatten (keys sorted) and scale an observation with :func:`bounds_scale`'s arrays."""
-    flat = np.concatenate([np.asarray(observation[k], dtype=np.float32) for k in sorted(observation)], axis=-1)
-    return (flat - offset) * scale

@@ -23,9 +23,11 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+from .bc import BCConfig, pretrain_maskable_ppo
 
 __all__ = [
     "ALGORITHMS",
@@ -50,10 +52,16 @@ ALGORITHMS: dict[str, tuple[str, str]] = {
 ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "env_kwargs")
 #: this project's keys (every RL algorithm)
 PROJECT_KEYS = ("eval_freq", "eval_episodes", "eval_seed", "checkpoint_freq")
-#: keys of behaviour cloning (``bc.yml``) and of the BC pre-training of ``bc_maskable_ppo``
-BC_KEYS = ("dataset", "hidden_sizes", "epochs", "batch_size", "learning_rate", "weight_decay",
-           "validation_fraction", "env_kwargs", "eval_episodes", "eval_seed")
-PRETRAIN_KEYS = ("dataset", "epochs", "batch_size", "learning_rate", "value_coef")
+#: arguments of the BC trainers that training sets itself rather than the file
+_TRAINER_ARGS = ("seed", "progress")
+#: keys of behaviour cloning (``bc.yml``): the dataset, the fields of :class:`~agents.bc.BCConfig`
+#: and the environment and evaluation keys
+BC_KEYS = ("dataset", *(f.name for f in fields(BCConfig) if f.name not in _TRAINER_ARGS),
+           "env_kwargs", "eval_episodes", "eval_seed")
+#: keys of the BC pre-training of ``bc_maskable_ppo``: the dataset and the keyword arguments of
+#: :func:`~agents.bc.pretrain_maskable_ppo`
+PRETRAIN_KEYS = ("dataset", *(p.name for p in inspect.signature(pretrain_maskable_ppo).parameters.values()
+                              if p.kind is p.KEYWORD_ONLY and p.name not in _TRAINER_ARGS))
 _NOT_HYPERPARAMETERS = {"self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"}
 _ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU"}
 
@@ -148,11 +156,12 @@ class AgentConfig:
     source: str = ""
 
 
-def _positive_int(where: str, key: str, value: Any) -> int:
+def as_count(name: str, value: Any, low: int = 1) -> int:
+    """An integer ≥ ``low``; an integral float (YAML's ``!!float 3e5``) is accepted."""
     if isinstance(value, float) and value.is_integer():
         value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{where}: {key} must be an integer ≥ 1, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer ≥ {low}, got {value!r}")
     return value
 
 
@@ -207,7 +216,7 @@ def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | N
     MicroHandConfig.from_dict(env_kwargs)  # validates the values
     specials = set(ZOO_KEYS) | set(PROJECT_KEYS) | {"bc_pretrain"}
     hyper = {k: _convert(k, v) for k, v in entry.items() if k not in specials}
-    project = {k: _positive_int(where, k, entry[k]) for k in PROJECT_KEYS if k in entry}
+    project = {k: as_count(f"{where}: {k}", entry[k]) for k in PROJECT_KEYS if k in entry}
     pretrain = dict(entry.get("bc_pretrain") or {})
     _check(f"{where} bc_pretrain", pretrain, PRETRAIN_KEYS)
     if algo == "bc_maskable_ppo" and "dataset" not in pretrain:
@@ -223,7 +232,7 @@ def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | N
     if not isinstance(entry["policy"], str):
         raise ValueError(f"{where}: policy must be a class name, got {entry['policy']!r}")
     return AgentConfig(
-        algo, env_id, _positive_int(where, "n_timesteps", entry["n_timesteps"]), entry["policy"],
-        _positive_int(where, "n_envs", entry.get("n_envs", 1)), env_kwargs, hyper,
+        algo, env_id, as_count(f"{where}: n_timesteps", entry["n_timesteps"]), entry["policy"],
+        as_count(f"{where}: n_envs", entry.get("n_envs", 1)), env_kwargs, hyper,
         bc_pretrain=pretrain, raw=dict(entry), source=str(path), **project,
     )

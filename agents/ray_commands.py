@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from micromanip_env.distributed import LOCAL, require_ray
+from micromanip_env.distributed import add_ray_option, require_ray
 
 __all__ = ["register"]
 
@@ -17,13 +17,9 @@ def _train_rllib_command(args: argparse.Namespace) -> int:
     except ModuleNotFoundError as exc:
         print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    try:
-        from .rllib import train_rllib
+    from .rllib import train_rllib
 
-        run = train_rllib(args.config, args.timesteps, args.seed, args.ray, args.out, env_id=args.env_id)
-    except ConnectionError as exc:
-        print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    run = train_rllib(args.config, args.timesteps, args.seed, args.ray, args.out, env_id=args.env_id)
     last = run.curve[-1]
     print(f"{run.settings.env_id}: {last.env_steps} steps, {last.episodes} episodes, "
           f"return {last.episode_return_mean:.3f}, success {last.success_rate:.3f}, "
@@ -42,9 +38,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
                     "(rl-zoo3 layout, keyed by env id). Writes checkpoints and the learning curve.",
     )
     parser.add_argument("config", type=Path, help="RLlib PPO config, e.g. configs/agents/rllib_ppo.yaml")
-    parser.add_argument("--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
-                        help="Ray cluster to run on: HOST:PORT of its head, 'auto' (RAY_ADDRESS or the "
-                             "cluster on this machine), or nothing/'local' for a local instance (default)")
+    add_ray_option(parser, help="Ray cluster to run on: HOST:PORT of its head, 'auto' (RAY_ADDRESS or the "
+                                "cluster on this machine), or nothing/'local' for a local instance (default)")
     parser.add_argument("--timesteps", type=int, default=None, metavar="N",
                         help="environment steps (default: the config's n_timesteps)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default 0)")

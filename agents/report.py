@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .evaluation import EVAL_OVERRIDES, EvalRow, GoalSet, evaluate_policy, make_eval_env, planner_policy
+from .expert import PlannerExpert
 from .runs import LoadedAgent, load_agent, write_json
 
 __all__ = ["evaluate_agents", "markdown_table", "plot_learning_curves"]
@@ -117,21 +118,24 @@ def evaluate_agents(
     base_kwargs = dict(agents[0].env_kwargs) if agents else {"object": object_name}
     reference = make_eval_env(env_id, base_kwargs)
     ref_cfg = reference.unwrapped.config
-    for agent in agents:
-        cfg = make_eval_env(agent.env_id, agent.env_kwargs).unwrapped.config
+    envs = [make_eval_env(agent.env_id, agent.env_kwargs) for agent in agents]
+    for agent, env in zip(agents, envs, strict=True):
+        cfg = env.unwrapped.config
         if (cfg.object, cfg.n_samples, cfg.hand_params(), cfg.w_rot) != (ref_cfg.object, ref_cfg.n_samples,
                                                                            ref_cfg.hand_params(), ref_cfg.w_rot):
             raise ValueError(f"agent {agent.name} was trained on another task ({cfg.object}, n_samples="
                              f"{cfg.n_samples}) than {agents[0].name if agents else object_name}")
-    goals = GoalSet.draw(reference, n_episodes, seed)
+    planner = PlannerExpert(reference).planner  # one planner for the optimal costs and the planner's row
+    goals = GoalSet.draw(reference, n_episodes, seed, planner)
     rows: list[EvalRow] = []
     if include_planner:
-        rows.append(evaluate_policy(planner_policy(reference), reference, goals, "planner", "planner"))
-    for agent in tqdm(agents, desc="evaluating", unit="agent", disable=not progress):
-        env = make_eval_env(agent.env_id, agent.env_kwargs)
+        rows.append(evaluate_policy(planner_policy(reference, planner), reference, goals, "planner", "planner"))
+    for agent, env in tqdm(zip(agents, envs, strict=True), total=len(agents), desc="evaluating", unit="agent",
+                           disable=not progress):
         rows.append(evaluate_policy(agent.policy, env, goals, agent.name, agent.algo,
                                     agent.train_steps, agent.train_seconds, agent.demo_steps))
         env.close()
+    reference.close()
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "results.md").write_text(markdown_table(rows))

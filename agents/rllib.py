@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -32,7 +31,9 @@ from gymnasium import spaces
 
 from micromanip_env.distributed import connect, require_ray
 
-from .hyperparams import read_zoo_file
+from .bc import flatten_observation
+from .hyperparams import as_count, read_zoo_file
+from .runs import write_json
 
 __all__ = [
     "RLLIB_ENV",
@@ -89,7 +90,7 @@ class MaskedObservation(gym.ObservationWrapper):
 def join_observation(observation: Mapping[str, np.ndarray]) -> np.ndarray:
     """The parts of a MicroHand observation joined into one ``float32`` vector, as
     :class:`MaskedObservation` hands them to the policy."""
-    return np.concatenate([np.asarray(observation[name], dtype=np.float32) for name in OBSERVATION_PARTS])
+    return flatten_observation(observation, OBSERVATION_PARTS)
 
 
 def make_rllib_env(env_config: Mapping[str, Any]) -> gym.Env:
@@ -111,15 +112,6 @@ def register_rllib_env() -> str:
 
     register_env(RLLIB_ENV, make_rllib_env)
     return RLLIB_ENV
-
-
-def _count(name: str, value: Any, low: int = 1) -> int:
-    """An integer ≥ ``low``; an integral float (YAML's ``!!float 3e5``) is accepted."""
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{name} must be an integer ≥ {low}, got {value!r}")
-    return value
 
 
 def _real(name: str, value: Any, low: float = -math.inf) -> float:
@@ -189,9 +181,9 @@ class RLlibPPOSettings:
         if not isinstance(self.env_kwargs, Mapping):
             raise ValueError(f"env_kwargs must be a mapping, got {self.env_kwargs!r}")
         for name in ("n_timesteps", "num_envs_per_env_runner", "train_batch_size", "minibatch_size", "num_epochs"):
-            object.__setattr__(self, name, _count(name, getattr(self, name)))
+            object.__setattr__(self, name, as_count(name, getattr(self, name)))
         for name in ("num_env_runners", "checkpoint_every"):
-            object.__setattr__(self, name, _count(name, getattr(self, name), 0))
+            object.__setattr__(self, name, as_count(name, getattr(self, name), 0))
         if self.minibatch_size > self.train_batch_size:
             raise ValueError(
                 f"minibatch_size {self.minibatch_size} exceeds train_batch_size {self.train_batch_size}"
@@ -209,7 +201,7 @@ class RLlibPPOSettings:
         hiddens = self.fcnet_hiddens
         if isinstance(hiddens, str | int) or not hiddens:
             raise ValueError(f"fcnet_hiddens must be a non-empty list of layer widths, got {hiddens!r}")
-        object.__setattr__(self, "fcnet_hiddens", tuple(_count("fcnet_hiddens", w) for w in hiddens))
+        object.__setattr__(self, "fcnet_hiddens", tuple(as_count("fcnet_hiddens", w) for w in hiddens))
         if self.fcnet_activation not in ACTIVATIONS:
             raise ValueError(f"fcnet_activation must be one of {ACTIVATIONS}, got {self.fcnet_activation!r}")
         if not isinstance(self.vf_share_layers, bool):
@@ -230,9 +222,6 @@ class RLlibPPOSettings:
         if unknown:
             raise ValueError(f"{where}: unknown key(s) {unknown} under {env_id!r}; known keys: {known}")
         return cls(env_id=env_id, **values)
-
-    def replace(self, **changes: Any) -> RLlibPPOSettings:
-        return dataclasses.replace(self, **changes)
 
     def environment_config(self) -> dict[str, Any]:
         """The ``env_config`` of :func:`make_rllib_env`: the id and every ``MicroHandConfig``
@@ -383,10 +372,8 @@ def _write_curve(out: Path, curve: list[TrainingPoint], settings: RLlibPPOSettin
         writer = csv.writer(stream)
         writer.writerow(TrainingPoint._fields)
         writer.writerows(curve)
-    rows = [{key: None if isinstance(value, float) and math.isnan(value) else value
-             for key, value in point._asdict().items()} for point in curve]
-    summary = {"settings": settings.as_dict(), "seed": seed, "curve": rows}  # null where the CSV says nan
-    (out / "curve.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    summary = {"settings": settings.as_dict(), "seed": seed, "curve": [point._asdict() for point in curve]}
+    write_json(out / "curve.json", summary)  # null where the CSV says nan
 
 
 def train_rllib(
@@ -412,7 +399,7 @@ def train_rllib(
     """
     settings = load_rllib_config(config_path, env_id)
     if timesteps is not None:
-        settings = settings.replace(n_timesteps=_count("timesteps", timesteps))
+        settings = dataclasses.replace(settings, n_timesteps=as_count("timesteps", timesteps))
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be an integer ≥ 0, got {seed!r}")
     out = Path(out) if out is not None else Path("runs") / "rllib_ppo" / f"{settings.env_id}-seed{seed}"

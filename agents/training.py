@@ -187,8 +187,8 @@ def _train_bc(config: AgentConfig, seed: int, folder: Path, progress: bool) -> t
     curve = _Curve(config, folder)
     last = curve(policy, 0, seconds)
     return policy, {"train_steps": 0, "train_seconds": seconds, "final": last, "dataset": dataset_id,
-                    "transitions": len(demos), "expert_steps": int(dataset.total_steps),
-                    "val_accuracy": history["val_accuracy"][-1], "train_accuracy": history["train_accuracy"][-1]}
+                    "transitions": len(demos), "val_accuracy": history["val_accuracy"][-1],
+                    "train_accuracy": history["train_accuracy"][-1]}
 
 
 def train(config: AgentConfig, *, seed: int = 0, timesteps: int | None = None, out: str | Path | None = None,
