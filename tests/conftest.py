@@ -1,8 +1,7 @@
-"""Shared fixtures: a private table cache for the session, and the built-in models."""
+"""Shared fixtures: a private table cache for the session, a private Minari folder per module,
+headless SDL, and the built-in models."""
 
 from __future__ import annotations
-
-import os
 
 import numpy as np
 import pytest
@@ -17,13 +16,26 @@ settings.load_profile("microhand")
 @pytest.fixture(scope="session", autouse=True)
 def _table_cache(tmp_path_factory):
     """Every test session computes its tables into its own cache folder."""
-    old = os.environ.get("MICROMANIP_CACHE")
-    os.environ["MICROMANIP_CACHE"] = str(tmp_path_factory.mktemp("micromanip-cache"))
-    yield
-    if old is None:
-        os.environ.pop("MICROMANIP_CACHE", None)
-    else:
-        os.environ["MICROMANIP_CACHE"] = old
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MICROMANIP_CACHE", str(tmp_path_factory.mktemp("micromanip-cache")))
+        yield
+
+
+@pytest.fixture(scope="module")
+def minari_root(tmp_path_factory):
+    """The module's datasets go to a private ``MINARI_DATASETS_PATH``."""
+    root = tmp_path_factory.mktemp("minari")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MINARI_DATASETS_PATH", str(root))
+        yield root
+
+
+@pytest.fixture
+def headless(monkeypatch, tmp_path):
+    """SDL without a display, so the ``human`` mode opens an off-screen window."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
 
 
 @pytest.fixture(scope="session")

@@ -25,6 +25,13 @@ def ref_triangles(points, normals, mu, f_po, f_max, rho) -> np.ndarray:
     return np.array(out, dtype=float)
 
 
+def ref_pull_wrenches(points, normals, f_po, rho) -> np.ndarray:
+    """``(N, 3)`` rows ``-[f_po·n, (p × f_po·n)/ρ]``: minus the pull-off wrench of a finger at
+    each contact, which the other fingers must be able to apply for it to detach."""
+    points, normals = np.asarray(points, float), np.asarray(normals, float)
+    return -np.column_stack([f_po * normals, cross2(points, f_po * normals) / rho])
+
+
 def vertex_sums(tri: np.ndarray) -> np.ndarray:
     """The ``3^k`` sums of one vertex per contact."""
     return np.array([np.sum(c, axis=0) for c in itertools.product(*tri)])

@@ -1,9 +1,12 @@
-"""Random simple polygons (numpy generator and hypothesis strategy)."""
+"""Random simple polygons (numpy generator and hypothesis strategy), random planar objects and
+small hand models."""
 
 from __future__ import annotations
 
 import numpy as np
 from hypothesis import strategies as st
+
+from micromanip_env import HandModel, HandParams, PlanarObject
 
 
 def random_polygon(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
@@ -24,3 +27,18 @@ def star_polygons(draw, min_vertices: int = 3, max_vertices: int = 10):
     n = draw(st.integers(min_vertices, max_vertices))
     seed = draw(st.integers(0, 2**32 - 1))
     return random_polygon(np.random.default_rng(seed), n)
+
+
+def random_planar_object(rng: np.random.Generator) -> PlanarObject:
+    """A random star-shaped polygon of 4–7 vertices, about 150–350 µm across."""
+    n = int(rng.integers(4, 8))
+    angles = np.sort(rng.uniform(0, 2 * np.pi, n))
+    angles += np.linspace(0, 0.5, n)  # keep vertices apart
+    radii = rng.uniform(80, 180, n)
+    verts = np.column_stack([radii * np.cos(angles), radii * np.sin(angles)])
+    return PlanarObject.from_vertices(verts, name=f"random{rng.integers(1 << 30)}")
+
+
+def small_model(obj: PlanarObject | str, n_samples: int, params: HandParams | None = None) -> HandModel:
+    """A model with few samples, its tables computed in this process (no disk cache), quietly."""
+    return HandModel(obj, params, n_samples=n_samples, cache=False, progress=False)

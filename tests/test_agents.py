@@ -26,19 +26,9 @@ from agents import BCConfig, BCPolicy, PlannerExpert, load_demonstrations, recor
 from agents.demos import INFO_KEYS, dataset_id_for
 from agents.hyperparams import known_keys, load_agent_config
 
+from repo_paths import AGENT_CONFIGS
+
 N_EPISODES = 12
-
-
-@pytest.fixture(scope="module")
-def minari_root(tmp_path_factory):
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    root = tmp_path_factory.mktemp("minari")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
-    yield root
-    if old is None:
-        os.environ.pop("MINARI_DATASETS_PATH", None)
-    else:
-        os.environ["MINARI_DATASETS_PATH"] = old
 
 
 @pytest.fixture(scope="module")
@@ -46,19 +36,21 @@ def dataset(minari_root):
     return record_expert_dataset(n_episodes=N_EPISODES, seed=7, env_kwargs={"object": "b"}, progress=False)
 
 
-def run_expert(env, expert, seed, first_action=None):
-    obs, info = env.reset(seed=seed)
-    actions, done = [], False
-    if first_action is not None:
-        obs, _, terminated, truncated, info = env.step(first_action)
-        actions.append(first_action)
-        done = terminated or truncated
+def follow_expert(env, expert, obs, info, done=False):
+    """Step the expert's actions from ``obs`` to the episode's end: observations, actions, last info."""
+    observations, actions = [obs], []
     while not done:
         action = expert(obs)
-        actions.append(action)
         obs, _, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(action)
         done = terminated or truncated
-    return actions, info
+    return observations, actions, info
+
+
+def run_expert(env, expert, seed):
+    """An episode of the expert from ``env.reset(seed=seed)``."""
+    return follow_expert(env, expert, *env.reset(seed=seed))
 
 
 # -- expert ------------------------------------------------------------------------------------
@@ -66,7 +58,7 @@ def test_expert_reaches_every_goal_at_the_optimal_cost():
     env = gym.make("MicroHand-v0", object="b")
     expert = PlannerExpert(env)
     for seed in range(4):
-        _, info = run_expert(env, expert, seed)
+        *_, info = run_expert(env, expert, seed)
         optimal = expert.optimal_cost(env.unwrapped.theta_goal)
         assert info["is_success"]
         assert info["cost_so_far"] == pytest.approx(optimal, rel=1e-9)
@@ -81,10 +73,7 @@ def test_expert_replans_when_pushed_off_its_plan():
     assert expert.n_plans == 1
     detour = int(next(a for a in np.flatnonzero(info["action_mask"]) if a != planned))
     obs, _, terminated, truncated, info = env.step(detour)
-    done = terminated or truncated
-    while not done:
-        obs, _, terminated, truncated, info = env.step(expert(obs))
-        done = terminated or truncated
+    _, _, info = follow_expert(env, expert, obs, info, done=terminated or truncated)
     assert info["is_success"]
     assert expert.n_replans == 1 and expert.n_plans == 2
 
@@ -111,16 +100,9 @@ def test_dataset_round_trip(dataset):
     env = gym.make("MicroHand-v0", object="b")
     expert = PlannerExpert(env)
     for episode in loaded.iterate_episodes():
-        obs, _ = env.reset(seed=7 + int(episode.id))
-        observations, actions, done = [obs], [], False
-        while not done:
-            action = expert(obs)
-            obs, _, terminated, truncated, _ = env.step(action)
-            observations.append(obs)
-            actions.append(action)
-            done = terminated or truncated
+        observations, actions, _ = run_expert(env, expert, 7 + int(episode.id))
         np.testing.assert_array_equal(episode.actions, actions)
-        for key in obs:
+        for key in observations[-1]:
             np.testing.assert_array_equal(episode.observations[key], np.stack([o[key] for o in observations]))
         assert set(episode.infos) == set(INFO_KEYS)
         assert episode.infos["action_mask"].shape == (len(actions) + 1, env.action_space.n)
@@ -216,9 +198,8 @@ def write(tmp_path, name, text):
 
 
 def test_repository_configs_are_valid():
-    root = os.path.join(os.path.dirname(__file__), "..", "configs", "agents")
     for algo in ("bc", "maskable_ppo", "bc_maskable_ppo", "ppo", "dqn"):
-        config = load_agent_config(os.path.join(root, f"{algo}.yml"))
+        config = load_agent_config(AGENT_CONFIGS / f"{algo}.yml")
         assert config.algo == algo and config.env_id == "MicroHand-v0"
         assert config.env_kwargs["object"] == "b"
         if algo != "bc":

@@ -7,7 +7,6 @@ these check the plumbing, not the learning (the README holds the real runs).
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
@@ -22,6 +21,8 @@ pytest.importorskip("sb3_contrib")
 from agents import evaluate_agents, load_agent, load_agent_config, record_expert_dataset, train
 from agents.cli import main
 from agents.runs import AGENT_FILE, CURVE_FILE
+
+from repo_paths import AGENT_CONFIGS
 
 DATASET = "micromanip/b/astar-expert-test-v0"
 ENV = {"object": "b", "max_episode_steps": 12}
@@ -41,17 +42,10 @@ CONFIGS = {
 
 
 @pytest.fixture(scope="module")
-def minari_root(tmp_path_factory):
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    root = tmp_path_factory.mktemp("minari")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
-    record_expert_dataset(DATASET, n_episodes=10, seed=0, env_kwargs={"object": "b", "max_episode_steps": 12},
-                          progress=False)
-    yield root
-    if old is None:
-        os.environ.pop("MINARI_DATASETS_PATH", None)
-    else:
-        os.environ["MINARI_DATASETS_PATH"] = old
+def minari_root(minari_root):
+    """The private Minari folder, holding the demonstrations that the configurations name."""
+    record_expert_dataset(DATASET, n_episodes=10, seed=0, env_kwargs=ENV, progress=False)
+    return minari_root
 
 
 @pytest.fixture(scope="module")
@@ -162,19 +156,11 @@ def test_command_line(minari_root, config_dir, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_bc_from_500_demonstrations_meets_its_target(tmp_path):
+def test_bc_from_500_demonstrations_meets_its_target(tmp_path, monkeypatch):
     """The results' BC row: ≥ 95 % success and normalised score ≥ 0.9 on 200 held-out goals."""
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(tmp_path / "minari")
-    try:
-        record_expert_dataset(n_episodes=500, seed=0, env_kwargs={"object": "b"}, progress=False)
-        root = os.path.join(os.path.dirname(__file__), "..", "configs", "agents")
-        result = train(load_agent_config(os.path.join(root, "bc.yml")), seed=0, out=tmp_path / "bc", progress=False)
-        (row,) = evaluate_agents([result.run_dir], n_episodes=200, seed=2024, out=tmp_path / "res",
-                                 include_planner=False, progress=False)
-    finally:
-        if old is None:
-            os.environ.pop("MINARI_DATASETS_PATH", None)
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = old
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    record_expert_dataset(n_episodes=500, seed=0, env_kwargs={"object": "b"}, progress=False)
+    result = train(load_agent_config(AGENT_CONFIGS / "bc.yml"), seed=0, out=tmp_path / "bc", progress=False)
+    (row,) = evaluate_agents([result.run_dir], n_episodes=200, seed=2024, out=tmp_path / "res",
+                             include_planner=False, progress=False)
     assert row.success_rate >= 0.95 and row.score >= 0.9

@@ -17,29 +17,9 @@ from gymnasium.utils.env_checker import check_env
 import micromanip_env  # noqa: F401 - registers the ids
 from micromanip_env.envs import ENV_IDS, micro_hand
 
+from rollouts import masked_rollout
+
 OBJECTS = ("square120", "a", "b", "c")
-
-
-@pytest.fixture
-def headless(monkeypatch, tmp_path):
-    """SDL without a display, so the ``human`` mode opens an off-screen window."""
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
-
-
-def _masked_rollout(env: gym.Env, seed: int, n_steps: int) -> list[tuple]:
-    rng = np.random.default_rng(seed)
-    obs, info = env.reset(seed=seed)
-    out: list[tuple] = [(obs, info)]
-    for _ in range(n_steps):
-        action = int(rng.choice(np.flatnonzero(info["action_mask"])))
-        obs, reward, terminated, truncated, info = env.step(action)
-        out.append((obs, reward, terminated, truncated, info))
-        if terminated or truncated:
-            obs, info = env.reset()
-            out.append((obs, info))
-    return out
 
 
 def _assert_same(x, y) -> None:
@@ -138,10 +118,10 @@ def test_spaces() -> None:
 # -- determinism, pickling, vector envs ---------------------------------------------------------
 @pytest.mark.parametrize("env_id", sorted(ENV_IDS))
 def test_same_seed_same_rollout(env_id: str) -> None:
-    one = _masked_rollout(gym.make(env_id, object="b"), seed=42, n_steps=300)
-    two = _masked_rollout(gym.make(env_id, object="b"), seed=42, n_steps=300)
+    one = masked_rollout(gym.make(env_id, object="b"), seed=42, n_steps=300)
+    two = masked_rollout(gym.make(env_id, object="b"), seed=42, n_steps=300)
     _assert_same(one, two)
-    other = _masked_rollout(gym.make(env_id, object="b"), seed=43, n_steps=300)
+    other = masked_rollout(gym.make(env_id, object="b"), seed=43, n_steps=300)
     assert not np.array_equal(one[0][0]["desired_goal"], other[0][0]["desired_goal"])
 
 

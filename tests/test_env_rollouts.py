@@ -14,20 +14,9 @@ import pytest
 import micromanip_env  # noqa: F401 - registers the ids
 from micromanip_env.envs import MicroHandConfig, MicroHandEnv
 
+from rollouts import masked_steps
+
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "env"
-
-
-def _random_masked(env: gym.Env, seed: int, n_steps: int):
-    """Yield every step of random masked rollouts of ``n_steps`` steps in total."""
-    rng = np.random.default_rng(seed)
-    obs, info = env.reset(seed=seed)
-    for _ in range(n_steps):
-        action = int(rng.choice(np.flatnonzero(info["action_mask"])))
-        before = obs
-        obs, reward, terminated, truncated, info = env.step(action)
-        yield before, action, obs, reward, terminated, truncated, info
-        if terminated or truncated:
-            obs, info = env.reset()
 
 
 @pytest.mark.parametrize("name", ["a", "b", "c"])
@@ -37,7 +26,7 @@ def test_random_masked_actions_stay_finite_and_inside_the_space(name: str, mode:
     space = env.observation_space
     n = 0
     seed = {"a": 1, "b": 2, "c": 3}[name]
-    for _, _, obs, reward, terminated, _, info in _random_masked(env, seed=seed, n_steps=3000):
+    for _, _, obs, reward, terminated, _, info in masked_steps(env, seed=seed, n_steps=3000):
         assert space.contains(obs), obs
         assert all(np.all(np.isfinite(v)) for v in obs.values())
         assert math.isfinite(reward)
@@ -55,7 +44,7 @@ def test_reward_equals_compute_reward(mode: str) -> None:
     u = env.unwrapped
     batch = []
     successes = 0
-    for _, _, obs, reward, _, _, info in _random_masked(env, seed=3, n_steps=4000):
+    for _, _, obs, reward, _, _, info in masked_steps(env, seed=3, n_steps=4000):
         assert reward == u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
         batch.append((obs["achieved_goal"], obs["desired_goal"], info, reward))
         successes += info["is_success"]
@@ -212,9 +201,7 @@ def test_render_rgb_array() -> None:
     env.close()
 
 
-def test_render_human_headless(monkeypatch, tmp_path) -> None:
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+def test_render_human_headless(headless) -> None:
     env = gym.make("MicroHand-v0", object="b", render_mode="human")
     _, info = env.reset(seed=0)
     assert env.render() is None

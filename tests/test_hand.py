@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from micromanip_env import HandModel, HandParams, PlanarObject
 
-from reference_model import cross2, ref_contains, ref_quality, ref_triangles
+from reference_model import ref_contains, ref_pull_wrenches, ref_quality, ref_triangles
 
 
 def test_hand_defaults_and_units():
@@ -99,14 +99,13 @@ def test_predicates_follow_their_definitions(models, name):
     rng = np.random.default_rng(11)
     tri_ref = ref_triangles(m.samples.points, m.samples.normals, m.params.mu, m.params.pull_off,
                             m.params.max_push, m.rho)
+    pulls = ref_pull_wrenches(m.samples.points, m.samples.normals, m.params.pull_off, m.rho)
     for a, b, c in _stable_grasps(m, 3, rng, 40):
         g = (a, b, c)
         assert m.is_stable(g)
         for finger in range(3):
             rest = [j for f, j in enumerate(g) if f != finger]
-            n = m.samples.normals[g[finger]]
-            p = m.samples.points[g[finger]]
-            pull = -np.r_[m.params.pull_off * n, cross2(p, m.params.pull_off * n) / m.rho]
+            pull = pulls[g[finger]]
             want = m.is_stable((*rest, None)) and ref_contains(tri_ref[rest], pull)
             assert m.can_detach(g, finger) == want
             two = tuple(None if f == finger else j for f, j in enumerate(g))

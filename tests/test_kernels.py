@@ -78,15 +78,14 @@ def grasps_on_polygons(draw):
     elif kind == "coincident":
         s0 = draw(st.floats(0, obj.perimeter, exclude_max=True))
         s = [s0] * k
-    elif kind == "same-edge":  # collinear contact points
+    else:  # on one edge: collinear contact points, or just past its start vertex
         e = draw(st.integers(0, obj.n_vertices - 1))
         start = float(np.concatenate([[0], np.cumsum(obj.edge_lengths)])[e])
-        s = [start + f * obj.edge_lengths[e] for f in
-             draw(st.lists(st.floats(0.05, 0.95), min_size=k, max_size=k))]
-    else:
-        e = draw(st.integers(0, obj.n_vertices - 1))
-        start = float(np.concatenate([[0], np.cumsum(obj.edge_lengths)])[e])
-        s = [start + draw(st.floats(1e-6, 1.0)) for _ in range(k)]
+        if kind == "same-edge":
+            s = [start + f * obj.edge_lengths[e] for f in
+                 draw(st.lists(st.floats(0.05, 0.95), min_size=k, max_size=k))]
+        else:
+            s = [start + draw(st.floats(1e-6, 1.0)) for _ in range(k)]
     mu = draw(st.sampled_from([0.0, 0.05, 0.3, 1.0]))
     f_po = draw(st.sampled_from([0.0, 0.2, 1.0, 3.0]))
     params = HandParams(mu=mu, pull_off=f_po)
@@ -135,13 +134,18 @@ def test_quality_of_fewer_than_two_contacts_is_minus_infinity(models):
     assert m.grasp_quality((3, None, None)) == -np.inf
 
 
+def _ref_admissible_samples(obj, smp, params) -> list[bool]:
+    """:func:`ref_admissible` of every sample of ``smp``."""
+    return [ref_admissible(obj.vertices, smp.points[j], smp.normals[j], smp.edges[j],
+                           params.finger_radius, params.clearance, params.vertex_margin) for j in range(len(smp.edges))]
+
+
 @pytest.mark.parametrize("name", ["square120", "b", "c"])
 def test_admissibility_matches_shapely_reference(models, name):
     m = models[name]
     obj, smp, p = m.obj, m.samples, m.params
     mine = admissible_contacts(obj, smp.points, smp.normals, smp.edges, p)
-    ref = [ref_admissible(obj.vertices, smp.points[j], smp.normals[j], smp.edges[j],
-                          p.finger_radius, p.clearance, p.vertex_margin) for j in range(m.n_samples)]
+    ref = _ref_admissible_samples(obj, smp, p)
     np.testing.assert_array_equal(mine, ref)
     assert 0 < mine.sum() < m.n_samples  # corners exclude some samples
 
@@ -151,6 +155,5 @@ def test_admissibility_on_random_polygons(vertices, n):
     obj = PlanarObject.from_vertices(vertices)
     smp = obj.samples(n)
     mine = admissible_contacts(obj, smp.points, smp.normals, smp.edges, P)
-    ref = [ref_admissible(obj.vertices, smp.points[j], smp.normals[j], smp.edges[j],
-                          P.finger_radius, P.clearance, P.vertex_margin) for j in range(n)]
+    ref = _ref_admissible_samples(obj, smp, P)
     np.testing.assert_array_equal(mine, ref)

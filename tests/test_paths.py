@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+import shapely.ops
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
@@ -28,8 +29,6 @@ def _snap(poly: Polygon, xy):
 def ref_path(poly: Polygon, a, b, floor: float | None = None) -> float:
     """Shortest path from a to b that does not enter ``poly`` (nor, with ``floor``, go below
     ``y = floor``), by Dijkstra over the visibility graph."""
-    import shapely.ops  # noqa: F401
-
     a2, da = _snap(poly, a)
     b2, db = _snap(poly, b)
     obstacle = poly

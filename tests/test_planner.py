@@ -13,34 +13,25 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, seed, settings
+from hypothesis import given, seed, settings
 from hypothesis import strategies as st
 
-from micromanip_env import HandModel, PlanarObject
+from micromanip_env import HandModel
 from micromanip_env.lattice import DETACH, LIFT, LatticeRules, LatticeState, decode_action
 from planner import Plan, StableGraspPlanner, StableRotationPlanner
+
+from strategies import random_planar_object, small_model
 
 #: (object, samples): small lattices so that the baseline stays fast
 SMALL = [("b", 20), ("square120", 16), ("a", 24), ("c", 28)]
 W_ROTS = (0.0, 0.01)
 
 
-def random_polygon(rng: np.random.Generator) -> PlanarObject:
-    """A random star-shaped polygon of 4–7 vertices, about 150–350 µm across."""
-    n = int(rng.integers(4, 8))
-    angles = np.sort(rng.uniform(0, 2 * np.pi, n))
-    angles += np.linspace(0, 0.5, n)  # keep vertices apart
-    radii = rng.uniform(80, 180, n)
-    verts = np.column_stack([radii * np.cos(angles), radii * np.sin(angles)])
-    return PlanarObject.from_vertices(verts, name=f"random{rng.integers(1 << 30)}")
-
-
 @pytest.fixture(scope="module")
 def small_models() -> list[HandModel]:
     rng = np.random.default_rng(20261212)
-    out = [HandModel(name, n_samples=l, cache=False, progress=False) for name, l in SMALL]
-    out += [HandModel(random_polygon(rng), n_samples=int(rng.integers(14, 22)), cache=False,
-                      progress=False) for _ in range(4)]
+    out = [small_model(name, l) for name, l in SMALL]
+    out += [small_model(random_planar_object(rng), int(rng.integers(14, 22))) for _ in range(4)]
     return out
 
 
@@ -101,12 +92,11 @@ def test_same_optimal_cost_random_queries(small_models, index, w_rot):
 
 
 @seed(7)
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12)  # deadline and health checks: the conftest profile
 @given(data=st.data())
 def test_same_optimal_cost_hypothesis(data):
     poly_seed = data.draw(st.integers(0, 2**31 - 1), label="polygon seed")
-    model = HandModel(random_polygon(np.random.default_rng(poly_seed)), n_samples=16,
-                      cache=False, progress=False)
+    model = small_model(random_planar_object(np.random.default_rng(poly_seed)), 16)
     theta_goal = data.draw(st.floats(-2 * np.pi, 2 * np.pi, allow_nan=False), label="goal")
     compare(model, theta_goal, data.draw(st.sampled_from(W_ROTS), label="w_rot"))
 
@@ -116,15 +106,13 @@ def test_planning_from_mid_episode_states(small_models, w_rot):
     """Re-planning from every state along a plan (resting or held, 2 or 3 fingers, any parks)
     agrees between the planners and never costs more than the rest of the plan."""
     rng = np.random.default_rng(5)
-    rules_cache = {}
     checked = 0
     for model in small_models[:4]:
-        rules_cache[model.key] = LatticeRules(model, w_rot)
+        rules = LatticeRules(model, w_rot)
         theta_goal = float(rng.uniform(np.pi, 1.8 * np.pi))
         plan = StableRotationPlanner(model, w_rot=w_rot).plan(theta_goal)
         if not plan.found:
             continue
-        rules = rules_cache[model.key]
         suffix = 0.0
         costs = [rules.apply(s, a, theta_goal)[1] for s, a in zip(plan.states, plan.actions, strict=False)]
         for i in range(len(plan.actions) - 1, 0, -1):
@@ -137,7 +125,7 @@ def test_planning_from_mid_episode_states(small_models, w_rot):
 
 
 def test_held_start_with_parked_finger():
-    model = HandModel("b", n_samples=20, cache=False, progress=False)
+    model = small_model("b", 20)
     tables = model.tables
     a, b = map(int, np.argwhere(tables.stable2)[0])
     start = LatticeState(2, (a, None, b), (None, 3, None), False, 2 * model.dtheta)
@@ -161,14 +149,14 @@ def test_b_229_uses_one_finger_gait():
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_goal_is_a_clear_no_plan(bad):
-    model = HandModel("square120", n_samples=16, cache=False, progress=False)
+    model = small_model("square120", 16)
     for planner in (StableRotationPlanner(model), StableGraspPlanner(model)):
         plan = planner.plan(bad)
         assert not plan.found and "non-finite" in plan.reason and plan.cost == math.inf
 
 
 def test_bad_queries_raise_or_explain():
-    model = HandModel("square120", n_samples=16, cache=False, progress=False)
+    model = small_model("square120", 16)
     planner = StableRotationPlanner(model)
     with pytest.raises(TypeError):
         planner.plan("1.0")  # type: ignore[arg-type]
@@ -188,7 +176,7 @@ def test_bad_queries_raise_or_explain():
 
 
 def test_stats_and_empty_plan_at_goal():
-    model = HandModel("b", n_samples=20, cache=False, progress=False)
+    model = small_model("b", 20)
     plan = StableRotationPlanner(model).plan(1.0)
     stat_keys = {"nodes", "edges", "expansions", "seconds"}
     assert plan.found and stat_keys <= set(plan.stats)
@@ -210,7 +198,7 @@ def test_default_sample_counts_agree_b():
 def test_not_stable_anywhere_is_a_clear_no_plan():
     from micromanip_env import HandParams
 
-    model = HandModel("square120", HandParams(hold_wrench=1e3), n_samples=16, cache=False, progress=False)
+    model = small_model("square120", 16, HandParams(hold_wrench=1e3))
     for cls in (StableRotationPlanner, StableGraspPlanner):
         plan = cls(model).plan(1.0)
         assert not plan.found and "not stable anywhere" in plan.reason

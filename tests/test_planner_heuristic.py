@@ -14,13 +14,15 @@ from micromanip_env.lattice import LatticeState
 from planner import QueryBounds, StableGraspPlanner, StableRotationPlanner, _kernels
 from planner.heuristic import _reverse_csr, chain_graph
 
+from strategies import small_model
+
 SMALL = [("b", 20), ("a", 24), ("c", 28)]
 
 
 @pytest.fixture(scope="module", params=SMALL, ids=[f"{n}-{l}" for n, l in SMALL])
 def planner(request) -> StableRotationPlanner:
     name, samples = request.param
-    return StableRotationPlanner(HandModel(name, n_samples=samples, cache=False, progress=False))
+    return StableRotationPlanner(small_model(name, samples))
 
 
 def reference_backward(lengths, src, dst, shift, cost, offset_lo, n_offsets) -> np.ndarray:
@@ -167,7 +169,7 @@ def test_table_values_are_float32_lower_bounds(planner):
 
 def test_goals_beyond_the_table_fall_back_exactly():
     """A goal past the table's range uses the one-edge lookahead heuristic: same cost."""
-    model = HandModel("b", n_samples=20, cache=False, progress=False)
+    model = small_model("b", 20)
     for theta_goal in (6.5 * math.pi, -6.2 * math.pi):
         fast = StableRotationPlanner(model)
         bounds = QueryBounds.of(fast.rules, theta_goal, fast.rules.initial_state())

@@ -40,10 +40,11 @@ from agents.rllib import (  # noqa: E402
 from micromanip_env import distributed  # noqa: E402
 from micromanip_env.distributed import connect, disconnect, distributed_map, ray_map  # noqa: E402
 
+from repo_paths import AGENT_CONFIGS  # noqa: E402
+
 # the functions mapped below live in this test module, which the workers cannot import
 ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
-REPO = Path(__file__).resolve().parents[1]
 HEAD_START_S = 120
 HEAD_STOP_S = 5
 TINY_PPO = {
@@ -194,7 +195,7 @@ def _write_config(tmp_path: Path, entry: dict, env_id: str = "MicroHand-v0") -> 
 
 
 def test_shipped_config_loads():
-    settings = load_rllib_config(REPO / "configs" / "agents" / "rllib_ppo.yaml")
+    settings = load_rllib_config(AGENT_CONFIGS / "rllib_ppo.yaml")
     assert settings.env_id == "MicroHand-v0"
     assert settings.n_timesteps == 300_000 and settings.fcnet_hiddens == (256, 256)
     env_config = settings.environment_config()

@@ -13,7 +13,13 @@ from micromanip_env import HandParams, PlanarObject, tables
 from micromanip_env.contact import admissible_contacts
 from micromanip_env.tables import cache_path, compute_tables, lift_wrench, load_tables
 
-from reference_model import cross2, ref_contains, ref_quality
+from reference_model import ref_contains, ref_pull_wrenches, ref_quality, ref_triangles
+
+
+@pytest.fixture
+def private_cache(tmp_path, monkeypatch) -> None:
+    """``MICROMANIP_CACHE`` set to the test's own empty folder, ``tmp_path``."""
+    monkeypatch.setenv("MICROMANIP_CACHE", str(tmp_path))
 
 
 @pytest.fixture(scope="module")
@@ -26,8 +32,6 @@ def small():
 def test_tables_match_reference_definitions(small):
     obj, p, t = small
     smp = obj.samples(24)
-    from reference_model import ref_triangles
-
     tri = ref_triangles(smp.points, smp.normals, p.mu, p.pull_off, p.max_push, obj.characteristic_length)
     adm = admissible_contacts(obj, smp.points, smp.normals, smp.edges, p)
     centres = smp.points + p.finger_radius * smp.normals
@@ -40,8 +44,7 @@ def test_tables_match_reference_definitions(small):
             assert t.quality2[i, j] == pytest.approx(ref_quality(tri[[i, j]]), rel=1e-9, abs=1e-9)
         assert t.stable2[i, j] == (ok and ref_quality(tri[[i, j]]) >= p.hold_wrench)
     lift = lift_wrench(obj, p)
-    pulls = -np.column_stack([p.pull_off * smp.normals,
-                              cross2(smp.points, p.pull_off * smp.normals) / obj.characteristic_length])
+    pulls = ref_pull_wrenches(smp.points, smp.normals, p.pull_off, obj.characteristic_length)
     for i, j, k in itertools.combinations(range(24), 3):
         ok = adm[i] and adm[j] and adm[k] and sep[i, j] and sep[i, k] and sep[j, k]
         q = ref_quality(tri[[i, j, k]]) if ok else np.nan
@@ -82,8 +85,8 @@ def test_default_hand_makes_object_b_non_trivial():
     assert c["pickup2"] > 0
 
 
-def test_cache_round_trip_and_env_var(tmp_path, monkeypatch):
-    monkeypatch.setenv("MICROMANIP_CACHE", str(tmp_path))
+@pytest.mark.usefixtures("private_cache")
+def test_cache_round_trip_and_env_var(tmp_path):
     obj, p = PlanarObject.builtin("square120"), HandParams()
     first = load_tables(obj, p, 16, progress=False)
     path = cache_path(obj, p, 16)
@@ -104,9 +107,9 @@ def test_cache_key_changes_with_every_parameter():
     assert tables.table_key(moved, HandParams(), 72) != base
 
 
+@pytest.mark.usefixtures("private_cache")
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "flip-bytes", "stale-key"])
-def test_corrupt_truncated_or_stale_cache_is_recomputed(tmp_path, monkeypatch, damage):
-    monkeypatch.setenv("MICROMANIP_CACHE", str(tmp_path))
+def test_corrupt_truncated_or_stale_cache_is_recomputed(damage):
     obj, p = PlanarObject.builtin("square120"), HandParams()
     good = load_tables(obj, p, 16, progress=False)
     path = cache_path(obj, p, 16)
@@ -131,8 +134,8 @@ def test_corrupt_truncated_or_stale_cache_is_recomputed(tmp_path, monkeypatch, d
         load_tables(obj, p, 16, progress=False)  # rewritten whole
 
 
+@pytest.mark.usefixtures("private_cache")
 def test_failed_write_leaves_the_old_file_whole(tmp_path, monkeypatch):
-    monkeypatch.setenv("MICROMANIP_CACHE", str(tmp_path))
     obj, p = PlanarObject.builtin("square120"), HandParams()
     t = load_tables(obj, p, 16, progress=False)
     path = cache_path(obj, p, 16)
