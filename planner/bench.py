@@ -128,19 +128,19 @@ def time_row(
     grasp.time_budget = float(baseline_budget)
     dtheta = rotation.model.dtheta
     goals = [math.radians(amplitude_deg) * (1 if i % 2 == 0 else -1) + (i // 2) * dtheta / 3 for i in range(n_goals)]
-    r_times, g_times, costs_match, g_budget = [], [], True, 0
-    r_costs = []
-    for i, goal in enumerate(goals):
-        plan = rotation.plan(goal)
-        r_times.append(plan.stats["seconds"])
-        r_costs.append(plan.cost)
-        if i < baseline_goals:
-            base = grasp.plan(goal)
-            g_times.append(base.stats["seconds"])
-            if not base.found and "budget" in base.reason:
-                g_budget += 1
-            elif base.found != plan.found or (base.found and not math.isclose(base.cost, plan.cost, rel_tol=1e-9)):
-                costs_match = False
+    # the stable-rotation queries first: a baseline query fills memory (up to its budget) and the
+    # queries right after it would be timed while that memory is being released
+    plans = [rotation.plan(goal) for goal in goals]
+    r_times = [plan.stats["seconds"] for plan in plans]
+    r_costs = [plan.cost for plan in plans]
+    g_times, costs_match, g_budget = [], True, 0
+    for goal, plan in zip(goals[:baseline_goals], plans, strict=False):
+        base = grasp.plan(goal)
+        g_times.append(base.stats["seconds"])
+        if not base.found and "budget" in base.reason:
+            g_budget += 1
+        elif base.found != plan.found or (base.found and not math.isclose(base.cost, plan.cost, rel_tol=1e-9)):
+            costs_match = False
     r_med = statistics.median(r_times)
     g_med = statistics.median(g_times) if g_times else math.nan
     prep = planners[name + ":prepare"]
