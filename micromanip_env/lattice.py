@@ -154,6 +154,8 @@ class LatticeRules:
         self.home = 2 * self.rho * np.column_stack([np.cos(angles), np.sin(angles)])
         #: rows 0..l-1: park point after leaving sample j; rows l..l+2: the fingers' homes
         self.park_points = np.vstack([smp.points + (p.finger_radius + p.detach_distance) * smp.normals, self.home])
+        #: where a finger can be: rows 0..l-1 the contact centres, then the rows of ``park_points``
+        self._places = np.vstack([model.centres, self.park_points])
         hull = orient(Polygon(model.obj.vertices).convex_hull.buffer(p.finger_radius + p.clearance), 1.0)
         self.surround = np.ascontiguousarray(np.asarray(hull.exterior.coords)[:-1])
         self.surround_polygon = hull
@@ -189,14 +191,17 @@ class LatticeRules:
 
     def finger_positions(self, state: LatticeState) -> np.ndarray:
         """``(3, 2)`` finger centres in the object frame (µm): contact centre or park point."""
-        out = np.empty((N_FINGERS, 2))
-        for f in range(N_FINGERS):
-            j = state.contacts[f]
-            if j is not None:
-                out[f] = self.model.centres[j]
-            else:
-                out[f] = self.park_points[self.park_row(f, state.parks[f])]  # type: ignore[arg-type]
-        return out
+        return self.finger_positions_of([state])[0]
+
+    def finger_positions_of(self, states: Sequence[LatticeState]) -> np.ndarray:
+        """:meth:`finger_positions` of several states: ``(len(states), 3, 2)``."""
+        l = self.n_samples
+        rows = [
+            [j if j is not None else l + self.park_row(f, s.parks[f])  # type: ignore[arg-type]
+             for f, j in enumerate(s.contacts)]
+            for s in states
+        ]
+        return self._places[np.array(rows, dtype=np.int64).reshape(len(states), N_FINGERS)]
 
     # -- rules -------------------------------------------------------------------------------
     def _stable(self, contacts: tuple[int, ...]) -> bool:
@@ -247,7 +252,6 @@ class LatticeRules:
         outside the action space."""
         info = decode_action(action, self.n_samples)
         c = state.contacts
-        present = tuple(j for j in c if j is not None)
         if info.kind == "lift":
             if not state.resting or not self.model.can_pick_up(c):
                 raise IllegalActionError("lift needs the resting object in a pick-up grasp")
@@ -279,6 +283,7 @@ class LatticeRules:
         if c[finger] is not None:
             raise IllegalActionError(f"finger {finger} is already in contact")
         if not self.attach_mask(state, finger)[j]:
+            present = tuple(x for x in c if x is not None)
             raise IllegalActionError(f"finger {finger} cannot attach at sample {j} to {present}")
         cost = self.attach_cost(state, finger, j)
         contacts = tuple(j if f == finger else x for f, x in enumerate(c))

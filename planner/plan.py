@@ -193,7 +193,7 @@ def plan_from_actions(
         raise RuntimeError(f"replayed cost {cost} differs from the searched cost {expected_cost}")
     if not rules.at_goal(states[-1], theta_goal):  # pragma: no cover
         raise RuntimeError(f"plan ends at θ = {states[-1].theta}, not at the goal {theta_goal}")
-    fingers = np.array([rules.finger_positions(s) for s in states])
+    fingers = rules.finger_positions_of(states)
     return Plan(True, "", cost, list(actions), states, [s.theta for s in states], fingers, stats)
 
 
