@@ -36,6 +36,7 @@ FOUND, NO_PLAN, NEED_RESTING, OUT_OF_EXPANSIONS, OUT_OF_TIME = 0, 1, 2, 3, 4
 #: move kinds (``states[:, 6]``; fields in columns 7 … 10)
 MOVE_START, MOVE_LIFT, MOVE_HDETACH, MOVE_HATTACH, MOVE_GOAL = 0, 1, 2, 3, 4
 _POOL = 32  #: lift states selected per release round (as the twin's ``argpartition`` chunks)
+_FRONT = 8  #: attach-batch edges put in order at a time (most batches release only their first few)
 
 
 @njit
@@ -54,6 +55,29 @@ def _grow(a: np.ndarray, n: int) -> np.ndarray:
     b = np.empty(2 * a.shape[0], a.dtype)
     b[: a.shape[0]] = a
     return b
+
+
+@njit
+def _front(b_f: np.ndarray, first: int, count: int, after_f: float, after_row: int, out: np.ndarray) -> int:
+    """Into ``out``, the rows of ``first … first + count − 1`` that come next after row
+    ``after_row`` of cost bound ``after_f`` in order of ``(f, row)``, as many as ``out`` holds,
+    in that order; returns how many."""
+    n = 0
+    size = len(out)
+    for row in range(first, first + count):
+        f = b_f[row, 0]
+        if f < after_f or (f == after_f and row <= after_row):
+            continue
+        if n == size and not f < b_f[out[n - 1], 0]:  # ties: a later row never displaces an earlier one
+            continue
+        j = n if n < size else size - 1
+        while j > 0 and f < b_f[out[j - 1], 0]:
+            out[j] = out[j - 1]
+            j -= 1
+        out[j] = row
+        if n < size:
+            n += 1
+    return n
 
 
 @njit
@@ -157,8 +181,11 @@ def held_search(
     exp_g = np.empty(64)
     exp_next = np.empty(64, dtype=np.int64)
     n_exp = 0
-    # attach batches: parent state, cursor, first edge, edge count; edges: f, h, g / q, sample, chain, pos
-    batches = np.empty((64, 4), dtype=np.int64)
+    # attach batches: parent state, first edge row, edge count, edges released, front length, front cursor;
+    # edges (in the order they were offered): f, h, g / q, sample, chain, pos. The front holds the next
+    # edges in order of (f, row): the twin's stable sort, put in order a few at a time
+    batches = np.empty((64, 6), dtype=np.int64)
+    fronts = np.empty((64, _FRONT), dtype=np.int64)
     n_batches = 0
     b_f = np.empty((256, 3))
     b_i = np.empty((256, 4), dtype=np.int64)
@@ -276,14 +303,18 @@ def held_search(
             continue
         if ref < 0:  # the next edge of an attach batch (the twin's _release_batch_edge)
             bi = -ref - 1
-            parent, i, first, count = batches[bi, 0], batches[bi, 1], batches[bi, 2], batches[bi, 3]
-            batches[bi, 1] = i + 1
-            if i + 1 < count:
+            parent, first, count = batches[bi, 0], batches[bi, 1], batches[bi, 2]
+            e = fronts[bi, batches[bi, 5]]
+            batches[bi, 3] += 1
+            batches[bi, 5] += 1
+            if batches[bi, 3] < count:
+                if batches[bi, 5] == batches[bi, 4]:  # the front is spent: the next edges after e
+                    batches[bi, 4] = _front(b_f, first, count, b_f[e, 0], e, fronts[bi])
+                    batches[bi, 5] = 0
                 counter += 1
-                e = first + i + 1
-                heapq.heappush(heap, (np.floor(b_f[e, 0] / bucket) * bucket, -b_f[e, 2], np.int64(counter),
-                                      np.int64(ref), b_f[e, 0]))
-            e = first + i
+                nxt = fronts[bi, batches[bi, 5]]
+                heapq.heappush(heap, (np.floor(b_f[nxt, 0] / bucket) * bucket, -b_f[nxt, 2], np.int64(counter),
+                                      np.int64(ref), b_f[nxt, 0]))
             q, sample, chain, pos = b_i[e, 0], b_i[e, 1], b_i[e, 2], b_i[e, 3]
             pk0, ppark, pentry = states[parent, 3], states[parent, 2], states[parent, 4]
             nk0 = pk0 + q - pos
@@ -421,23 +452,24 @@ def held_search(
                     n_keep += 1
             if n_keep == 0:
                 continue
-            keep = keep[:n_keep]
-            order = keep[np.argsort(bf[keep], kind="mergesort")]
             while n_b + n_keep > b_f.shape[0]:
                 b_f = _grow_rows(b_f, b_f.shape[0])
                 b_i = _grow_rows(b_i, b_i.shape[0])
             for r in range(n_keep):
-                o = order[r]
+                o = keep[r]
                 e = edge_idx[o]
                 b_f[n_b + r, 0], b_f[n_b + r, 1], b_f[n_b + r, 2] = bf[o], bh[o], edge_cost[o]
                 b_i[n_b + r, 0], b_i[n_b + r, 1] = a_q[e], a_sample[e]
                 b_i[n_b + r, 2], b_i[n_b + r, 3] = a_chain[e], a_pos[e]
             batches = _grow_rows(batches, n_batches)
-            batches[n_batches, 0], batches[n_batches, 1] = s, 0
-            batches[n_batches, 2], batches[n_batches, 3] = n_b, n_keep
+            fronts = _grow_rows(fronts, n_batches)
+            batches[n_batches, 0], batches[n_batches, 1], batches[n_batches, 2] = s, n_b, n_keep
+            batches[n_batches, 3], batches[n_batches, 5] = 0, 0
+            batches[n_batches, 4] = _front(b_f, n_b, n_keep, -inf, -1, fronts[n_batches])
+            head = fronts[n_batches, 0]
             counter += 1
-            heapq.heappush(heap, (np.floor(b_f[n_b, 0] / bucket) * bucket, -b_f[n_b, 2], np.int64(counter),
-                                  np.int64(-n_batches - 1), b_f[n_b, 0]))
+            heapq.heappush(heap, (np.floor(b_f[head, 0] / bucket) * bucket, -b_f[head, 2], np.int64(counter),
+                                  np.int64(-n_batches - 1), b_f[head, 0]))
             n_batches += 1
             n_b += n_keep
             continue
