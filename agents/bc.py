@@ -206,6 +206,7 @@ def _accuracy(network: Any, inputs: Any, infeasible: Any, actions: Any) -> float
 def train_bc(
     demos: Demonstrations, config: BCConfig | None = None, *, observation_space: Any | None = None,
     metadata: Mapping[str, Any] | None = None, progress: bool = True, log: Any | None = None,
+    checkpoint: Any | None = None,
 ) -> tuple[BCPolicy, dict[str, list[float]]]:
     """Fit a :class:`BCPolicy` to demonstrations (cross-entropy over masked logits).
 
@@ -216,6 +217,8 @@ def train_bc(
     :param metadata: stored with the policy.
     :param progress: show a progress bar over the epochs.
     :param log: optional ``callable(epoch, record)`` called after each epoch.
+    :param checkpoint: optional ``callable(epoch, policy)`` called after each epoch (the policy
+        as trained so far; :meth:`BCPolicy.save` it to keep it).
     :returns: the policy and its history (``loss``, ``train_accuracy``, ``val_accuracy`` per epoch).
     """
     import torch
@@ -268,6 +271,8 @@ def train_bc(
             history[key].append(value)
         if log is not None:
             log(epoch, record)
+        if checkpoint is not None:
+            checkpoint(epoch, policy)
     return policy, history
 
 

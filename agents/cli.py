@@ -10,14 +10,32 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
+import warnings
 from collections.abc import Sequence
 
 _COMMAND_MODULES = ("micromanip_env.commands", "planner.commands", "agents.commands", "agents.ray_commands")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser that reads every negative number as a value, ``-1e9`` and ``-.5``
+    included (argparse's own rule knows only ``-5`` and ``-0.5``), so ``--rotate -1e9`` works.
+    Sub-parsers are of the same class."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?$|^-inf$|^-nan$",
+                                                   re.IGNORECASE)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings of the library as one line on stderr (``micromanip: warning: …``)."""
+    print(f"micromanip: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="micromanip",
         description="MicroHand: planar in-hand micro-manipulation — model, planners, env, agents.",
     )
@@ -38,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    shown, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         result = args.handler(args)
     except (ValueError, FileNotFoundError, ConnectionError) as exc:
@@ -48,6 +67,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = shown
     return int(result or 0)
 
 

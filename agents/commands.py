@@ -41,8 +41,8 @@ def _demos(args: argparse.Namespace) -> int:
     from .demos import record_expert_dataset
 
     env_kwargs = {"object": args.object, **parse_env_kwargs(args.env_kwargs)}
-    if args.n_samples is not None:
-        env_kwargs["n_samples"] = args.n_samples
+    if args.samples is not None:
+        env_kwargs["n_samples"] = args.samples
     dataset = record_expert_dataset(
         args.dataset_id, env_id=args.env, n_episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
         overwrite=args.force, progress=not args.no_progress, author=args.author,
@@ -90,7 +90,8 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--object", default="b", help="built-in object or object file (default %(default)s)")
     p.add_argument("--episodes", type=int, default=500, help="episodes to record (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode i uses seed+i")
-    p.add_argument("--n-samples", type=int, default=None, help="contour samples (default: the object's)")
+    p.add_argument("--samples", type=int, default=None, help="contour samples (default: the object's)")
+    p.add_argument("--n-samples", type=int, dest="samples", help=argparse.SUPPRESS)  # older spelling
     p.add_argument("--env-kwargs", default=None, help="more environment keyword arguments, a YAML mapping")
     p.add_argument("--dataset-id", default=None, help="Minari id (default micromanip/<object>/astar-expert-v0)")
     p.add_argument("--force", action="store_true", help="replace an existing dataset of that id")

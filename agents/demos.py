@@ -213,7 +213,7 @@ def record_expert_dataset(
     env_kwargs = dict(env_kwargs or {})
     env = gym.make(env_id, **env_kwargs)
     base = unwrap_microhand(env)
-    dataset_id = dataset_id or dataset_id_for(base.config.object)
+    dataset_id = dataset_id or dataset_id_for(base.config.object_name)
     if dataset_id in minari.list_local_datasets():
         if not overwrite:
             raise ValueError(f"dataset {dataset_id!r} exists; pass overwrite=True (--force) to replace it")

@@ -23,7 +23,11 @@ from .evaluation import GoalSet, evaluate_policy, make_eval_env
 from .hyperparams import AgentConfig, algorithm_class
 from .runs import AGENT_FILE, BC_FILE, CURVE_FILE, MODEL_FILE, policy_of, write_json
 
-__all__ = ["TrainResult", "default_run_dir", "train"]
+__all__ = ["BC_CHECKPOINTS", "TrainResult", "default_run_dir", "train"]
+
+#: A behaviour-cloning run keeps this many intermediate policies in ``checkpoints/`` (every
+#: ``epochs // BC_CHECKPOINTS`` epochs), beside the final ``policy.pt``.
+BC_CHECKPOINTS = 10
 
 
 @dataclass(frozen=True)
@@ -176,9 +180,18 @@ def _train_bc(config: AgentConfig, seed: int, folder: Path, progress: bool) -> t
             if not math.isnan(value):
                 writer.add_scalar(f"bc/{key}", value, epoch)
 
+    bc_config = BCConfig(**options, seed=seed)
+    every = max(1, bc_config.epochs // BC_CHECKPOINTS)
+    checkpoints = folder / "checkpoints"
+    checkpoints.mkdir(parents=True, exist_ok=True)
+
+    def keep(epoch: int, policy: Any) -> None:
+        if (epoch + 1) % every == 0 and epoch + 1 < bc_config.epochs:  # the final model is BC_FILE
+            policy.save(checkpoints / f"bc_epoch_{epoch + 1:05d}.pt")
+
     t0 = time.perf_counter()
-    policy, history = train_bc(demos, BCConfig(**options, seed=seed), observation_space=dataset.observation_space,
-                               progress=progress, log=log,
+    policy, history = train_bc(demos, bc_config, observation_space=dataset.observation_space,
+                               progress=progress, log=log, checkpoint=keep,
                                metadata={"env_id": config.env_id, "env_kwargs": config.env_kwargs,
                                          "dataset": dataset_id})
     seconds = time.perf_counter() - t0

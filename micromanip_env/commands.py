@@ -1,4 +1,5 @@
-"""Model commands of ``micromanip``: ``grasp-map`` and ``bench model``."""
+"""Model commands of ``micromanip``: ``objects``, ``grasp-map`` and ``bench model``, and the
+object and hand options every command that builds a model shares (:func:`add_model_options`)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,19 +20,78 @@ from .geometry import BUILTIN_OBJECTS, PlanarObject
 from .hand import HandModel
 from .params import HandParams
 
-__all__ = ["load_object", "register"]
+__all__ = ["add_model_options", "model_config", "register"]
 
 
-def load_object(spec: str) -> PlanarObject:
-    """A built-in name or a path to a YAML/JSON/DXF file (:meth:`PlanarObject.from_spec`)."""
-    return PlanarObject.from_spec(spec)
+def add_model_options(p: argparse.ArgumentParser, *, default_object: str = "b") -> None:
+    """``--object``, ``--samples``, ``--config`` and one flag per hand parameter
+    (``--finger-radius``, ``--mu``, … : the fields of :class:`HandParams`), read back by
+    :func:`model_config`. Flags override the ``--config`` file, which overrides the defaults."""
+    p.add_argument("--object", default=None,
+                   help=f"built-in name ({', '.join(BUILTIN_OBJECTS)}) or a YAML/JSON/DXF part file "
+                        f"(default: the --config's, else {default_object}); see `micromanip objects`")
+    p.add_argument("--samples", type=int, default=None, help="contour samples l (default: the object's)")
+    p.add_argument("--n-samples", type=int, dest="samples", help=argparse.SUPPRESS)  # older spelling
+    p.add_argument("--config", default=None, help="environment YAML with object, samples, hand parameters "
+                                                  "(configs/env/*.yaml)")
+    hand = p.add_argument_group("hand parameters (µm, µN; default: the --config's, else HandParams')")
+    defaults = HandParams()
+    for name in HandParams.field_names():
+        default = getattr(defaults, name)
+        shown = "finger_radius" if name == "detach_distance" else f"{default:g}"
+        hand.add_argument(f"--{name.replace('_', '-')}", dest=f"hand_{name}", type=float, default=None,
+                          metavar="X", help=f"{name} (default {shown})")
+    p.set_defaults(default_object=default_object)
+
+
+def model_config(args: argparse.Namespace, **overrides: Any):
+    """The :class:`~micromanip_env.envs.config.MicroHandConfig` of the options of
+    :func:`add_model_options` (then ``overrides``): the object, sample count and hand of a command."""
+    from .envs.config import MicroHandConfig
+
+    values: dict[str, Any] = {}
+    if args.object is not None:
+        values["object"] = args.object
+    elif args.config is None:
+        values["object"] = args.default_object
+    if args.samples is not None:
+        values["n_samples"] = args.samples
+    for name in HandParams.field_names():
+        value = getattr(args, f"hand_{name}", None)
+        if value is not None:
+            values[name] = value
+    return MicroHandConfig.resolve(args.config, values | overrides)
+
+
+def model_from_args(args: argparse.Namespace) -> HandModel:
+    """The :class:`HandModel` of the options of :func:`add_model_options`."""
+    config = model_config(args)
+    return HandModel(config.planar_object(), config.hand_params(), config.n_samples)
+
+
+def _objects(args: argparse.Namespace) -> int:
+    params = HandParams()
+    specs = args.files or list(BUILTIN_OBJECTS)
+    print(f"| object | vertices | size (µm) | perimeter L (µm) | ρ (µm) | default samples l | ds (µm) "
+          f"| dθ at r = {params.finger_radius:g} µm (°) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for spec in specs:
+        obj = PlanarObject.from_spec(spec)
+        w, h = np.ptp(obj.vertices, axis=0)
+        l = obj.default_samples
+        ds = obj.perimeter / l
+        print(f"| {spec} | {obj.n_vertices} | {w:.0f} × {h:.0f} | {obj.perimeter:.1f} | "
+              f"{obj.characteristic_length:.1f} | {l} | {ds:.2f} | {np.degrees(ds / params.finger_radius):.2f} |")
+    if not args.files:
+        print("\nYour own part: `--object part.yaml` (or .json, .dxf); the file formats are in docs/objects.md.")
+    return 0
 
 
 def _grasp_map(args: argparse.Namespace) -> int:
     from .plotting import grasp_map_figure
 
-    obj = PlanarObject.from_spec(args.object)
-    model = HandModel(obj, HandParams(), args.samples)
+    model = model_from_args(args)
+    obj = model.obj
     out = grasp_map_figure(model, args.out)
     counts = model.tables.counts()
     print(f"{obj!r}, l={model.n_samples}, dθ={np.degrees(model.dtheta):.2f}°")
@@ -131,10 +192,13 @@ def _bench_model(args: argparse.Namespace) -> int:
 
 
 def register(commands, bench) -> None:
-    """Add ``grasp-map`` and ``bench model`` to the ``micromanip`` parser."""
+    """Add ``objects``, ``grasp-map`` and ``bench model`` to the ``micromanip`` parser."""
+    p = commands.add_parser("objects", help="list the built-in objects (or given part files): sizes, samples")
+    p.add_argument("files", nargs="*", help="part files (YAML/JSON/DXF) to describe instead of the built-ins")
+    p.set_defaults(handler=_objects)
+
     p = commands.add_parser("grasp-map", help="draw the stable 2-finger grasps of an object (PNG)")
-    p.add_argument("--object", default="b", help="built-in name or YAML/JSON/DXF file")
-    p.add_argument("--samples", type=int, default=None, help="contour samples (default: the object's)")
+    add_model_options(p)
     p.add_argument("--out", default="grasp_map.png", help="PNG to write")
     p.set_defaults(handler=_grasp_map)
 

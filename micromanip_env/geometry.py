@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,25 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon
 
-__all__ = ["BUILTIN_OBJECTS", "ContourSamples", "PlanarObject", "rotation_matrix"]
+__all__ = [
+    "AUTO_SAMPLE_SPACING",
+    "BUILTIN_OBJECTS",
+    "MAX_AUTO_SAMPLES",
+    "ContourSamples",
+    "PlanarObject",
+    "SampleCountWarning",
+    "rotation_matrix",
+]
+
+#: Contour length per sample of the automatic sample count, µm.
+AUTO_SAMPLE_SPACING = 14.0
+#: Largest automatic sample count: the 3-finger tables grow as ``l³`` (300 samples: 27 M grasps,
+#: minutes of precompute); pass ``n_samples`` (or ``default_samples``) to go beyond it.
+MAX_AUTO_SAMPLES = 300
+
+
+class SampleCountWarning(UserWarning):
+    """The automatic contour sample count of a part was capped."""
 
 #: Built-in objects (µm, CCW, each resting on its edge from vertex 0 to vertex 1) and their
 #: default sample counts.
@@ -67,6 +86,21 @@ def _as_vertex_array(vertices: object) -> np.ndarray:
     if len(arr) < 3:
         raise ValueError(f"a polygon needs at least 3 vertices, got {len(arr)}")
     return arr
+
+
+def _auto_samples(perimeter: float, name: str) -> int:
+    """One sample per :data:`AUTO_SAMPLE_SPACING` µm of contour, at least 16, at most
+    :data:`MAX_AUTO_SAMPLES` (with a :class:`SampleCountWarning` saying why)."""
+    wanted = max(16, round(perimeter / AUTO_SAMPLE_SPACING))
+    if wanted <= MAX_AUTO_SAMPLES:
+        return wanted
+    warnings.warn(
+        f"part {name!r}: contour of {perimeter:.0f} µm would get {wanted} samples (one per "
+        f"{AUTO_SAMPLE_SPACING:g} µm); capped at {MAX_AUTO_SAMPLES}, since the 3-finger stability table "
+        f"grows as l³. Check the units (µm); pass n_samples (or default_samples) to use more.",
+        SampleCountWarning, stacklevel=3,
+    )
+    return MAX_AUTO_SAMPLES
 
 
 def _validate_ring(arr: np.ndarray) -> None:
@@ -134,7 +168,7 @@ class PlanarObject:
         local = arr - centroid
         if default_samples is None:
             perimeter = float(np.sum(np.linalg.norm(np.roll(local, -1, 0) - local, axis=1)))
-            default_samples = max(16, round(perimeter / 14.0))
+            default_samples = _auto_samples(perimeter, str(name))
         if not isinstance(default_samples, int) or default_samples < 8:
             raise ValueError(f"default_samples must be an integer ≥ 8, got {default_samples}")
         local.setflags(write=False)
@@ -244,6 +278,11 @@ class PlanarObject:
     def characteristic_length(self) -> float:
         """``ρ``: largest distance from the centroid to the contour, µm (reached at a vertex)."""
         return float(np.linalg.norm(self.vertices, axis=1).max())
+
+    @property
+    def extent(self) -> float:
+        """Largest side of the part's axis-aligned bounding box in its object frame, µm."""
+        return float(np.ptp(self.vertices, axis=0).max())
 
     @property
     def area(self) -> float:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import threading
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -19,7 +20,33 @@ from .geometry import ContourSamples, PlanarObject
 from .params import HandParams
 from .tables import StabilityTables, lift_wrench, load_tables, table_key
 
-__all__ = ["N_FINGERS", "Grasp", "HandModel"]
+__all__ = ["N_FINGERS", "PART_SCALE_RANGE", "Grasp", "HandModel", "PartScaleWarning", "check_part_scale"]
+
+#: Part sizes the model is meant for, in finger radii: a part's largest extent (bounding-box
+#: side) between 2 r and 50 r (100–500 µm parts with r = 35 µm fingers lie well inside).
+PART_SCALE_RANGE = (2.0, 50.0)
+
+
+class PartScaleWarning(UserWarning):
+    """A part is much smaller or much larger than the fingers: probably not in µm."""
+
+
+def check_part_scale(obj: PlanarObject, params: HandParams, *, stacklevel: int = 2) -> bool:
+    """Warn (:class:`PartScaleWarning`) when ``obj`` is outside :data:`PART_SCALE_RANGE` finger
+    radii; returns whether it is inside."""
+    r = params.finger_radius
+    size = obj.extent
+    low, high = PART_SCALE_RANGE
+    if low * r <= size <= high * r:
+        return True
+    which = "smaller" if size < low * r else "larger"
+    warnings.warn(
+        f"part {obj.name!r} is {size:.4g} µm across, {size / r:.3g}× the finger radius r = {r:g} µm: "
+        f"{which} than the {low:g}–{high:g} r ({low * r:g}–{high * r:g} µm) the model is meant for. "
+        "Coordinates are in µm (a 300 µm part is 300, not 0.3 or 300000).",
+        PartScaleWarning, stacklevel=stacklevel + 1,
+    )
+    return False
 
 N_FINGERS = 3
 Grasp = tuple[int | None, int | None, int | None]
@@ -51,6 +78,7 @@ class HandModel:
         params = HandParams() if params is None else params
         if not isinstance(params, HandParams):
             raise TypeError(f"params must be HandParams, got {type(params).__name__}")
+        check_part_scale(obj, params, stacklevel=2)
         self.obj = obj
         self.params = params
         self.samples: ContourSamples = obj.samples(obj.default_samples if n_samples is None else n_samples)

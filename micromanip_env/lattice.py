@@ -36,6 +36,7 @@ __all__ = [
     "ATTACH",
     "DETACH",
     "GOAL_EPS",
+    "GOAL_LIMIT",
     "LIFT",
     "ROTATE_CCW",
     "ROTATE_CW",
@@ -45,6 +46,7 @@ __all__ = [
     "LatticeRules",
     "LatticeState",
     "attach_action",
+    "check_goal",
     "decode_action",
     "detach_action",
     "n_actions",
@@ -56,6 +58,24 @@ ATTACH = 7  # 7 + finger·l + sample
 HOME = -1  #: park code of a finger at its home position
 HOME_ANGLES_DEG = (30.0, 90.0, 150.0)
 GOAL_EPS = 1e-12  #: a lattice state this close to the goal is at the goal, rad
+#: Largest goal amplitude ``|θ_goal|`` the planners and environments accept: ten turns, rad.
+GOAL_LIMIT = 20.0 * math.pi
+
+
+def check_goal(theta_goal: object, name: str = "theta_goal") -> float:
+    """``theta_goal`` as a float, or ``ValueError``/``TypeError`` naming the problem: not a real
+    number, NaN, infinite, or beyond ±:data:`GOAL_LIMIT` (ten turns)."""
+    if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.integer | np.floating):
+        raise TypeError(f"{name} must be a real number of rad, got {type(theta_goal).__name__}")
+    goal = float(theta_goal)
+    if math.isnan(goal):
+        raise ValueError(f"{name} is NaN; give a goal within ±{GOAL_LIMIT:.4f} rad (±3600°, ten turns)")
+    if not abs(goal) <= GOAL_LIMIT:
+        raise ValueError(
+            f"{name} = {goal:.6g} rad ({math.degrees(goal):.6g}°) is beyond the ±{GOAL_LIMIT:.4f} rad "
+            f"(±3600°, ten turns) that plans may span"
+        )
+    return goal
 
 
 def n_actions(n_samples: int) -> int:

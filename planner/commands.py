@@ -8,7 +8,9 @@ import math
 from pathlib import Path
 from typing import Any
 
+from micromanip_env.commands import add_model_options, model_config
 from micromanip_env.distributed import add_ray_option, available_cpus
+from micromanip_env.lattice import GOAL_LIMIT, check_goal
 
 __all__ = ["register"]
 
@@ -18,11 +20,12 @@ _AMPLITUDES = sorted([float(a) for a in range(30, 361, 30)] + [257.0])  # 257°:
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add ``plan`` to ``commands`` and ``planners`` to ``bench``."""
     p = commands.add_parser("plan", help="plan a rotation, print the steps, draw a storyboard")
-    p.add_argument("--object", default="b", help="built-in object name or a vertex/DXF file")
-    p.add_argument("--rotate", type=float, required=True, help="goal rotation, degrees (CCW +)")
+    add_model_options(p)
+    p.add_argument("--rotate", type=float, required=True,
+                   help=f"goal rotation, degrees (CCW +, within ±{math.degrees(GOAL_LIMIT):g}°)")
     p.add_argument("--planner", choices=("rotations", "grasps"), default="rotations")
-    p.add_argument("--samples", type=int, default=None, help="contour samples (default: the object's)")
-    p.add_argument("--w-rot", type=float, default=0.01, help="rotation weight w_rot (≥ 0)")
+    p.add_argument("--w-rot", type=float, default=None,
+                   help="rotation weight w_rot ≥ 0 (default: the --config's, else 0.01)")
     p.add_argument("--time-budget", type=float, default=120.0, help="search budget, s")
     p.add_argument("--out", default=None, help="storyboard PNG")
     p.set_defaults(handler=_plan)
@@ -44,31 +47,25 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.set_defaults(handler=_bench)
 
 
-def _model(name: str, samples: int | None):
-    from micromanip_env import HandModel, PlanarObject
-
-    return HandModel(PlanarObject.from_spec(name), n_samples=samples)
-
-
 def _plan(args: argparse.Namespace) -> int:
+    from micromanip_env import HandModel
+
     from .grasps import StableGraspPlanner
     from .rotations import StableRotationPlanner
     from .storyboard import describe_plan, save_storyboard
 
-    if not math.isfinite(args.rotate):
-        raise ValueError(f"--rotate must be finite, got {args.rotate}")
-    model = _model(args.object, args.samples)
+    goal = check_goal(math.radians(args.rotate), "--rotate")
+    overrides = {} if args.w_rot is None else {"w_rot": args.w_rot}
+    config = model_config(args, **overrides)
+    model = HandModel(config.planar_object(), config.hand_params(), config.n_samples)
     cls = StableRotationPlanner if args.planner == "rotations" else StableGraspPlanner
-    planner = cls(model, w_rot=args.w_rot, time_budget=args.time_budget)
-    goal = math.radians(args.rotate)
+    planner = cls(model, w_rot=config.w_rot, time_budget=args.time_budget)
     plan = planner.plan(goal)
     print(f"{planner.name} planner, object {model.obj.name} (l = {model.n_samples}), "
-          f"rotate {args.rotate:g}°, w_rot = {args.w_rot:g}")
+          f"rotate {args.rotate:g}°, w_rot = {config.w_rot:g}")
     for line in describe_plan(planner.rules, plan, goal):
         print(line)
-    s = plan.stats
-    print(f"search: {s.get('expansions')} expansions, {s.get('nodes')} nodes, {s.get('edges')} edges, "
-          f"{1000 * s.get('seconds', math.nan):.2f} ms")
+    print(search_summary(plan.stats))
     if not plan.found:
         return 1
     if args.out:
@@ -76,6 +73,18 @@ def _plan(args: argparse.Namespace) -> int:
                               f"object {model.obj.name}: {args.rotate:g}° rotation, cost {plan.cost:.1f} µm")
         print(f"storyboard written to {out}")
     return 0
+
+
+def search_summary(stats: dict[str, Any]) -> str:
+    """One line of a query's statistics; only the figures the query produced (a query that
+    needed no search, e.g. a start that cannot begin any plan, says so)."""
+    parts = [f"{stats[key]:,} {label}" for key, label in
+             (("expansions", "expansions"), ("nodes", "nodes"), ("edges", "edges"))
+             if isinstance(stats.get(key), int)]
+    seconds = stats.get("seconds")
+    if isinstance(seconds, int | float) and math.isfinite(seconds):
+        parts.append(f"{1000 * seconds:.2f} ms")
+    return "search: " + (", ".join(parts) if parts else "none run (the query was answered without a search)")
 
 
 def _bench(args: argparse.Namespace) -> int:

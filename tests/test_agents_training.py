@@ -77,14 +77,19 @@ def test_each_algorithm_trains_and_saves_a_run_folder(trained, algo):
     assert expected_keys <= set(meta)
     curve = json.loads((folder / CURVE_FILE).read_text())
     assert 0 <= curve["success_rate"][-1] <= 1 and 0 <= curve["score"][-1] <= 1
+    assert any((folder / "checkpoints").iterdir())  # every run folder keeps checkpoints
+    assert any((folder / "tb").rglob("events.out.tfevents.*"))
     if algo == "bc":
         assert (folder / "policy.pt").is_file() and meta["train_steps"] == 0
+        saved = sorted((folder / "checkpoints").glob("bc_epoch_*.pt"))
+        assert len(saved) >= 1
+        from agents.bc import BCPolicy
+
+        assert BCPolicy.load(saved[0]).network is not None  # a checkpoint loads as a policy
     else:
         assert (folder / "model.zip").is_file()
         assert meta["train_steps"] >= 256
         assert curve["timesteps"][0] == 0 and len(curve["timesteps"]) >= 2
-        assert any((folder / "checkpoints").iterdir())
-        assert any((folder / "tb").rglob("events.out.tfevents.*"))
     agent = load_agent(folder)
     assert agent.algo == algo and agent.env_kwargs["object"] == "b"
 

@@ -185,7 +185,7 @@ def test_reset_goal_option_and_range() -> None:
         assert 0.5 <= env.theta_goal <= 1.0
     env.reset(options={"theta_goal": -0.8})
     assert env.theta_goal == -0.8
-    with pytest.raises(ValueError, match="widen goal_range"):
+    with pytest.raises(ValueError, match="with a wider goal_range"):
         env.reset(options={"theta_goal": 4.0})
     with pytest.raises(ValueError, match="unknown reset option"):
         env.reset(options={"goal": 0.1})

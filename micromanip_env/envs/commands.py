@@ -84,26 +84,26 @@ def _render(args: argparse.Namespace) -> int:
 
     from planner import StableRotationPlanner
 
-    from .config import MicroHandConfig
+    from ..commands import model_config
+    from ..lattice import check_goal
     from .registration import register_envs
 
     register_envs()
-    goal = math.radians(args.rotate)
-    overrides: dict[str, Any] = {
-        "object": args.object, "goal_range": (goal, goal), "w_rot": args.w_rot, "max_episode_steps": 10_000,
-    }
-    if args.n_samples is not None:
-        overrides["n_samples"] = args.n_samples
-    env = gym.make("MicroHand-v0", config=MicroHandConfig.resolve(args.config, overrides))
+    goal = check_goal(math.radians(args.rotate), "--rotate")
+    overrides: dict[str, Any] = {"goal_range": (goal, goal), "max_episode_steps": 10_000}
+    if args.w_rot is not None:
+        overrides["w_rot"] = args.w_rot
+    config = model_config(args, **overrides)
+    env = gym.make("MicroHand-v0", config=config)
     env.reset(seed=0, options={"theta_goal": goal})
-    plan = StableRotationPlanner(env.unwrapped.model, w_rot=args.w_rot).plan(goal)
+    plan = StableRotationPlanner(env.unwrapped.model, w_rot=config.w_rot).plan(goal)
     if not plan.found:
-        raise ValueError(f"no plan to {args.rotate}° for object {args.object!r}: {plan.reason}")
+        raise ValueError(f"no plan to {args.rotate}° for object {config.object_name!r}: {plan.reason}")
     frames, info = plan_frames(env, list(plan.actions), size=args.size)
     frames.extend([frames[-1]] * max(1, args.fps))  # hold the last picture for a second
     out = save_animation(frames, args.out, args.fps)
     print(
-        f"{args.object}: {len(plan.actions)} actions, cost {plan.cost:.3f} µm "
+        f"{config.object_name}: {len(plan.actions)} actions, cost {plan.cost:.3f} µm "
         f"(env {info['cost_so_far']:.3f} µm, success {info['is_success']}); "
         f"{len(frames)} frames -> {out}"
     )
@@ -133,13 +133,14 @@ def _bench_env(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Add ``render`` to ``commands`` and ``env`` to ``bench`` (argparse sub-parser sets)."""
+    from ..commands import add_model_options
+
     p = commands.add_parser("render", help="save a GIF/MP4 of a planned MicroHand-v0 episode")
-    p.add_argument("--object", default="b", help="built-in name or object file (default: b)")
+    add_model_options(p)
     p.add_argument("--rotate", type=float, default=229.0, help="goal orientation, degrees (default: 229)")
     p.add_argument("--out", default="plan.gif", help="output .gif or .mp4 (default: plan.gif)")
-    p.add_argument("--n-samples", type=int, default=None, help="contour samples (default: the object's)")
-    p.add_argument("--w-rot", type=float, default=0.01, help="rotation cost weight (default: 0.01)")
-    p.add_argument("--config", default=None, help="environment YAML (configs/env/*.yaml)")
+    p.add_argument("--w-rot", type=float, default=None,
+                   help="rotation cost weight (default: the --config's, else 0.01)")
     p.add_argument("--fps", type=int, default=8, help="frames per second (default: 8)")
     p.add_argument("--size", type=int, default=600, help="picture side in px (default: 600)")
     p.set_defaults(handler=_render)

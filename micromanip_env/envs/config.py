@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..geometry import BUILTIN_OBJECTS, PlanarObject
+from ..lattice import GOAL_LIMIT
 from ..params import HandParams
 
 __all__ = ["INFEASIBLE_POLICIES", "REWARD_MODES", "MicroHandConfig"]
@@ -37,8 +38,9 @@ def _real(name: str, value: Any) -> float:
 class MicroHandConfig:
     """Everything that defines a ``MicroHand-v0`` environment.
 
-    :param object: a built-in object name (``square120``, ``a``, ``b``, ``c``) or the path of a
-        ``.yaml``/``.json`` vertex list or a ``.dxf`` drawing.
+    :param object: a built-in object name (``square120``, ``a``, ``b``, ``c``), the path of a
+        ``.yaml``/``.json`` vertex list or a ``.dxf`` drawing, a :class:`PlanarObject`, or a
+        vertex list ``[[x, y], ...]`` in µm (made a ``PlanarObject`` named ``"custom"``).
     :param n_samples: contour samples ``l`` (≥ 8); ``None`` = the object's default.
     :param finger_radius: finger radius ``r``, µm.
     :param mu: friction coefficient.
@@ -72,7 +74,7 @@ class MicroHandConfig:
         ``TimeLimit`` wrapper, which can only shorten episodes).
     """
 
-    object: str = "b"
+    object: str | PlanarObject = "b"
     n_samples: int | None = None
     finger_radius: float = _HAND.finger_radius  # µm
     mu: float = _HAND.mu  # 1
@@ -103,13 +105,21 @@ class MicroHandConfig:
         self._check_episode_fields()
 
     def _check_model_fields(self) -> None:
-        if not isinstance(self.object, str | Path):
-            raise TypeError(f"object must be a built-in name or a file path, got {self.object!r}")
-        object.__setattr__(self, "object", str(self.object))
-        if self.object not in BUILTIN_OBJECTS and not Path(self.object).is_file():
+        obj = self.object
+        if not isinstance(obj, str | Path | PlanarObject):
+            if isinstance(obj, bytes | Mapping) or not hasattr(obj, "__len__"):
+                raise TypeError(
+                    "object must be a built-in name, a file path, a PlanarObject or a vertex list "
+                    f"[[x, y], ...] in µm, got {type(obj).__name__}"
+                )
+            obj = PlanarObject.from_vertices(obj)  # validates the polygon, ValueError naming the defect
+        if isinstance(obj, Path):
+            obj = str(obj)
+        object.__setattr__(self, "object", obj)
+        if isinstance(self.object, str) and self.object not in BUILTIN_OBJECTS and not Path(self.object).is_file():
             raise ValueError(
-                f"object must be a built-in name {sorted(BUILTIN_OBJECTS)} or an existing "
-                f"object file, got {self.object!r}"
+                f"unknown object {self.object!r}: use a built-in name {sorted(BUILTIN_OBJECTS)} or the path "
+                "of an existing object file (.yaml, .json, .dxf)"
             )
         if self.n_samples is not None:
             if isinstance(self.n_samples, bool) or not isinstance(self.n_samples, int):
@@ -131,6 +141,11 @@ class MicroHandConfig:
         low, high = (_real("goal_range", v) for v in goal)
         if low > high:
             raise ValueError(f"goal_range low {low} exceeds high {high}")
+        if max(abs(low), abs(high)) > GOAL_LIMIT:
+            raise ValueError(
+                f"goal_range ({low:.6g}, {high:.6g}) rad reaches beyond ±{GOAL_LIMIT:.4f} rad (ten turns), "
+                "the largest goal plans may span"
+            )
         object.__setattr__(self, "goal_range", (low, high))
         if not 0 <= self.goal_tolerance <= math.pi / 4:
             raise ValueError(f"goal_tolerance must lie in [0, π/4] rad, got {self.goal_tolerance}")
@@ -154,8 +169,17 @@ class MicroHandConfig:
         return HandParams.from_dict({name: getattr(self, name) for name in HandParams.field_names()})
 
     def planar_object(self) -> PlanarObject:
-        """The configured object (built-in or loaded from its file)."""
+        """The configured object (built-in, loaded from its file, or the one given)."""
+        if isinstance(self.object, PlanarObject):
+            return self.object
         return PlanarObject.from_spec(self.object)
+
+    @property
+    def object_name(self) -> str:
+        """The object's name: the built-in name, the file's stem or the ``PlanarObject``'s name."""
+        if isinstance(self.object, PlanarObject):
+            return self.object.name
+        return self.object if self.object in BUILTIN_OBJECTS else Path(self.object).stem
 
     @property
     def goal_bound(self) -> float:
@@ -232,4 +256,9 @@ class MicroHandConfig:
         return base.replace(**dict(overrides))
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The fields as plain data (a ``PlanarObject`` as ``{"name", "vertices"}``, the file
+        format :meth:`PlanarObject.from_file` reads)."""
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if isinstance(self.object, PlanarObject):
+            values["object"] = {"name": self.object.name, "vertices": self.object.vertices.tolist()}
+        return values

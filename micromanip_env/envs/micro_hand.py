@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..hand import HandModel
-from ..lattice import LatticeRules, LatticeState
+from ..lattice import GOAL_LIMIT, LatticeRules, LatticeState, check_goal
 from . import _step_kernels as kern
 from .config import MicroHandConfig
 from .engine import GOAL_SIZE, OBS_SIZE, LatticeEngine, engine_for
@@ -244,10 +244,14 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown}; known: ['theta_goal']")
         if "theta_goal" in options:
-            goal = float(options["theta_goal"])
-            if not (math.isfinite(goal) and abs(goal) <= self.config.goal_bound + 1e-12):
+            goal = check_goal(options["theta_goal"], "reset option theta_goal")
+            if abs(goal) > self.config.goal_bound + 1e-12:
+                low, high = self.config.goal_range
                 raise ValueError(
-                    f"theta_goal {goal} rad outside ±{self.config.goal_bound} (widen goal_range)"
+                    f"reset option theta_goal = {goal:.6g} rad is outside this env's goal bound "
+                    f"±{self.config.goal_bound:.6g} rad (goal_range ({low:.6g}, {high:.6g})); make the env "
+                    f"with a wider goal_range, e.g. gym.make(..., goal_range=(-{abs(goal):.4g}, {abs(goal):.4g})), "
+                    f"at most ±{GOAL_LIMIT:.4f} rad"
                 )
         else:
             low, high = self.config.goal_range
