@@ -73,7 +73,8 @@ def _plan(args: argparse.Namespace) -> int:
         return 1
     if args.out:
         out = save_storyboard(planner.rules, plan, args.out,
-                              f"object {model.obj.name}: {args.rotate:g}° rotation, cost {plan.cost:.1f} µm")
+                              f"object {model.obj.name}: {args.rotate:g}° rotation, cost {plan.cost:.1f} µm",
+                              theta_goal=goal)
         print(f"storyboard written to {out}")
     return 0
 
