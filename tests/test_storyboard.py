@@ -10,6 +10,8 @@ import re
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from matplotlib.colors import to_rgba
 from matplotlib.patches import Circle, Polygon
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
@@ -58,6 +60,16 @@ def test_key_frames_cover_every_gait_step(planned, label, degrees):
     gaits = [i for i, a in enumerate(plan.actions, start=1) if a not in (ROTATE_CCW, ROTATE_CW, ROTATE_TO_GOAL)]
     assert gaits and set(gaits) <= set(frames)
     assert set(frames) - set(gaits) <= {0, len(plan.states) - 1}
+
+
+@given(st.lists(st.integers(0, 7 + 3 * 20 - 1), max_size=60))
+def test_key_frames_of_any_action_sequence(actions):
+    """Frames: 0, then exactly the states after a non-rotation action, then the last state."""
+    plan = Plan(True, "", 0.0, actions=actions, states=[None] * (len(actions) + 1))
+    frames = key_frames(plan)
+    after_gaits = [i for i, a in enumerate(actions, start=1) if a not in (ROTATE_CCW, ROTATE_CW, ROTATE_TO_GOAL)]
+    last = len(actions)
+    assert frames == sorted({0, *after_gaits, last})
 
 
 @pytest.mark.parametrize(("label", "degrees"), PLANS)
