@@ -18,6 +18,13 @@ On a cluster every node must have ``microhand`` installed (the same version): th
 function is sent by reference to its module. ``MICROMANIP_CACHE``, when set in the driver, is
 passed on to the workers, so tables land in the same folder on every node; each node computes
 its tables once and then reads them from its disk cache.
+
+Token authentication (on by default since Ray 2.61, ``RAY_AUTH_MODE=token``): a local instance
+uses the token Ray finds (``RAY_AUTH_TOKEN``, the file ``RAY_AUTH_TOKEN_PATH`` names, or
+``~/.ray/auth_token``); when there is none, :func:`connect` gives the instance a random token
+that lives only in this process's environment (``RAY_AUTH_TOKEN``, removed again by
+:func:`disconnect`), where a bare ``ray.init()`` would write ``~/.ray/auth_token``. Joining a
+cluster needs that cluster's token from one of those three sources; none is ever made up.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from __future__ import annotations
 import itertools
 import logging
 import os
+import secrets
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from types import ModuleType
@@ -53,6 +61,16 @@ RAY_INSTALL_HINT = "pip install 'microhand[ray]'"
 LOOPBACK_ENV_VAR = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 #: driver environment variables handed to every Ray worker when set
 FORWARDED_ENV_VARS = ("MICROMANIP_CACHE",)
+#: Ray's token sources, in the order Ray reads them: the token, a file holding it
+#: (then ``~/.ray/auth_token``), and the mode (``token``, Ray's default, or ``disabled``)
+TOKEN_ENV_VAR = "RAY_AUTH_TOKEN"
+TOKEN_PATH_ENV_VAR = "RAY_AUTH_TOKEN_PATH"
+AUTH_MODE_ENV_VAR = "RAY_AUTH_MODE"
+#: random bytes of a token made for a local instance (Ray's own tokens: 32 bytes, hex)
+SESSION_TOKEN_BYTES = 32
+
+#: the token :func:`connect` put into ``RAY_AUTH_TOKEN`` for a local instance, or ``None``
+_session_token: str | None = None
 
 
 def require_ray() -> ModuleType:
@@ -84,6 +102,43 @@ def _runtime_env() -> dict[str, Any]:
     return {"env_vars": env_vars} if env_vars else {}
 
 
+def _token_loader() -> Any | None:
+    """Ray's token loader when Ray authenticates with tokens in this process, else ``None``."""
+    try:
+        from ray._raylet import AuthenticationMode, AuthenticationTokenLoader, get_authentication_mode
+    except ImportError:  # a Ray release without token authentication
+        return None
+    if get_authentication_mode() != AuthenticationMode.TOKEN:
+        return None
+    return AuthenticationTokenLoader.instance()
+
+
+def _provide_session_token() -> None:
+    """Before a local instance starts: in token mode with no token anywhere, put a random one
+    into this process's ``RAY_AUTH_TOKEN`` (the instance's processes inherit it), so that Ray
+    does not create ``~/.ray/auth_token``."""
+    global _session_token
+    loader = _token_loader()
+    if loader is None or loader.has_token(ignore_auth_mode=True):  # a bad RAY_AUTH_TOKEN_PATH raises here
+        return
+    _session_token = secrets.token_hex(SESSION_TOKEN_BYTES)
+    os.environ[TOKEN_ENV_VAR] = _session_token
+    loader.reset_cache()
+
+
+def _withdraw_session_token() -> None:
+    """Remove the token :func:`_provide_session_token` put into the environment, if still there."""
+    global _session_token
+    if _session_token is None:
+        return
+    if os.environ.get(TOKEN_ENV_VAR) == _session_token:
+        del os.environ[TOKEN_ENV_VAR]
+    _session_token = None
+    loader = _token_loader()
+    if loader is not None:
+        loader.reset_cache()
+
+
 def connect(address: str | None = None, *, num_cpus: int | None = None) -> str:
     """Join a Ray cluster, or start a local Ray instance; return the cluster's address.
 
@@ -96,9 +151,11 @@ def connect(address: str | None = None, *, num_cpus: int | None = None) -> str:
     :returns: the ``HOST:PORT`` address of the cluster's head node.
 
     When Ray is already initialised in this process it is reused as it is, whatever
-    ``address`` says; :func:`disconnect` first to change clusters. A cluster with token
-    authentication needs ``RAY_AUTH_MODE=token`` and its token (``RAY_AUTH_TOKEN`` or
-    ``~/.ray/auth_token``) in the driver's environment.
+    ``address`` says; :func:`disconnect` first to change clusters. Joining a cluster with
+    token authentication needs its token here (``RAY_AUTH_TOKEN``, the file
+    ``RAY_AUTH_TOKEN_PATH`` names, or ``~/.ray/auth_token``); a cluster started with
+    ``RAY_AUTH_MODE=disabled`` needs ``RAY_AUTH_MODE=disabled`` here too. A local instance
+    writes no token file: without a token it gets one for this process only (see the module).
     """
     if num_cpus is not None and num_cpus < 1:
         raise ValueError(f"num_cpus must be ≥ 1, got {num_cpus}")
@@ -109,24 +166,34 @@ def connect(address: str | None = None, *, num_cpus: int | None = None) -> str:
     if not ray.is_initialized():
         options: dict[str, Any] = {"runtime_env": _runtime_env(), "logging_level": logging.WARNING}
         if address is None or address == LOCAL:
-            ray.init(address=LOCAL, num_cpus=num_cpus or available_cpus(), include_dashboard=False, **options)
+            _provide_session_token()
+            try:
+                ray.init(address=LOCAL, num_cpus=num_cpus or available_cpus(), include_dashboard=False, **options)
+            except BaseException:
+                _withdraw_session_token()
+                raise
         else:
             try:
                 ray.init(address=address, **options)
             except (ConnectionError, ray.exceptions.AuthenticationError) as exc:
+                reason = str(exc).rstrip(". ")
                 raise ConnectionError(
-                    f"cannot join the Ray cluster at {address!r}: {exc}. Check that `ray start --head` "
-                    "runs there and this machine can reach it; a cluster with token authentication "
-                    "also needs RAY_AUTH_MODE=token and its token (RAY_AUTH_TOKEN or ~/.ray/auth_token) here."
+                    f"cannot join the Ray cluster at {address!r}: {reason}. Check that `ray start --head` "
+                    "runs there and this machine can reach it. A cluster with token authentication (Ray's "
+                    f"default) needs its token here: {TOKEN_ENV_VAR}, the file {TOKEN_PATH_ENV_VAR} names, "
+                    f"or ~/.ray/auth_token (`ray get-auth-token` on the head prints it); a cluster started "
+                    f"with {AUTH_MODE_ENV_VAR}=disabled needs {AUTH_MODE_ENV_VAR}=disabled here."
                 ) from None
     return str(ray.get_runtime_context().gcs_address)
 
 
 def disconnect() -> None:
-    """Leave the Ray cluster (a local instance started by :func:`connect` stops)."""
+    """Leave the Ray cluster (a local instance started by :func:`connect` stops, and the token
+    it was given for this process goes with it)."""
     ray = require_ray()
     if ray.is_initialized():
         ray.shutdown()
+    _withdraw_session_token()
 
 
 def _chunks(items: Sequence[T], size: int) -> list[Sequence[T]]:
