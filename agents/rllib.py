@@ -11,16 +11,20 @@ Hyper-parameters come from a YAML file in the rl-zoo3 layout, keyed by environme
 (``configs/agents/rllib_ppo.yaml``); unknown keys are rejected with the list of known ones.
 A run writes, under its output folder: ``checkpoints/`` (RLlib checkpoints, every
 ``checkpoint_every`` iterations and ``final``), ``curve.csv`` and ``curve.json`` (one row per
-training iteration, see :class:`TrainingPoint`; the JSON also holds the settings).
+training iteration, see :class:`TrainingPoint`; the JSON also holds the settings). It writes
+nothing else: the log folder RLlib's ``Algorithm`` makes (by default an empty
+``~/ray_results/<date><random>``) goes into the run folder, as ``logs/``, and is removed at the
+end when it stayed empty.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -57,6 +61,8 @@ OBSERVATION_PARTS = ("observation", "achieved_goal", "desired_goal")
 ACTIVATIONS = ("tanh", "relu", "swish", "silu", "elu", "linear")
 SUCCESS_RATE = "success_rate"
 INFEASIBLE_ACTIONS = "infeasible_actions"
+#: the folder of a run that takes the log folder of RLlib's ``Algorithm`` (``~/ray_results`` by default)
+LOG_FOLDER = "logs"
 
 
 class MaskedObservation(gym.ObservationWrapper):
@@ -367,6 +373,35 @@ class RLlibRun(NamedTuple):
     seed: int
 
 
+@contextlib.contextmanager
+def _algorithm_logs_in(folder: Path) -> Iterator[None]:
+    """While building an ``Algorithm``: its log folder goes under ``folder``, not ``~/ray_results``.
+
+    An ``Algorithm`` built outside Tune is a Tune ``Trainable`` without storage, which makes a
+    fresh folder under ``ray.tune.trainable.trainable.DEFAULT_STORAGE_PATH`` (``~/ray_results``)
+    when it is constructed; that module-level name is pointed at ``folder`` meanwhile.
+    """
+    from ray.tune.trainable import trainable
+
+    default = trainable.DEFAULT_STORAGE_PATH
+    trainable.DEFAULT_STORAGE_PATH = str(folder)
+    try:
+        yield
+    finally:
+        trainable.DEFAULT_STORAGE_PATH = default
+
+
+def _remove_empty_folders(folder: Path) -> None:
+    """Remove ``folder`` and the folders below it that hold no file."""
+    if not folder.is_dir():
+        return
+    for below in sorted(folder.rglob("*"), key=lambda path: len(path.parts), reverse=True):
+        if below.is_dir() and not any(below.iterdir()):
+            below.rmdir()
+    if not any(folder.iterdir()):
+        folder.rmdir()
+
+
 def _write_curve(out: Path, curve: list[TrainingPoint], settings: RLlibPPOSettings, seed: int) -> None:
     with (out / "curve.csv").open("w", newline="") as stream:
         writer = csv.writer(stream)
@@ -393,7 +428,8 @@ def train_rllib(
     :param seed: seed of the environments, the networks and the sampling.
     :param address: the Ray cluster, as in :func:`micromanip_env.distributed.connect` (default: a local
         Ray instance); the env runners run on its nodes.
-    :param out: the run folder (default ``runs/rllib_ppo/<env id>-seed<seed>``).
+    :param out: the run folder (default ``runs/rllib_ppo/<env id>-seed<seed>``); the run
+        writes nowhere else (see the module).
     :param env_id: the file's entry to train on, when it has several.
     :param progress: show a ``tqdm`` bar of environment steps.
     """
@@ -410,7 +446,12 @@ def train_rllib(
     connect(address)
     register_rllib_env()
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
-    algo = config.build_algo()
+    try:
+        with _algorithm_logs_in(out / LOG_FOLDER):
+            algo = config.build_algo()
+    except BaseException:
+        _remove_empty_folders(out / LOG_FOLDER)
+        raise
     curve: list[TrainingPoint] = []
     start = time.perf_counter()
     try:
@@ -426,6 +467,7 @@ def train_rllib(
         final = Path(algo.save_to_path(out / "checkpoints" / "final"))
     finally:
         algo.stop()
+        _remove_empty_folders(out / LOG_FOLDER)
     return RLlibRun(out, final, curve, settings, seed)
 
 
