@@ -1,11 +1,15 @@
-"""Shared fixtures: a private table cache for the session, a private Minari folder per module,
-headless SDL, and the built-in models."""
+"""Shared fixtures: a private home folder and table cache for the session, a private Minari
+folder per module, headless SDL, and the built-in models."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
+
+from home_folder import RAY_HOME_ENTRIES, changes, listing
 
 settings.register_profile(
     "microhand", deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
@@ -14,7 +18,25 @@ settings.load_profile("microhand")
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _table_cache(tmp_path_factory):
+def _private_home(tmp_path_factory):
+    """The session runs with ``HOME`` in an empty folder of its own, and fails at its end if
+    anything was written there (a Ray token, ``ray_results``, a cache) or into the Ray entries
+    of the user's own home (``~/.ray``, ``~/ray_results``)."""
+    user_home = Path.home()
+    user_before = listing(user_home, RAY_HOME_ENTRIES)
+    home = tmp_path_factory.mktemp("home")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("HOME", str(home))
+        # matplotlib's font cache and configuration (~/.cache/matplotlib, ~/.config/matplotlib)
+        mp.setenv("MPLCONFIGDIR", str(tmp_path_factory.mktemp("matplotlib")))
+        yield home
+    written = changes({}, listing(home)) + [f"{line} in {user_home}" for line in
+                                           changes(user_before, listing(user_home, RAY_HOME_ENTRIES))]
+    assert not written, "the test session wrote into the home folder:\n" + "\n".join(written)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _table_cache(_private_home, tmp_path_factory):
     """Every test session computes its tables into its own cache folder."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MICROMANIP_CACHE", str(tmp_path_factory.mktemp("micromanip-cache")))

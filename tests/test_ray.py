@@ -1,7 +1,9 @@
 """Distributed runs on Ray: the task map and RLlib PPO training, on a Ray head started here.
 
 The module fixture starts a one-node cluster with the ``ray start --head`` command line (its
-own ports and temporary folder, 2 CPUs) and stops exactly the processes it started.
+own ports and temporary folder, 2 CPUs, token authentication with a token made for it) and
+stops exactly the processes it started. Commands that start a local Ray instance or join a
+cluster run in child processes with a home folder of their own, empty or holding a token.
 """
 
 from __future__ import annotations
@@ -10,12 +12,14 @@ import contextlib
 import json
 import math
 import os
+import secrets
 import shutil
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -40,13 +44,17 @@ from agents.rllib import (  # noqa: E402
 from micromanip_env import distributed  # noqa: E402
 from micromanip_env.distributed import connect, disconnect, distributed_map, ray_map  # noqa: E402
 
-from repo_paths import AGENT_CONFIGS  # noqa: E402
+from home_folder import RAY_HOME_ENTRIES, changes, listing  # noqa: E402
+from repo_paths import AGENT_CONFIGS, REPO  # noqa: E402
 
 # the functions mapped below live in this test module, which the workers cannot import
 ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 HEAD_START_S = 120
 HEAD_STOP_S = 5
+CHILD_S = 300  # a child process that starts or joins Ray
+#: where Ray looks for its authentication mode and token, besides ``~/.ray/auth_token``
+RAY_AUTH_ENV_VARS = ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
 TINY_PPO = {
     "n_timesteps": 256,
     "env_kwargs": {"object": "b", "max_episode_steps": 16, "success_bonus": 5.0},
@@ -88,34 +96,60 @@ def _stop_group(pgid: int) -> None:
         os.killpg(pgid, signal.SIGKILL)
 
 
+def _refresh_ray_auth() -> None:
+    """Make Ray in this process read its authentication mode and token from the environment
+    again (it reads the mode once, when first asked, and keeps the token it loaded)."""
+    from ray._private.authentication_test_utils import reset_auth_token_state
+
+    reset_auth_token_state()
+
+
+def _short_temp_dir() -> str:
+    return tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+
+
 @pytest.fixture(scope="module")
-def ray_cluster():
-    """A Ray head node on this machine, joined by this process; yields its address."""
+def cluster_token():
+    """The token of the module's test cluster (Ray's format: 32 random bytes in hex)."""
+    return secrets.token_hex(32)
+
+
+@pytest.fixture(scope="module")
+def ray_cluster(cluster_token):
+    """A Ray head node on this machine with token authentication, joined by this process with
+    the cluster's token in ``RAY_AUTH_TOKEN`` (ahead of any ``~/.ray/auth_token``); yields its address."""
     port = _free_port()
-    temp_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    temp_dir = _short_temp_dir()
     command = [
         _ray_executable(), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
         "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={temp_dir}",
         f"--ray-client-server-port={_free_port()}", f"--dashboard-port={_free_port()}",
         f"--dashboard-agent-listen-port={_free_port()}", f"--object-store-memory={256 * 2**20}",
     ]
-    # a throw-away test cluster: no token (a token must be in the driver's environment before
-    # Ray is imported, and this process imported Ray already)
-    env = dict(os.environ, RAY_AUTH_MODE="disabled", RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
+    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": cluster_token}
+    env = {name: value for name, value in os.environ.items() if name != "RAY_AUTH_TOKEN_PATH"}
+    env.update(auth, RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
     head = subprocess.Popen(command, env=env, start_new_session=True, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    try:
-        output, _ = head.communicate(timeout=HEAD_START_S)
-        if head.returncode != 0:
-            pytest.fail(f"ray start --head failed ({head.returncode}):\n{output}")
-        address = f"127.0.0.1:{port}"
-        disconnect()
-        connect(address)
-        yield address
-    finally:
-        disconnect()
-        _stop_group(head.pid)
-        shutil.rmtree(temp_dir, ignore_errors=True)
+    with pytest.MonkeyPatch.context() as mp:
+        try:
+            output, _ = head.communicate(timeout=HEAD_START_S)
+            if head.returncode != 0:
+                pytest.fail(f"ray start --head failed ({head.returncode}):\n{output}")
+            address = f"127.0.0.1:{port}"
+            disconnect()
+            for name, value in auth.items():
+                mp.setenv(name, value)
+            mp.delenv("RAY_AUTH_TOKEN_PATH", raising=False)
+            _refresh_ray_auth()
+            connect(address)
+            yield address
+        finally:
+            disconnect()
+            _stop_group(head.pid)
+            shutil.rmtree(temp_dir, ignore_errors=True)
+            mp.undo()
+            _refresh_ray_auth()
 
 
 # -- pure functions mapped over work items ---------------------------------------------------
@@ -185,6 +219,116 @@ def test_missing_ray_names_the_extra(monkeypatch):
         distributed.require_ray()
     with pytest.raises(ModuleNotFoundError, match="microhand"):
         distributed_map(abs, [1], "local")
+
+
+# -- tokens and the home folder --------------------------------------------------------------
+#: a command's use of Ray in a child process: connect, map, disconnect; prints what it saw
+CHILD_SCRIPT = textwrap.dedent("""
+    import json, os, sys
+    from micromanip_env.distributed import connect, disconnect, ray_map
+    connect(sys.argv[1], num_cpus=1)
+    token_during = os.environ.get("RAY_AUTH_TOKEN")
+    squares = ray_map(pow, [(2, 2), (3, 2), (4, 2)], sys.argv[1], progress=False, star=True)
+    disconnect()
+    print(json.dumps({"squares": squares, "token_during": token_during,
+                      "token_after": os.environ.get("RAY_AUTH_TOKEN")}))
+""")
+
+
+def _run_child(address: str, home: Path) -> subprocess.CompletedProcess:
+    """Run :data:`CHILD_SCRIPT` with ``home`` as its home folder, Ray's temporary folder in a
+    fresh folder, and none of this process's Ray address, authentication mode or token."""
+    temp_dir = _short_temp_dir()
+    env = {name: value for name, value in os.environ.items() if name not in (*RAY_AUTH_ENV_VARS, "RAY_ADDRESS")}
+    env.update(HOME=str(home), RAY_TMPDIR=temp_dir, RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0",
+               PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
+    try:
+        return subprocess.run([sys.executable, "-c", CHILD_SCRIPT, address], env=env, capture_output=True,
+                              text=True, timeout=CHILD_S, cwd=home)
+    finally:
+        shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def _child_result(child: subprocess.CompletedProcess) -> dict:
+    assert child.returncode == 0, child.stderr[-4000:]
+    return json.loads(child.stdout.strip().splitlines()[-1])
+
+
+def _write_token(home: Path, token: str) -> Path:
+    """``~/.ray/auth_token`` as ``ray get-auth-token --generate`` writes it (folder 0700, file 0600)."""
+    path = home / ".ray" / "auth_token"
+    path.parent.mkdir(mode=0o700, parents=True)
+    path.write_text(token)
+    path.chmod(0o600)
+    return path
+
+
+@pytest.fixture(params=["fresh", "with a token"])
+def home(request, tmp_path):
+    """A home folder of a child process: empty, or holding ``~/.ray/auth_token``."""
+    home = tmp_path / "home"
+    home.mkdir()
+    if request.param == "with a token":
+        _write_token(home, secrets.token_hex(32))
+    return home
+
+
+def test_a_local_instance_leaves_the_home_folder_as_it_was(home):
+    """``--ray`` alone: the instance runs with token authentication and writes no token file;
+    it takes the home's token when there is one, else one for this process only."""
+    before = listing(home)
+    had_token = (home / ".ray" / "auth_token").is_file()
+    assert len(before) == (2 if had_token else 0)  # .ray and .ray/auth_token
+    result = _child_result(_run_child("local", home))
+    assert result["squares"] == [4, 9, 16]
+    assert changes(before, listing(home)) == []
+    if had_token:
+        assert result["token_during"] is None  # Ray read ~/.ray/auth_token
+    else:
+        assert len(result["token_during"]) == 64  # 32 random bytes in hex, in the environment only
+    assert result["token_after"] is None  # disconnect() took it back
+
+
+def test_joining_a_token_cluster_takes_the_users_token(ray_cluster, cluster_token, tmp_path):
+    home = tmp_path / "home"
+    _write_token(home, cluster_token)
+    before = listing(home)
+    result = _child_result(_run_child(ray_cluster, home))
+    assert result["squares"] == [4, 9, 16]
+    assert result["token_during"] is None and result["token_after"] is None  # the file's token did it
+    assert changes(before, listing(home)) == [] and len(before) == 2
+
+
+def test_joining_a_token_cluster_without_its_token_says_where_it_goes(ray_cluster, tmp_path):
+    home = tmp_path / "home"
+    home.mkdir()
+    child = _run_child(ray_cluster, home)
+    assert child.returncode != 0
+    message = child.stderr.strip().splitlines()[-1]
+    assert message.startswith(f"ConnectionError: cannot join the Ray cluster at '{ray_cluster}'")
+    for where in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "~/.ray/auth_token", "ray get-auth-token",
+                  "RAY_AUTH_MODE=disabled"):
+        assert where in message
+    assert listing(home) == {}  # joining makes no token up
+
+
+def test_the_home_listing_sees_what_ray_writes(tmp_path):
+    """The control of the session's home check (``tests/conftest.py``): a token or a
+    ``ray_results`` folder written during the session is reported."""
+    before = listing(tmp_path)
+    _write_token(tmp_path, "0" * 64)
+    (tmp_path / "ray_results" / "2026-01-01_00-00-00abc").mkdir(parents=True)
+    assert changes(before, listing(tmp_path)) == [
+        "added .ray", "added .ray/auth_token", "added ray_results", "added ray_results/2026-01-01_00-00-00abc",
+    ]
+    assert set(listing(tmp_path, RAY_HOME_ENTRIES)) == {".ray", ".ray/auth_token", "ray_results",
+                                                       "ray_results/2026-01-01_00-00-00abc"}
+    token = tmp_path / ".ray" / "auth_token"
+    after = listing(tmp_path)
+    token.write_text("1" * 64)
+    assert changes(after, listing(tmp_path)) == ["changed .ray/auth_token"]
+    token.unlink()
+    assert changes(after, listing(tmp_path)) == ["removed .ray/auth_token"]
 
 
 # -- configuration ---------------------------------------------------------------------------
@@ -261,6 +405,8 @@ def test_train_rllib_end_to_end(tiny_run):
     assert (run.out / "curve.json").is_file()
     assert (run.checkpoint / "rllib_checkpoint.json").is_file()
     assert (run.out / "checkpoints" / "iter_000001").is_dir()
+    # nothing else: RLlib's log folder went into the run folder and was removed there, empty
+    assert sorted(path.name for path in run.out.iterdir()) == ["checkpoints", "curve.csv", "curve.json"]
 
 
 def test_trained_policy_takes_only_feasible_actions(tiny_run):
