@@ -23,7 +23,7 @@ def _private_home(tmp_path_factory):
     anything was written there (a Ray token, ``ray_results``, a cache) or into the Ray entries
     of the user's own home (``~/.ray``, ``~/ray_results``)."""
     user_home = Path.home()
-    user_before = listing(user_home, RAY_HOME_ENTRIES)
+    user_before = listing(user_home, RAY_HOME_ENTRIES, depth=2)
     home = tmp_path_factory.mktemp("home")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("HOME", str(home))
@@ -31,7 +31,7 @@ def _private_home(tmp_path_factory):
         mp.setenv("MPLCONFIGDIR", str(tmp_path_factory.mktemp("matplotlib")))
         yield home
     written = changes({}, listing(home)) + [f"{line} in {user_home}" for line in
-                                           changes(user_before, listing(user_home, RAY_HOME_ENTRIES))]
+                                           changes(user_before, listing(user_home, RAY_HOME_ENTRIES, depth=2))]
     assert not written, "the test session wrote into the home folder:\n" + "\n".join(written)
 
 

@@ -13,10 +13,11 @@ RAY_HOME_ENTRIES = (".ray", "ray_results")
 FOLDER = "folder"
 
 
-def listing(home: Path, entries: Iterable[str] | None = None) -> dict[str, str]:
+def listing(home: Path, entries: Iterable[str] | None = None, depth: int | None = None) -> dict[str, str]:
     """Every file, folder and link under ``home`` (or under its ``entries`` only), as
     ``{relative path: what it is}``: ``"folder"``, the sha256 of a file's bytes, or where a
-    link points. Links are not followed."""
+    link points. Links are not followed; with ``depth``, paths of more parts than that are
+    left out (a user's ``~/ray_results`` can be large: its runs are enough)."""
     home = Path(home)
     roots = [home] if entries is None else [home / entry for entry in entries]
     found: dict[str, str] = {}
@@ -29,9 +30,12 @@ def listing(home: Path, entries: Iterable[str] | None = None) -> dict[str, str]:
         if root != home:
             found[str(root.relative_to(home))] = FOLDER
         for folder, folders, files in os.walk(root):
+            relative = Path(folder).relative_to(home)
+            if depth is not None and len(relative.parts) >= depth:
+                folders.clear()  # nothing below is listed
+                continue
             for name in folders + files:
-                path = Path(folder) / name
-                found[str(path.relative_to(home))] = _describe(path)
+                found[str(relative / name)] = _describe(Path(folder) / name)
     return found
 
 

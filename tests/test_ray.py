@@ -321,8 +321,11 @@ def test_the_home_listing_sees_what_ray_writes(tmp_path):
     assert changes(before, listing(tmp_path)) == [
         "added .ray", "added .ray/auth_token", "added ray_results", "added ray_results/2026-01-01_00-00-00abc",
     ]
-    assert set(listing(tmp_path, RAY_HOME_ENTRIES)) == {".ray", ".ray/auth_token", "ray_results",
-                                                       "ray_results/2026-01-01_00-00-00abc"}
+    (tmp_path / "ray_results" / "2026-01-01_00-00-00abc" / "result.json").write_text("{}")
+    (tmp_path / "elsewhere").mkdir()
+    ray_entries = {".ray", ".ray/auth_token", "ray_results", "ray_results/2026-01-01_00-00-00abc"}
+    assert set(listing(tmp_path, RAY_HOME_ENTRIES, depth=2)) == ray_entries  # the user's home, in short
+    assert set(listing(tmp_path, RAY_HOME_ENTRIES)) == {*ray_entries, "ray_results/2026-01-01_00-00-00abc/result.json"}
     token = tmp_path / ".ray" / "auth_token"
     after = listing(tmp_path)
     token.write_text("1" * 64)
