@@ -27,8 +27,9 @@ def _private_home(tmp_path_factory):
     home = tmp_path_factory.mktemp("home")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("HOME", str(home))
-        # matplotlib's font cache and configuration (~/.cache/matplotlib, ~/.config/matplotlib)
+        # font caches: matplotlib's (~/.cache/matplotlib, ~/.config/matplotlib), ezdxf's (~/.cache/ezdxf)
         mp.setenv("MPLCONFIGDIR", str(tmp_path_factory.mktemp("matplotlib")))
+        mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg-cache")))
         yield home
     written = changes({}, listing(home)) + [f"{line} in {user_home}" for line in
                                            changes(user_before, listing(user_home, RAY_HOME_ENTRIES, depth=2))]
