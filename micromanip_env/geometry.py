@@ -301,13 +301,13 @@ class PlanarObject:
 
 
 def _read_dxf(path: Path) -> np.ndarray:
+    from .extras import missing_extra_message
+
     try:
         import ezdxf
         from ezdxf import path as dxf_path
     except ImportError:  # pragma: no cover - depends on the install
-        raise ImportError(
-            "reading DXF files needs ezdxf: pip install 'microhand[cad]'"
-        ) from None
+        raise ImportError(f"reading DXF files {missing_extra_message('ezdxf')}") from None
     try:
         doc = ezdxf.readfile(str(path))
     except (OSError, ezdxf.DXFStructureError) as exc:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .extras import missing_extra_message
 from .hand import HandModel
 
 __all__ = ["draw_object", "grasp_map_figure", "pyplot", "save_figure"]
@@ -19,7 +20,7 @@ def pyplot():
         matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
     except ImportError:  # pragma: no cover - depends on the install
-        raise ImportError("figures need matplotlib: pip install 'microhand[plot]'") from None
+        raise ImportError(f"figures {missing_extra_message('matplotlib')}") from None
     return plt
 
 

@@ -57,7 +57,9 @@ def save_animation(frames: list[np.ndarray], out: str | Path, fps: int) -> Path:
     try:
         import imageio.v3 as iio
     except ImportError:  # pragma: no cover - depends on the install
-        raise ImportError("writing animations needs imageio: pip install 'microhand[render]'") from None
+        from ..extras import missing_extra_message
+
+        raise ImportError(f"writing animations {missing_extra_message('imageio')}") from None
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".mp4"):

@@ -13,13 +13,14 @@ from typing import Any
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
+from ..extras import install_hint, missing_extra_message
 from ..geometry import rotation_matrix
 from ..hand import N_FINGERS
 from ..lattice import LatticeRules, LatticeState
 
 __all__ = ["Renderer"]
 
-INSTALL_HINT = "pip install 'microhand[render]'"
+INSTALL_HINT = install_hint("render")
 
 BACKGROUND = (246, 246, 242)
 SUBSTRATE = (150, 140, 125)
@@ -37,9 +38,7 @@ def _import_pygame() -> Any:
     try:
         import pygame
     except ImportError as exc:
-        raise DependencyNotInstalled(
-            f"rendering MicroHand needs pygame, which is not installed: run `{INSTALL_HINT}`"
-        ) from exc
+        raise DependencyNotInstalled(f"rendering MicroHand {missing_extra_message('pygame')}") from exc
     return pygame
 
 
