@@ -13,7 +13,27 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-_COMMAND_MODULES = ("micromanip_env.commands", "planner.commands", "agents.commands", "agents.ray_commands")
+from micromanip_env.extras import missing_extra, missing_extra_message
+
+_COMMAND_MODULES = (
+    "micromanip_env.commands", "planner.commands", "planner.warmup", "agents.commands", "agents.ray_commands",
+)
+
+_PLANNING = ("tables", "paths", "env", "gait", "search")
+#: The numba kernel groups (:mod:`planner.warmup`) each command calls, compiled or loaded before
+#: it runs, so that a first run on a new machine says so once instead of stalling in silence.
+#: ``plan`` does it itself after checking its arguments; ``warm-up`` is the compiling itself.
+_KERNELS: dict[str, tuple[str, ...]] = {
+    "grasp-map": ("tables",),
+    "render": _PLANNING,
+    "demos": _PLANNING,
+    "train": _PLANNING,
+    "evaluate": _PLANNING,
+    "train-rllib": _PLANNING,
+    "bench model": ("tables", "grasps"),
+    "bench env": (*_PLANNING, "vector"),
+    "bench planners": ("tables", "paths", "gait", "search"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,18 +55,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _compile_kernels(args: argparse.Namespace) -> None:
+    command = f"bench {args.bench}" if args.command == "bench" else args.command
+    names = _KERNELS.get(command)
+    if names:
+        from micromanip_env.kernel_cache import ensure_compiled
+        from planner.warmup import kernel_groups
+
+        ensure_compiled(kernel_groups(*names))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _compile_kernels(args)
         result = args.handler(args)
     except (ValueError, FileNotFoundError, ConnectionError) as exc:
         print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("ray", "torch", "stable_baselines3", "sb3_contrib", "minari", "matplotlib", "pygame"):
+    except Exception as exc:
+        # an optional extra that is not installed, whatever the library wrapped it in: one line
+        module = missing_extra(exc)
+        if module is None:
             raise
-        print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
+        print(f"micromanip {args.command}: error: {missing_extra_message(module)}", file=sys.stderr)
         return 2
     return int(result or 0)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -51,13 +52,19 @@ def _model(name: str, samples: int | None):
 
 
 def _plan(args: argparse.Namespace) -> int:
+    from micromanip_env.kernel_cache import ensure_compiled
+
     from .grasps import StableGraspPlanner
     from .rotations import StableRotationPlanner
     from .storyboard import describe_plan, save_storyboard
+    from .warmup import PLAN_KERNELS, search_summary
 
     if not math.isfinite(args.rotate):
         raise ValueError(f"--rotate must be finite, got {args.rotate}")
+    kernels = ensure_compiled(PLAN_KERNELS)  # compiled or loaded before the timed query
+    t0 = time.perf_counter()
     model = _model(args.object, args.samples)
+    tables_seconds = time.perf_counter() - t0
     cls = StableRotationPlanner if args.planner == "rotations" else StableGraspPlanner
     planner = cls(model, w_rot=args.w_rot, time_budget=args.time_budget)
     goal = math.radians(args.rotate)
@@ -66,9 +73,7 @@ def _plan(args: argparse.Namespace) -> int:
           f"rotate {args.rotate:g}°, w_rot = {args.w_rot:g}")
     for line in describe_plan(planner.rules, plan, goal):
         print(line)
-    s = plan.stats
-    print(f"search: {s.get('expansions')} expansions, {s.get('nodes')} nodes, {s.get('edges')} edges, "
-          f"{1000 * s.get('seconds', math.nan):.2f} ms")
+    print(search_summary(plan.stats, tables_seconds, kernels))
     if not plan.found:
         return 1
     if args.out:

@@ -1,0 +1,330 @@
+"""Whether the numba kernels are compiled on this machine, and compiling them before use.
+
+Every kernel is compiled with ``cache=True``: its first call on a machine (or after an edit of
+its source file, another numba or Python version, another CPU) compiles it — about half a
+minute for those of ``micromanip plan`` on 2 cores — and writes the machine code to numba's
+cache (``$NUMBA_CACHE_DIR``, else ``__pycache__`` beside the source); later processes load it
+in a fraction of a second.
+
+The kernels that Python code calls come in :class:`KernelGroup` s, one per feature (the
+model's tables, the finger paths, the env step, …; the planner adds its own,
+:mod:`planner.warmup`); the kernels those call are compiled into them. For each group,
+:func:`stale_groups` reads numba's cache index (nothing is loaded or compiled) and tells
+whether every kernel of the group has machine code there for this numba, this CPU and this
+source. :func:`ensure_compiled` then runs each group's *exercise*, a small workload on a tiny
+model that calls every kernel of the group in the signatures real use calls it in: kernels
+found in the cache are loaded, the others compiled. When something has to be compiled it says
+so once, before the wait, and how long it took after it; a warm machine prints nothing. What
+was done is remembered for the rest of the process.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+__all__ = [
+    "ENV", "ENV_GROUPS", "GRASPS", "PATHS", "TABLES", "VECTOR", "KernelGroup", "KernelReport", "cache_location",
+    "dispatchers", "ensure_compiled", "exercise_model", "is_cached", "stale_groups", "with_needs",
+]
+
+
+@dataclass(frozen=True)
+class KernelGroup:
+    """The numba kernels of one feature and the workload that calls all of them.
+
+    :param name: short name (``"tables"``, ``"search"``, …).
+    :param kernels: ``"module:function"`` of each kernel that Python code calls (the kernels
+        they call are compiled into them).
+    :param exercise: ``"module:function"`` of a function without arguments that calls every
+        kernel of the group in its signatures of real use, on a tiny model (imported when run).
+    :param typical_seconds: compile time of the group on 2 cores, s (for the announcement).
+    :param needs: the groups its exercise calls too (done before it).
+    """
+
+    name: str
+    kernels: tuple[str, ...]
+    exercise: str
+    typical_seconds: float
+    needs: tuple[KernelGroup, ...] = ()
+
+    def run_exercise(self) -> None:
+        module, _, function = self.exercise.partition(":")
+        getattr(importlib.import_module(module), function)()
+
+
+@dataclass(frozen=True)
+class KernelReport:
+    """What :func:`ensure_compiled` did for some groups in this process.
+
+    :param groups: names of the groups, in order.
+    :param seconds: time spent compiling or loading them (exercises included), s.
+    :param compiled: names of the groups that had kernels to compile (empty: all loaded from
+        numba's cache).
+    :param kernels_compiled: kernel signatures compiled (not found in numba's cache).
+    """
+
+    groups: tuple[str, ...]
+    seconds: float
+    compiled: tuple[str, ...] = ()
+    kernels_compiled: int = 0
+
+    def describe(self) -> str:
+        """``"kernels loaded 0.41 s"`` or ``"kernels compiled 23.4 s"``."""
+        verb = "compiled" if self.compiled else "loaded"
+        return f"kernels {verb} {self.seconds:.2f} s"
+
+
+@dataclass
+class _Done:
+    seconds: float
+    compiled: bool
+    kernels_compiled: int
+
+
+_DONE: dict[str, _Done] = {}  #: groups compiled or loaded in this process
+
+
+def dispatchers(group: KernelGroup) -> dict[str, Any]:
+    """``{"module:function": dispatcher}`` of the group's kernels (empty when
+    ``NUMBA_DISABLE_JIT`` turns kernels into plain functions)."""
+    from numba.core.registry import CPUDispatcher
+
+    out: dict[str, Any] = {}
+    for name in group.kernels:
+        module, _, function = name.partition(":")
+        value = getattr(importlib.import_module(module), function)
+        if isinstance(value, CPUDispatcher):
+            out[name] = value
+    return out
+
+
+def is_cached(dispatcher: Any) -> bool | None:
+    """Whether numba's cache holds machine code of ``dispatcher`` for this source, numba version
+    and CPU (``None`` when that cannot be told: caching off or a numba without these internals).
+
+    Reads the kernel's cache index only: its stamp (the source file's time and size), numba's
+    version, then an entry with this CPU's codegen key and the function's bytecode hash, the
+    same checks numba makes before it loads a cached kernel.
+    """
+    cache = getattr(dispatcher, "_cache", None)
+    cache_file = getattr(cache, "_cache_file", None)
+    if cache_file is None:  # numba's NullCache: caching is off
+        return None
+    try:
+        index = cache_file._load_index()
+        if not index:
+            return False
+        wanted = cache._index_key(None, dispatcher.targetctx.codegen())[1:]
+        return any(tuple(key[1:]) == wanted for key in index)
+    except Exception:  # numba internals moved: say "cannot tell", never fail
+        return None
+
+
+def _cached_kernels(group: KernelGroup) -> tuple[int, int, int]:
+    """``(cached, not cached, unknown)`` counts of the group's kernels."""
+    states = [is_cached(d) for d in dispatchers(group).values()]
+    return states.count(True), states.count(False), states.count(None)
+
+
+def stale_groups(groups: Iterable[KernelGroup]) -> list[KernelGroup]:
+    """The groups with at least one kernel that numba's cache lacks (they will compile)."""
+    return [g for g in groups if _cached_kernels(g)[1] > 0]
+
+
+def cache_location(groups: Iterable[KernelGroup]) -> str:
+    """Where numba caches the kernels of ``groups`` (one folder, or several joined by ``, ``)."""
+    places: dict[str, None] = {}
+    for g in groups:
+        for d in dispatchers(g).values():
+            cache = getattr(d, "_cache", None)
+            path = getattr(cache, "cache_path", None)
+            if path:
+                places[str(path)] = None
+    if not places:
+        return "nowhere (numba's cache is off)"
+    return os.path.commonpath(list(places)) if len(places) > 1 else next(iter(places))
+
+
+def with_needs(groups: Iterable[KernelGroup]) -> list[KernelGroup]:
+    """``groups`` and the groups they need, each after its needs, without repeats."""
+    out: list[KernelGroup] = []
+
+    def add(group: KernelGroup) -> None:
+        for need in group.needs:
+            add(need)
+        if group not in out:
+            out.append(group)
+
+    for g in groups:
+        add(g)
+    return out
+
+
+def _misses(groups: Sequence[KernelGroup]) -> int:
+    return sum(sum(d.stats.cache_misses.values()) for g in groups for d in dispatchers(g).values())
+
+
+def ensure_compiled(
+    groups: Sequence[KernelGroup], *, announce: TextIO | bool = True, progress: bool = True,
+    force: bool = False, on_group: Callable[[KernelGroup, float, bool], None] | None = None,
+) -> KernelReport:
+    """Compile the kernels of ``groups`` that numba's cache lacks and load the others, by
+    running each group's exercise (once per process; groups done before are not rerun).
+
+    :param groups: the kernel groups a command will call (the groups they need are added).
+    :param announce: say, once and before the wait, that kernels are being compiled and then how
+        long it took: on standard error (``True``), on this stream, or not at all (``False``).
+        Nothing is said when all are cached.
+    :param progress: a progress bar over the groups while compiling.
+    :param force: run the exercises even of groups done before in this process.
+    :param on_group: called with each group, its seconds and whether it compiled, as it ends.
+    :returns: the :class:`KernelReport` of ``groups`` and their needs (the times of this
+        process's first run of each).
+    """
+    for g in groups:
+        if not isinstance(g, KernelGroup):
+            raise TypeError(f"groups must be KernelGroup records, got {type(g).__name__}")
+    groups = with_needs(groups)
+    stream: TextIO | None = sys.stderr if announce is True else (announce or None)
+    todo = [g for g in groups if force or g.name not in _DONE]
+    if todo:
+        stale = stale_groups(todo)
+        if stale and stream is not None:
+            estimate = sum(g.typical_seconds for g in stale)
+            print(f"compiling numba kernels ({', '.join(g.name for g in stale)}; once per machine, "
+                  f"~{estimate:.0f} s on 2 cores)…", file=stream, flush=True)
+        from tqdm.auto import tqdm
+
+        t_all = time.perf_counter()
+        with tqdm(todo, desc="compiling kernels", unit="group", disable=not (progress and stale),
+                  leave=False, file=stream or sys.stderr) as bar:
+            for g in bar:
+                bar.set_postfix_str(g.name)
+                before = _misses([g])
+                t0 = time.perf_counter()
+                g.run_exercise()
+                seconds = time.perf_counter() - t0
+                compiled = _misses([g]) - before
+                _DONE[g.name] = _Done(seconds, compiled > 0 or g in stale, compiled)
+                if on_group is not None:
+                    on_group(g, seconds, _DONE[g.name].compiled)
+        total = time.perf_counter() - t_all
+        newly = [g for g in todo if _DONE[g.name].compiled]
+        if newly and stream is not None:
+            n = sum(_DONE[g.name].kernels_compiled for g in newly)
+            print(f"numba kernels compiled in {total:.1f} s ({n} kernel signatures, cached in "
+                  f"{cache_location(newly)}; later runs load them)", file=stream, flush=True)
+    done = [_DONE[g.name] for g in groups]
+    return KernelReport(
+        tuple(g.name for g in groups), sum(d.seconds for d in done),
+        tuple(g.name for g, d in zip(groups, done, strict=True) if d.compiled),
+        sum(d.kernels_compiled for d in done),
+    )
+
+
+# -- the env package's groups and their exercises ---------------------------------------------
+#: The exercises' model: small enough that the workload itself takes milliseconds.
+EXERCISE_OBJECT = "square120"
+EXERCISE_SAMPLES = 12
+
+
+def exercise_model():
+    """The tiny model of the exercises (tables computed, not cached on disk)."""
+    from .hand import HandModel
+
+    return HandModel(EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES, cache=False, progress=False)
+
+
+def _exercise_tables() -> None:
+    """Wrench triangles and the stability-table kernels."""
+    from . import hand
+    from .geometry import PlanarObject
+    from .params import HandParams
+    from .tables import compute_tables, table_key
+
+    obj, params = PlanarObject.builtin(EXERCISE_OBJECT), HandParams()
+    if table_key(obj, params, EXERCISE_SAMPLES) in hand._SHARED:  # made earlier in this process
+        compute_tables(obj, params, EXERCISE_SAMPLES, progress=False)
+    exercise_model()  # else its tables are computed here (never read from the disk cache)
+
+
+def _exercise_grasps() -> None:
+    """Grasp predicates: ε-quality of one grasp or many, wrench-set membership."""
+    import numpy as np
+
+    from . import _kernels, contact
+
+    model = exercise_model()
+    model.grasp_quality((0, 4, 8))
+    tri = model.triangles[[0, 4, 8]]
+    contact.grasp_quality(tri)
+    contact.resists(tri, np.zeros(3))
+    _kernels.batch_quality(model.triangles, np.array([[0, 4, 8], [1, 7, -1]], dtype=np.int64))
+
+
+def _exercise_paths() -> None:
+    """Finger path kernels: the attach-cost tables of the lattice rules."""
+    from .lattice import LatticeRules
+
+    LatticeRules(exercise_model())
+
+
+def _exercise_env() -> None:
+    """Env step kernels: reset, a few masked steps."""
+    import numpy as np
+
+    from .envs.micro_hand import MicroHandEnv
+
+    env = MicroHandEnv(object=EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES)
+    _, info = env.reset(seed=0)
+    for _ in range(4):
+        feasible = np.flatnonzero(info["action_mask"])
+        if not len(feasible):
+            break
+        _, _, terminated, truncated, info = env.step(int(feasible[0]))
+        if terminated or truncated:
+            _, info = env.reset(seed=1)
+    env.close()
+
+
+def _exercise_vector() -> None:
+    """Batched env kernels: reset, masked steps, pending successes."""
+    import numpy as np
+
+    from .envs.vector import MicroHandVectorEnv, sample_masked_actions
+
+    venv = MicroHandVectorEnv(num_envs=2, object=EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES)
+    rng = np.random.default_rng(0)
+    _, info = venv.reset(seed=0)
+    for _ in range(3):
+        actions = sample_masked_actions(info["action_mask"], rng)
+        _, _, _, _, info = venv.step(np.maximum(actions, 0))
+    venv._finish_pending(np.flatnonzero(np.zeros(2, dtype=bool)))
+    venv.close()
+
+
+def _kernels_of(module: str, *functions: str) -> tuple[str, ...]:
+    return tuple(f"{module}:{f}" for f in functions)
+
+
+#: The env package's kernel groups (the planner's: :data:`planner.warmup.PLANNER_GROUPS`).
+TABLES = KernelGroup("tables", _kernels_of("micromanip_env._kernels", "wrench_triangles", "pair_tables",
+                                           "triple_tables", "detach_table", "pickup_tables"),
+                     f"{__name__}:_exercise_tables", 10.0)
+GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_ids", "grasp_quality", "contains",
+                                           "batch_quality"),
+                     f"{__name__}:_exercise_grasps", 4.0, (TABLES,))
+PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "path_table"),
+                    f"{__name__}:_exercise_paths", 3.0, (TABLES,))
+ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh", "step"),
+                  f"{__name__}:_exercise_env", 4.0, (TABLES, PATHS))
+VECTOR = KernelGroup("vector", _kernels_of("micromanip_env.envs._vector_kernels", "step_batch", "reset_rows",
+                                           "finish_rows", "sample_masked"),
+                     f"{__name__}:_exercise_vector", 8.0, (ENV,))
+ENV_GROUPS = (TABLES, GRASPS, PATHS, ENV, VECTOR)
