@@ -20,8 +20,9 @@ _COMMAND_MODULES = (
 )
 
 _PLANNING = ("tables", "paths", "env", "gait", "search")
-#: The numba kernel groups (:mod:`planner.warmup`) each command calls, compiled or loaded before
-#: it runs, so that a first run on a new machine says so once instead of stalling in silence.
+#: The numba kernel groups (:mod:`planner.warmup`) each command calls, compiled before it runs
+#: when numba's cache lacks them, so that a first run on a new machine says so once instead of
+#: stalling in silence.
 #: ``plan`` does it itself after checking its arguments; ``warm-up`` is the compiling itself.
 _KERNELS: dict[str, tuple[str, ...]] = {
     "grasp-map": ("tables",),
@@ -62,7 +63,7 @@ def _compile_kernels(args: argparse.Namespace) -> None:
         from micromanip_env.kernel_cache import ensure_compiled
         from planner.warmup import kernel_groups
 
-        ensure_compiled(kernel_groups(*names))
+        ensure_compiled(kernel_groups(*names), load=())  # cached kernels load when first called
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -171,38 +171,45 @@ def _misses(groups: Sequence[KernelGroup]) -> int:
 
 
 def ensure_compiled(
-    groups: Sequence[KernelGroup], *, announce: TextIO | bool = True, progress: bool = True,
-    force: bool = False, on_group: Callable[[KernelGroup, float, bool], None] | None = None,
+    groups: Sequence[KernelGroup], *, load: Iterable[KernelGroup] | None = None, announce: TextIO | bool = True,
+    progress: bool = True, force: bool = False, on_group: Callable[[KernelGroup, float, bool], None] | None = None,
 ) -> KernelReport:
-    """Compile the kernels of ``groups`` that numba's cache lacks and load the others, by
-    running each group's exercise (once per process; groups done before are not rerun).
+    """Compile the kernels of ``groups`` that numba's cache lacks, by running the exercises of
+    the groups with such kernels (and of the groups they need), and load the kernels of the
+    ``load`` groups by running theirs, so that they are in memory before a timed section.
+
+    An exercise runs once per process: a group done before is not run again.
 
     :param groups: the kernel groups a command will call (the groups they need are added).
+    :param load: groups to load when cached (default: all of ``groups`` and their needs; ``()``:
+        none, cached kernels then load when first called).
     :param announce: say, once and before the wait, that kernels are being compiled and then how
         long it took: on standard error (``True``), on this stream, or not at all (``False``).
         Nothing is said when all are cached.
     :param progress: a progress bar over the groups while compiling.
-    :param force: run the exercises even of groups done before in this process.
+    :param force: run the exercises of all ``groups`` and their needs, done before or cached.
     :param on_group: called with each group, its seconds and whether it compiled, as it ends.
     :returns: the :class:`KernelReport` of ``groups`` and their needs (the times of this
-        process's first run of each).
+        process's first run of each; ``0`` for those cached and not loaded).
     """
     for g in groups:
         if not isinstance(g, KernelGroup):
             raise TypeError(f"groups must be KernelGroup records, got {type(g).__name__}")
     groups = with_needs(groups)
+    loaded = {g.name for g in (groups if load is None or force else load)}
     stream: TextIO | None = sys.stderr if announce is True else (announce or None)
     todo = [g for g in groups if force or g.name not in _DONE]
-    if todo:
-        stale = stale_groups(todo)
-        if stale and stream is not None:
-            estimate = sum(g.typical_seconds for g in stale)
-            print(f"compiling numba kernels ({', '.join(g.name for g in stale)}; once per machine, "
-                  f"~{estimate:.0f} s on 2 cores)…", file=stream, flush=True)
+    stale = stale_groups(todo)
+    run = [g for g in todo if g in stale or g.name in loaded]
+    if stale and stream is not None:
+        estimate = sum(g.typical_seconds for g in stale)
+        print(f"compiling numba kernels ({', '.join(g.name for g in stale)}; once per machine, "
+              f"~{estimate:.0f} s on 2 cores)…", file=stream, flush=True)
+    if run:
         from tqdm.auto import tqdm
 
         t_all = time.perf_counter()
-        with tqdm(todo, desc="compiling kernels", unit="group", disable=not (progress and stale),
+        with tqdm(run, desc="compiling kernels", unit="group", disable=not (progress and stale),
                   leave=False, file=stream or sys.stderr) as bar:
             for g in bar:
                 bar.set_postfix_str(g.name)
@@ -215,12 +222,12 @@ def ensure_compiled(
                 if on_group is not None:
                     on_group(g, seconds, _DONE[g.name].compiled)
         total = time.perf_counter() - t_all
-        newly = [g for g in todo if _DONE[g.name].compiled]
+        newly = [g for g in run if _DONE[g.name].compiled]
         if newly and stream is not None:
             n = sum(_DONE[g.name].kernels_compiled for g in newly)
-            print(f"numba kernels compiled in {total:.1f} s ({n} kernel signatures, cached in "
+            print(f"numba kernels compiled in {total:.1f} s ({n} kernels, cached in "
                   f"{cache_location(newly)}; later runs load them)", file=stream, flush=True)
-    done = [_DONE[g.name] for g in groups]
+    done = [_DONE.get(g.name, _Done(0.0, False, 0)) for g in groups]
     return KernelReport(
         tuple(g.name for g in groups), sum(d.seconds for d in done),
         tuple(g.name for g, d in zip(groups, done, strict=True) if d.compiled),
@@ -235,23 +242,20 @@ EXERCISE_SAMPLES = 12
 
 
 def exercise_model():
-    """The tiny model of the exercises (tables computed, not cached on disk)."""
+    """The tiny model of the exercises (its tables, a few kB, kept in the table cache so that
+    loading the search kernels on a warm machine does not load the table kernels too)."""
     from .hand import HandModel
 
-    return HandModel(EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES, cache=False, progress=False)
+    return HandModel(EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES, progress=False)
 
 
 def _exercise_tables() -> None:
     """Wrench triangles and the stability-table kernels."""
-    from . import hand
     from .geometry import PlanarObject
     from .params import HandParams
-    from .tables import compute_tables, table_key
+    from .tables import compute_tables
 
-    obj, params = PlanarObject.builtin(EXERCISE_OBJECT), HandParams()
-    if table_key(obj, params, EXERCISE_SAMPLES) in hand._SHARED:  # made earlier in this process
-        compute_tables(obj, params, EXERCISE_SAMPLES, progress=False)
-    exercise_model()  # else its tables are computed here (never read from the disk cache)
+    compute_tables(PlanarObject.builtin(EXERCISE_OBJECT), HandParams(), EXERCISE_SAMPLES, progress=False)
 
 
 def _exercise_grasps() -> None:
@@ -316,15 +320,15 @@ def _kernels_of(module: str, *functions: str) -> tuple[str, ...]:
 #: The env package's kernel groups (the planner's: :data:`planner.warmup.PLANNER_GROUPS`).
 TABLES = KernelGroup("tables", _kernels_of("micromanip_env._kernels", "wrench_triangles", "pair_tables",
                                            "triple_tables", "detach_table", "pickup_tables"),
-                     f"{__name__}:_exercise_tables", 10.0)
+                     f"{__name__}:_exercise_tables", 12.0)
 GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_ids", "grasp_quality", "contains",
                                            "batch_quality"),
-                     f"{__name__}:_exercise_grasps", 4.0, (TABLES,))
+                     f"{__name__}:_exercise_grasps", 5.0, (TABLES,))
 PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "path_table"),
-                    f"{__name__}:_exercise_paths", 3.0, (TABLES,))
+                    f"{__name__}:_exercise_paths", 4.0, (TABLES,))
 ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh", "step"),
-                  f"{__name__}:_exercise_env", 4.0, (TABLES, PATHS))
+                  f"{__name__}:_exercise_env", 3.0, (TABLES, PATHS))
 VECTOR = KernelGroup("vector", _kernels_of("micromanip_env.envs._vector_kernels", "step_batch", "reset_rows",
                                            "finish_rows", "sample_masked"),
-                     f"{__name__}:_exercise_vector", 8.0, (ENV,))
+                     f"{__name__}:_exercise_vector", 9.0, (ENV,))
 ENV_GROUPS = (TABLES, GRASPS, PATHS, ENV, VECTOR)

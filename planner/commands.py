@@ -57,11 +57,11 @@ def _plan(args: argparse.Namespace) -> int:
     from .grasps import StableGraspPlanner
     from .rotations import StableRotationPlanner
     from .storyboard import describe_plan, save_storyboard
-    from .warmup import PLAN_KERNELS, search_summary
+    from .warmup import PLAN_KERNELS, SEARCH, search_summary
 
     if not math.isfinite(args.rotate):
         raise ValueError(f"--rotate must be finite, got {args.rotate}")
-    kernels = ensure_compiled(PLAN_KERNELS)  # compiled or loaded before the timed query
+    kernels = ensure_compiled(PLAN_KERNELS, load=(SEARCH,))  # compiled or loaded before the timed query
     t0 = time.perf_counter()
     model = _model(args.object, args.samples)
     tables_seconds = time.perf_counter() - t0

@@ -71,12 +71,12 @@ def _exercise_reference() -> None:
 
 #: The planner's kernel groups.
 GAIT = KernelGroup("gait", ("planner._kernels:backward_gait_dijkstra", "planner._kernels:first_attach_bound"),
-                   f"{__name__}:_exercise_gait", 2.0, (TABLES, PATHS))
+                   f"{__name__}:_exercise_gait", 1.0, (TABLES, PATHS))
 SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner._search_kernels:seed_table_values",
                                 "planner._search_kernels:seed_orders"),
-                     f"{__name__}:_exercise_search", 12.0, (GAIT,))
+                     f"{__name__}:_exercise_search", 20.0, (GAIT,))
 REFERENCE = KernelGroup("reference", ("planner._kernels:pair_lookahead", "planner._kernels:seed_bounds"),
-                        f"{__name__}:_exercise_reference", 2.0, (GAIT,))
+                        f"{__name__}:_exercise_reference", 1.0, (GAIT,))
 PLANNER_GROUPS = (GAIT, SEARCH, REFERENCE)
 #: Every kernel group, in the order they are compiled.
 ALL_GROUPS = ENV_GROUPS + PLANNER_GROUPS
@@ -99,7 +99,9 @@ def search_summary(stats: dict[str, Any], tables_seconds: float, kernels: Kernel
     """The statistics line of ``micromanip plan``: the query time (``stats["seconds"]``, with
     the kernels already compiled or loaded) apart from the one-off costs before it — the model's
     stability tables, the planner's graph and gait table (``graph_seconds``, ``gait_seconds``
-    where the planner has them) and the kernels.
+    where the planner has them) and the kernels. A planner's first query from the rest start
+    also grows its goal-independent resting tree (``resting_expansions``, kept for later
+    queries): that work is the query's, and the line says how much of it there was.
 
     >>> search_summary({"expansions": 3, "nodes": 4, "edges": 5, "seconds": 3.1e-4, "graph_seconds": 0.5},
     ...                0.08, KernelReport(("search",), 0.4))
@@ -110,8 +112,10 @@ def search_summary(stats: dict[str, Any], tables_seconds: float, kernels: Kernel
         if stats.get(key):
             setup.append(f"{label} {stats[key]:.2f} s")
     setup.append(kernels.describe())
+    resting = stats.get("resting_expansions")
+    query = f"query, incl. {resting} resting-tree expansions" if resting else "query"
     return (f"search: {stats.get('expansions')} expansions, {stats.get('nodes')} nodes, {stats.get('edges')} edges, "
-            f"{1000 * stats.get('seconds', math.nan):.2f} ms (query); " + ", ".join(setup))
+            f"{1000 * stats.get('seconds', math.nan):.2f} ms ({query}); " + ", ".join(setup))
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -51,13 +52,17 @@ _DEMO_RUN = '''
 import io, json
 from micromanip_env.kernel_cache import KernelGroup, ensure_compiled, stale_groups
 group = KernelGroup("demo", ("demo_kernels:twice", "demo_kernels:total"), "demo_kernels:exercise", 1.0)
+import demo_kernels
 stale = [g.name for g in stale_groups([group])]
 said = io.StringIO()
-report = ensure_compiled([group], announce=said, progress=False)
+lazy = ensure_compiled([group], load=(), announce=said, progress=False)  # compiles only if stale
+in_memory = len(demo_kernels.twice.signatures)
+report = ensure_compiled([group], announce=said, progress=False)  # loads
 again = ensure_compiled([group], announce=said, progress=False)
 print(json.dumps({"stale_before": stale, "stale_after": [g.name for g in stale_groups([group])],
                   "said": said.getvalue(), "compiled": report.compiled, "kernels": report.kernels_compiled,
-                  "rerun": again != report}))
+                  "rerun": again != report, "lazy_seconds": lazy.seconds, "lazy_in_memory": in_memory,
+                  "loaded": len(demo_kernels.twice.signatures), "seconds": report.seconds}))
 '''
 
 
@@ -81,11 +86,15 @@ def test_a_new_machine_is_told_once_and_a_warm_one_not_at_all(tmp_path):
     lines = first["said"].splitlines()
     assert len(lines) == 2
     assert lines[0].startswith("compiling numba kernels (demo; once per machine, ~1 s on 2 cores)")
-    assert lines[1].startswith("numba kernels compiled in ") and "2 kernel signatures" in lines[1]
+    assert lines[1].startswith("numba kernels compiled in ") and f"(2 kernels, cached in {cache}" in lines[1]
     assert first["compiled"] == ["demo"] and first["kernels"] == 2 and not first["rerun"]
+    assert first["lazy_in_memory"] == 1 and first["lazy_seconds"] == first["seconds"] > 0
     second = _demo_run(src, cache)
     assert second["stale_before"] == [] and second["said"] == "" and second["compiled"] == []
     assert second["kernels"] == 0
+    # cached and not asked to load: nothing runs; asked: the exercise loads the kernels
+    assert second["lazy_seconds"] == 0 and second["lazy_in_memory"] == 0
+    assert second["loaded"] == 1 and second["seconds"] > 0
     (src / "demo_kernels.py").write_text(_DEMO_KERNELS + "\n# edited\n")  # a new source stamp
     edited = _demo_run(src, cache)
     assert edited["stale_before"] == ["demo"] and edited["said"].startswith("compiling numba kernels")
@@ -181,15 +190,20 @@ def test_search_summary_keeps_the_query_apart():
                     "graph 0.50 s, gait table 0.25 s, kernels loaded 0.40 s")
     no_graph = search_summary({"expansions": 1, "nodes": 2, "edges": 3, "seconds": 0.002}, 1.5, kernels)
     assert no_graph.endswith("2.00 ms (query); model tables 1.50 s, kernels loaded 0.40 s")
+    first = search_summary({"expansions": 3, "nodes": 4, "edges": 5, "seconds": 0.2, "resting_expansions": 3383},
+                           0.04, kernels)
+    assert "200.00 ms (query, incl. 3383 resting-tree expansions); model tables 0.04 s" in first
 
 
 def test_plan_prints_the_query_apart_from_tables_and_kernels(capsys):
     assert main(["plan", "--object", "b", "--rotate", "229"]) == 0
     out = capsys.readouterr().out.splitlines()
     line = next(x for x in out if x.startswith("search: "))
-    assert " ms (query); model tables " in line and ", kernels " in line and " gait table " in line
-    query_ms = float(line.split(" ms (query)")[0].rsplit(" ", 1)[1])
-    assert math.isfinite(query_ms) and query_ms > 0
+    match = re.fullmatch(r"search: \d+ expansions, \d+ nodes, \d+ edges, ([0-9.]+) ms \(query[^)]*\); "
+                         r"model tables [0-9.]+ s, graph [0-9.]+ s, gait table [0-9.]+ s, "
+                         r"kernels (loaded|compiled) [0-9.]+ s", line)
+    assert match, line
+    assert 0 < float(match.group(1)) < math.inf
 
 
 def test_warm_up_command_fills_the_table_cache(capsys):
@@ -288,9 +302,10 @@ def test_a_missing_extra_is_one_line(tmp_path, blocked, args, extra, shown):
     (tmp_path / "part.dxf").write_text("0\nEOF\n")
     args = [a.format(tmp=tmp_path) for a in args]
     out = subprocess.run([sys.executable, "-c", _BLOCKED, blocked, *args], capture_output=True, text=True,
-                         timeout=600, env={**os.environ, "PYTHONPATH": str(REPO), "TQDM_DISABLE": "1"})
+                         timeout=600, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert out.returncode == 2, out.stderr
-    # a cold numba cache adds its two compile lines; nothing else may be there
-    lines = [x for x in out.stderr.splitlines() if x.strip() and "numba kernels" not in x]
+    # a cold numba cache adds its two compile lines, cold tables a progress bar; nothing else
+    lines = [x for x in out.stderr.splitlines()
+             if x.strip() and "numba kernels" not in x and not re.search(r"\d+/\d+ \[", x)]
     assert lines == [f"micromanip {args[0]}: error: needs the '{extra}' extra ({shown} is not installed): "
                      f"pip install 'microhand[{extra}]'"]
