@@ -1,8 +1,8 @@
 """Whether the numba kernels are compiled on this machine, and compiling them before use.
 
 Every kernel is compiled with ``cache=True``: its first call on a machine (or after an edit of
-its source file, another numba or Python version, another CPU) compiles it — about half a
-minute for those of ``micromanip plan`` on 2 cores — and writes the machine code to numba's
+its source file, another numba or Python version, another CPU) compiles it — about 40 s of
+CPU for those of ``micromanip plan`` — and writes the machine code to numba's
 cache (``$NUMBA_CACHE_DIR``, else ``__pycache__`` beside the source); later processes load it
 in a fraction of a second.
 
@@ -109,8 +109,8 @@ def is_cached(dispatcher: Any) -> bool | None:
     and CPU (``None`` when that cannot be told: caching off or a numba without these internals).
 
     Reads the kernel's cache index only: its stamp (the source file's time and size), numba's
-    version, then an entry with this CPU's codegen key and the function's bytecode hash, the
-    same checks numba makes before it loads a cached kernel.
+    version, then an entry (of any signature) with this CPU's codegen key and the function's
+    bytecode hash: the checks numba makes before it loads a cached kernel.
     """
     cache = getattr(dispatcher, "_cache", None)
     cache_file = getattr(cache, "_cache_file", None)
@@ -138,7 +138,7 @@ def stale_groups(groups: Iterable[KernelGroup]) -> list[KernelGroup]:
 
 
 def cache_location(groups: Iterable[KernelGroup]) -> str:
-    """Where numba caches the kernels of ``groups`` (one folder, or several joined by ``, ``)."""
+    """Where numba caches the kernels of ``groups``: their folder, or the folder common to theirs."""
     places: dict[str, None] = {}
     for g in groups:
         for d in dispatchers(g).values():

@@ -309,3 +309,18 @@ def test_a_missing_extra_is_one_line(tmp_path, blocked, args, extra, shown):
              if x.strip() and "numba kernels" not in x and not re.search(r"\d+/\d+ \[", x)]
     assert lines == [f"micromanip {args[0]}: error: needs the '{extra}' extra ({shown} is not installed): "
                      f"pip install 'microhand[{extra}]'"]
+
+
+@pytest.mark.slow
+def test_plan_on_a_new_machine_says_it_compiles_once(tmp_path):
+    """``micromanip plan`` on an empty numba cache announces the compile; the second run is silent."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
+           "MICROMANIP_CACHE": str(tmp_path / "tables")}
+    command = [sys.executable, "-m", "agents.cli", "plan", "--object", "b", "--rotate", "229"]
+    runs = [subprocess.run(command, env=env, capture_output=True, text=True, timeout=1200) for _ in range(2)]
+    assert [r.returncode for r in runs] == [0, 0], runs[0].stderr
+    first, second = (r.stderr for r in runs)
+    assert first.count("compiling numba kernels (tables, paths, gait, search; once per machine") == 1
+    assert first.count("numba kernels compiled in ") == 1
+    assert "numba kernels" not in second
+    assert "kernels compiled" in runs[0].stdout and "kernels loaded" in runs[1].stdout
