@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from micromanip_env.distributed import add_ray_option, require_ray
@@ -12,11 +11,7 @@ __all__ = ["register"]
 
 
 def _train_rllib_command(args: argparse.Namespace) -> int:
-    try:
-        require_ray()
-    except ModuleNotFoundError as exc:
-        print(f"micromanip {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    require_ray()  # before the work; without Ray, main() prints the one line naming the extra
     from .rllib import train_rllib
 
     run = train_rllib(args.config, args.timesteps, args.seed, args.ray, args.out, env_id=args.env_id)

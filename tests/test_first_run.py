@@ -296,6 +296,8 @@ _BLOCKED = textwrap.dedent('''
         ("ezdxf", ["plan", "--object", "{tmp}/part.dxf", "--rotate", "30"], "cad", "ezdxf"),
         ("torch", ["train", str(REPO / "configs" / "agents" / "bc.yml"), "--timesteps", "8", "--out", "{tmp}/run"],
          "agents", "torch"),
+        ("ray", ["train-rllib", str(REPO / "configs" / "agents" / "rllib_ppo.yaml"), "--timesteps", "10"],
+         "ray", "ray"),
     ],
 )
 def test_a_missing_extra_is_one_line(tmp_path, blocked, args, extra, shown):
