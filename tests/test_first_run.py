@@ -14,6 +14,8 @@ from pathlib import Path
 
 import gymnasium as gym
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from agents.cli import main
 from micromanip_env.envs.micro_hand import MicroHandEnv
@@ -266,6 +268,28 @@ def test_missing_extra_sees_through_the_wrapping():
         assert missing_extra_message(module).endswith(f"pip install 'microhand[{extra}]'")
     with pytest.raises(ValueError, match="module 'numpy' belongs to no extra"):
         missing_extra_message("numpy")
+
+
+_WRAPPERS = {
+    "cause": lambda inner: _chained(ImportError("needs it"), cause=inner),
+    "from None": lambda inner: _chained(ImportError("needs it"), context=inner, suppress=True),
+    "gymnasium": lambda inner: _chained(gym.error.DependencyNotInstalled("install it"), cause=inner),
+    "runtime": lambda inner: _chained(RuntimeError("worker failed"), context=inner),
+}
+
+
+def _chained(exc: BaseException, cause=None, context=None, suppress=False) -> BaseException:
+    exc.__cause__, exc.__context__, exc.__suppress_context__ = cause, context or cause, suppress
+    return exc
+
+
+@given(module=st.sampled_from(sorted(EXTRA_OF_MODULE)), wrappers=st.lists(st.sampled_from(sorted(_WRAPPERS)),
+                                                                        max_size=4))
+def test_missing_extra_is_found_under_any_wrapping(module, wrappers):
+    exc: BaseException = ModuleNotFoundError(f"No module named {module!r}", name=module)
+    for kind in wrappers:
+        exc = _WRAPPERS[kind](exc)
+    assert missing_extra(exc) == module
 
 
 def test_env_render_mode_names_the_extra(monkeypatch):
