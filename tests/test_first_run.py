@@ -350,3 +350,13 @@ def test_plan_on_a_new_machine_says_it_compiles_once(tmp_path):
     assert first.count("numba kernels compiled in ") == 1
     assert "numba kernels" not in second
     assert "kernels compiled" in runs[0].stdout and "kernels loaded" in runs[1].stdout
+
+
+def test_docstring_examples():
+    import doctest
+
+    from micromanip_env import extras
+    from planner import warmup
+
+    results = [doctest.testmod(m, optionflags=doctest.ELLIPSIS) for m in (extras, warmup)]
+    assert [r.failed for r in results] == [0, 0] and all(r.attempted >= 1 for r in results)
