@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -49,15 +50,20 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 def _plan(args: argparse.Namespace) -> int:
     from micromanip_env import HandModel
+    from micromanip_env.kernel_cache import ensure_compiled
 
     from .grasps import StableGraspPlanner
     from .rotations import StableRotationPlanner
     from .storyboard import describe_plan, save_storyboard
+    from .warmup import PLAN_KERNELS, SEARCH, search_summary
 
     goal = check_goal(math.radians(args.rotate), "--rotate")
     overrides = {} if args.w_rot is None else {"w_rot": args.w_rot}
     config = model_config(args, **overrides)
+    kernels = ensure_compiled(PLAN_KERNELS, load=(SEARCH,))  # compiled or loaded before the timed query
+    t0 = time.perf_counter()
     model = HandModel(config.planar_object(), config.hand_params(), config.n_samples)
+    tables_seconds = time.perf_counter() - t0
     cls = StableRotationPlanner if args.planner == "rotations" else StableGraspPlanner
     planner = cls(model, w_rot=config.w_rot, time_budget=args.time_budget)
     plan = planner.plan(goal)
@@ -65,7 +71,7 @@ def _plan(args: argparse.Namespace) -> int:
           f"rotate {args.rotate:g}°, w_rot = {config.w_rot:g}")
     for line in describe_plan(planner.rules, plan, goal):
         print(line)
-    print(search_summary(plan.stats))
+    print(search_summary(plan.stats, tables_seconds, kernels))
     if not plan.found:
         return 1
     if args.out:
@@ -74,18 +80,6 @@ def _plan(args: argparse.Namespace) -> int:
                               theta_goal=goal)
         print(f"storyboard written to {out}")
     return 0
-
-
-def search_summary(stats: dict[str, Any]) -> str:
-    """One line of a query's statistics; only the figures the query produced (a query that
-    needed no search, e.g. a start that cannot begin any plan, says so)."""
-    parts = [f"{stats[key]:,} {label}" for key, label in
-             (("expansions", "expansions"), ("nodes", "nodes"), ("edges", "edges"))
-             if isinstance(stats.get(key), int)]
-    seconds = stats.get("seconds")
-    if isinstance(seconds, int | float) and math.isfinite(seconds):
-        parts.append(f"{1000 * seconds:.2f} ms")
-    return "search: " + (", ".join(parts) if parts else "none run (the query was answered without a search)")
 
 
 def _bench(args: argparse.Namespace) -> int:

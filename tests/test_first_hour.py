@@ -17,7 +17,7 @@ from micromanip_env import HandModel, HandParams, PlanarObject
 from micromanip_env.geometry import MAX_AUTO_SAMPLES, SampleCountWarning
 from micromanip_env.hand import PartScaleWarning
 from micromanip_env.lattice import GOAL_LIMIT, check_goal
-from planner.commands import search_summary
+from planner.warmup import search_summary
 
 SQUARE = [[0, 0], [200, 0], [200, 150], [0, 150]]
 
@@ -109,7 +109,7 @@ def test_search_summary_prints_only_what_the_query_produced():
     assert search_summary({}) == "search: none run (the query was answered without a search)"
     assert search_summary({"expansions": None, "nodes": None, "seconds": math.nan}).startswith("search: none run")
     line = search_summary({"expansions": 3, "nodes": 1234, "edges": 5, "seconds": 0.00031})
-    assert line == "search: 3 expansions, 1,234 nodes, 5 edges, 0.31 ms"
+    assert line == "search: 3 expansions, 1234 nodes, 5 edges, 0.31 ms (query)"
 
 
 # -- interfaces ----------------------------------------------------------------------------------
