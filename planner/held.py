@@ -143,7 +143,10 @@ class CompiledSearch(SearchQuery):
             else:
                 base = level if math.isfinite(level) else self.tree.frontier()
                 limit = base + max(rules.detach_cost, 0.1 * abs(base))
-            self.tree.grow(limit)
+            self.tree.grow(limit, deadline)
+            if time.perf_counter() > deadline:  # the resting phase spent the budget
+                status = kernels.OUT_OF_TIME
+                break
         if status == kernels.OUT_OF_EXPANSIONS:
             self.exhausted = f"budget exhausted: {self.max_expansions} expansions"
         elif status == kernels.OUT_OF_TIME:

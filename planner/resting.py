@@ -13,12 +13,17 @@ from __future__ import annotations
 
 import heapq
 import math
+import time
+
+from collections.abc import Sequence
 
 import numpy as np
 
 from micromanip_env.lattice import LatticeRules, LatticeState
 
-__all__ = ["RestingKey", "RestingTree", "resting_root"]
+from . import _kernels
+
+__all__ = ["RestingKey", "RestingLifts", "RestingTree", "lift_grasps", "resting_root"]
 
 RestingKey = tuple[tuple[int, ...], tuple[int, ...]]
 
@@ -60,6 +65,11 @@ class RestingTree:
         #: goal-independent columns the search derives from :meth:`seed_table`
         self.derived: dict = {}
 
+    @property
+    def size(self) -> int:
+        """Resting states reached so far."""
+        return len(self.best)
+
     def seed_table(self, graph) -> dict[str, np.ndarray]:
         """The settled lift states as arrays (cost, 3-finger?, node, position, park row or
         −1), converted once and extended as the tree grows.
@@ -90,10 +100,15 @@ class RestingTree:
             heapq.heappop(heap)
         return heap[0][0] if heap else math.inf
 
-    def grow(self, limit: float) -> None:
-        """Settle every resting state of cost ≤ ``limit``."""
-        while self.frontier() <= limit:
+    def grow(self, limit: float, deadline: float = math.inf) -> None:
+        """Settle every resting state of cost ≤ ``limit`` (stop early past ``deadline``, a
+        ``time.perf_counter`` value: the caller then reports its budget exhausted)."""
+        count = 0
+        while self.frontier() <= limit and self.heap:
             self.settle_one()
+            count += 1
+            if count % 256 == 0 and time.perf_counter() > deadline:
+                return
 
     def settle_one(self) -> None:
         """Settle the cheapest unsettled resting state (call only when :meth:`frontier` is
@@ -136,3 +151,173 @@ class RestingTree:
             out.append(move)
             cur = parent
         return out[::-1][1:]
+
+
+def lift_grasps(graph) -> dict[str, np.ndarray]:
+    """The grasps the object can be lifted in from a resting state (accessible samples, pairwise
+    separated, a pick-up grasp), with their stable-rotation node and position; kept on ``graph``.
+
+    :returns: ``tri3`` ``(n3, 3)`` and ``pair2`` ``(n2, 2)`` sorted samples; ``node3``, ``pos3``,
+        ``node2``, ``pos2``.
+    """
+    cached = graph.__dict__.get("_lift_grasps")
+    if cached is not None:
+        return cached
+    rules = graph.rules
+    t = rules.tables
+    sep = rules.separated
+    p3 = np.argwhere(t.pickup3)
+    p3 = p3[(p3[:, 0] < p3[:, 1]) & (p3[:, 1] < p3[:, 2])]
+    p3 = p3[t.accessible[p3].all(axis=1) & sep[p3[:, 0], p3[:, 1]] & sep[p3[:, 0], p3[:, 2]] & sep[p3[:, 1], p3[:, 2]]]
+    p2 = np.argwhere(t.pickup2)
+    p2 = p2[p2[:, 0] < p2[:, 1]]
+    p2 = p2[t.accessible[p2].all(axis=1) & sep[p2[:, 0], p2[:, 1]]]
+    rows3 = graph.tri_lookup[p3[:, 0], p3[:, 1], p3[:, 2]] if len(p3) else np.zeros(0, dtype=np.int64)
+    rows2 = graph.pair_lookup[p2[:, 0], p2[:, 1]] if len(p2) else np.zeros(0, dtype=np.int64)
+    if np.any(rows3 < 0) or np.any(rows2 < 0):  # pragma: no cover - a pick-up grasp is stable
+        raise RuntimeError("a pick-up grasp is not a stable grasp of the graph")
+    out = {
+        "tri3": np.ascontiguousarray(p3, dtype=np.int64), "pair2": np.ascontiguousarray(p2, dtype=np.int64),
+        "node3": graph.tri_chain[rows3], "pos3": graph.tri_pos[rows3],
+        "node2": graph.pair_chain[rows2], "pos2": graph.pair_pos[rows2],
+    }
+    graph.__dict__["_lift_grasps"] = out
+    return out
+
+
+class _SeedView(Sequence):
+    """``seeds[i]`` of a :class:`RestingLifts`: ``(g, key)`` of its ``i``-th settled lift state."""
+
+    def __init__(self, lifts: RestingLifts) -> None:
+        self._lifts = lifts
+
+    def __len__(self) -> int:
+        return len(self._lifts._settled)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        lifts = self._lifts
+        row = int(lifts._settled[i])
+        key = lifts.key_of(row)
+        lifts._row_of[key] = row
+        return float(lifts.g[row]), key
+
+
+class RestingLifts:
+    """The resting phase from ``root`` in closed form: every lift state and its least cost at once.
+
+    When a finger never gains by stopping on the way (it detaches at most once, from the start's
+    contact, and attaches at most once: :attr:`StableRotationGraph.resting_detach_useless`), the
+    cheapest way from a resting start to a lift grasp sends each finger straight to its target
+    (its detach first, if it touches another sample) and the cost is the sum over fingers, least
+    over the ≤ 6 assignments of fingers to targets (:func:`planner._kernels.resting_lift_costs`).
+    Separated targets can be attached in any order after the detaches. The result is the
+    :class:`RestingTree`'s set of lift states with the same costs (compared in the tests), with its
+    interface: lift states settle in order of cost as a query asks for more (:meth:`grow`).
+
+    :param rules: lattice rules.
+    :param graph: the stable-rotation graph of ``rules`` (its lift grasps).
+    :param root: the resting start ``(contacts, park rows)``.
+    """
+
+    def __init__(self, rules: LatticeRules, graph, root: RestingKey) -> None:
+        self.rules = rules
+        self.root = root
+        self.detaches = True
+        present, parks = root
+        self._rows = np.array([*present, *parks], dtype=np.int64)
+        self._contact = np.array([True] * len(present) + [False] * len(parks))
+        lifts = lift_grasps(graph)
+        g3, who3, g2, who2, park2 = _kernels.resting_lift_costs(
+            lifts["tri3"], lifts["pair2"], self._rows, self._contact, rules.attach_cost_resting, rules.detach_cost)
+        # 2-finger lifts: one lift state per distinct park row of the finger left free (the cheapest)
+        n2 = len(g2)
+        keep = np.ones((n2, 3), dtype=bool)
+        for f in range(3):
+            for other in range(3):
+                if other == f:
+                    continue
+                same = park2[:, other] == park2[:, f]
+                better = (g2[:, other] < g2[:, f]) | ((g2[:, other] == g2[:, f]) & (other < f))
+                keep[:, f] &= ~(same & better)
+        i2, f2 = np.nonzero(keep)
+        n3 = len(g3)
+        self.g = np.concatenate([g3, g2[i2, f2]])
+        self.tri = np.concatenate([np.ones(n3, dtype=bool), np.zeros(len(i2), dtype=bool)])
+        self.node = np.concatenate([lifts["node3"], lifts["node2"][i2]]).astype(np.int64)
+        self.pos = np.concatenate([lifts["pos3"], lifts["pos2"][i2]]).astype(np.int64)
+        self.park = np.concatenate([np.full(n3, -1, dtype=np.int64), park2[i2, f2]]).astype(np.int64)
+        self._targets = np.full((len(self.g), 3), -1, dtype=np.int64)
+        self._targets[:n3] = lifts["tri3"]
+        self._targets[n3:, :2] = lifts["pair2"][i2]
+        self._who = np.full((len(self.g), 3), -1, dtype=np.int64)
+        self._who[:n3] = who3
+        self._who[n3:, :2] = who2[i2, f2]
+        self._free = np.concatenate([np.full(n3, -1, dtype=np.int64), f2]).astype(np.int64)
+        finite = np.isfinite(self.g)
+        self._pending = np.flatnonzero(finite)
+        self._settled = np.zeros(0, dtype=np.int64)
+        self._row_of: dict[RestingKey, int] = {}
+        self.seeds = _SeedView(self)
+        self.expansions = 0
+        self.relaxed = 0
+        self.derived: dict = {}
+        self._table: dict[str, np.ndarray] | None = None
+
+    @property
+    def size(self) -> int:
+        """Lift states of the resting phase (all known from the start)."""
+        return len(self.g)
+
+    def key_of(self, row: int) -> RestingKey:
+        """The label-free key ``(contacts, park rows)`` of lift state ``row``."""
+        targets = tuple(int(x) for x in self._targets[row] if x >= 0)
+        parks = () if self.tri[row] else (int(self.park[row]),)
+        return targets, parks
+
+    def frontier(self) -> float:
+        """Smallest cost not yet settled (``inf`` once every lift state is settled)."""
+        return float(self.g[self._pending].min()) if len(self._pending) else math.inf
+
+    def grow(self, limit: float, deadline: float = math.inf) -> None:
+        """Settle every lift state of cost ≤ ``limit``, in order of cost (ties: by row)."""
+        pending = self._pending
+        take = self.g[pending] <= limit
+        if not take.any():
+            return
+        new = pending[take]
+        new = new[np.lexsort((new, self.g[new]))]
+        self._pending = pending[~take]
+        self._settled = np.concatenate([self._settled, new])
+        self.expansions += len(new)
+        self.relaxed += len(new)
+        self._table = None
+
+    def settle_one(self) -> None:
+        """Settle the cheapest lift states not yet settled (those of the frontier's cost)."""
+        self.grow(self.frontier())
+
+    def seed_table(self, graph=None) -> dict[str, np.ndarray]:
+        """The settled lift states as arrays, in order of cost (see :meth:`RestingTree.seed_table`)."""
+        if self._table is None:
+            rows = self._settled
+            self._table = {"g": self.g[rows], "tri": self.tri[rows], "node": self.node[rows], "pos": self.pos[rows],
+                           "park": self.park[rows]}
+        return self._table
+
+    def moves_to(self, key: RestingKey) -> list[tuple]:
+        """The resting moves from the root to a settled lift state: the detaches of the contacts
+        that move or are left free, then the attaches."""
+        row = self._row_of.get(key)
+        if row is None:
+            settled = [int(r) for r in self._settled if self.key_of(int(r)) == key]
+            if not settled:
+                raise KeyError(f"{key} is not a settled lift state")
+            row = settled[0]
+        rows, contact = self._rows.tolist(), self._contact.tolist()
+        assigned = {int(f): int(t) for f, t in zip(self._who[row], self._targets[row], strict=True) if f >= 0}
+        moving = [f for f in range(3) if not (contact[f] and assigned.get(f) == rows[f])]
+        moves: list[tuple] = [("detach", rows[f]) for f in moving if contact[f]]
+        moves += [("attach", rows[f], assigned[f]) for f in moving if f in assigned]
+        return moves

@@ -41,14 +41,14 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
-from .resting import RestingTree, resting_root
+from .resting import RestingLifts, RestingTree, resting_root
 from .search import LabelFreeSearch, PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
 
 _ENGINES = {"numba": CompiledSearch, "python": LabelFreeSearch}
 _WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
-_KEPT_TREES = 8  #: resting trees kept per planner (the rest start and recent resting starts)
+_KEPT_TREES = 32  #: resting trees kept per planner (the rest start and recent resting starts)
 
 
 class StableRotationPlanner(PlannerSettings):
@@ -122,11 +122,17 @@ class StableRotationPlanner(PlannerSettings):
     def _tree(self, start: LatticeState) -> RestingTree:
         """The resting tree rooted at a resting start, kept for later queries (a few roots)."""
         root = resting_root(self.rules, start)
-        detaches = bool(root[0]) or not self.graph.resting_detach_useless
-        tree = self._trees.pop(root, None) or RestingTree(self.rules, root, detaches)
+        tree = self._trees.pop(root, None)
+        if tree is None:
+            graph = self.graph
+            if root != resting_root(self.rules, self.rules.initial_state()) and graph.resting_detach_useless:
+                tree = RestingLifts(self.rules, graph, root)  # every lift state at once, in closed form
+            else:
+                tree = RestingTree(self.rules, root, bool(root[0]) or not graph.resting_detach_useless)
         self._trees[root] = tree  # most recently used last
-        while len(self._trees) > _KEPT_TREES:
-            self._trees.pop(next(iter(self._trees)))
+        while len(self._trees) > _KEPT_TREES:  # the oldest goes, never the rest start's (grown by prepare)
+            rest = resting_root(self.rules, self.rules.initial_state())
+            self._trees.pop(next(k for k in self._trees if k != rest))
         return tree
 
     def plan(self, theta_goal: float, start: LatticeState | None = None) -> Plan:

@@ -162,7 +162,7 @@ class SearchQuery:
         grown = tree.expansions - self.tree_expansions0 if tree is not None else 0
         return {
             "nodes": self.nodes, "edges": self.relaxed, "expansions": self.expansions,
-            "resting_expansions": grown, "resting_tree_size": len(tree.best) if tree else 0,
+            "resting_expansions": grown, "resting_tree_size": tree.size if tree else 0,
             "seconds": seconds,
         }
 

@@ -1,0 +1,178 @@
+"""The stable-rotation planner from the states a random policy visits: the closed-form resting
+phase against the resting Dijkstra tree, plans from random starts against plain Dijkstra with
+the resting tree and against the stable-grasp baseline, and the checks of bad queries."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, seed, settings
+from hypothesis import strategies as st
+
+from micromanip_env.lattice import LatticeRules, LatticeState
+from planner import StableGraspPlanner, StableRotationPlanner
+from planner.graph import StableRotationGraph
+from planner.plan import labelled_actions
+from planner.resting import RestingLifts, RestingTree, resting_root
+
+from strategies import random_planar_object, small_model
+
+SMALL = [("b", 20), ("a", 24), ("c", 28), ("square120", 16)]
+W_ROTS = (0.0, 0.01)
+
+
+@pytest.fixture(scope="module", params=SMALL, ids=[f"{n}-{l}" for n, l in SMALL])
+def model(request):
+    name, samples = request.param
+    return small_model(name, samples)
+
+
+def random_walk_states(rules: LatticeRules, rng: np.random.Generator, episodes: int, steps: int = 12,
+                       goal_range: float = math.pi) -> list[tuple[LatticeState, float]]:
+    """States a uniform masked random policy visits (with the episode's goal), as in the env."""
+    out = []
+    for _ in range(episodes):
+        state = rules.initial_state()
+        goal = float(rng.uniform(-goal_range, goal_range))
+        for _ in range(steps):
+            legal = np.flatnonzero(rules.action_mask(state, goal))
+            if not len(legal):
+                break
+            state, _ = rules.apply(state, int(rng.choice(legal)), goal)
+            if not state.resting and not rules.model._stable(tuple(j for j in state.contacts if j is not None)):
+                break
+            if abs(state.theta - state.k * rules.dtheta) > 1e-9:  # ended at the goal, off the lattice
+                break
+            out.append((state, goal))
+    return out
+
+
+def random_resting_start(rules: LatticeRules, rng: np.random.Generator) -> LatticeState:
+    """A random resting start: separated accessible contacts on random fingers, the other
+    fingers parked at their home or behind a random sample."""
+    acc = np.flatnonzero(rules.tables.accessible)
+    n = int(rng.integers(0, 4))
+    present: list[int] = []
+    for j in rng.permutation(acc).tolist():
+        if len(present) == n:
+            break
+        if all(rules.separated[j, x] for x in present):
+            present.append(j)
+    fingers = rng.permutation(3).tolist()
+    contacts: list[int | None] = [None] * 3
+    parks: list[int | None] = [None] * 3
+    for f, j in zip(fingers, present, strict=False):
+        contacts[f] = j
+    for f in range(3):
+        if contacts[f] is None:
+            parks[f] = -1 if rng.random() < 0.4 else int(rng.integers(0, rules.n_samples))
+    return LatticeState(0, tuple(contacts), tuple(parks), True, 0.0)  # type: ignore[arg-type]
+
+
+def test_closed_form_resting_phase_matches_the_resting_tree(model):
+    """Every lift state and its least resting cost, from random resting starts: the closed form
+    (:class:`RestingLifts`) against the Dijkstra tree over resting states grown to the end."""
+    rules = LatticeRules(model, 0.01)
+    graph = StableRotationGraph(rules)
+    assert graph.resting_detach_useless
+    rng = np.random.default_rng(model.n_samples)
+    compared = 0
+    for _ in range(12):
+        start = random_resting_start(rules, rng)
+        root = resting_root(rules, start)
+        tree = RestingTree(rules, root, detaches=True)
+        tree.grow(math.inf)
+        want = dict((key, g) for g, key in tree.seeds)
+        lifts = RestingLifts(rules, graph, root)
+        lifts.grow(math.inf)
+        got = {key: g for g, key in lifts.seeds}
+        assert set(got) <= set(want), root
+        held = rules.attach_cost_held
+        for key, g in want.items():
+            if key in got:  # a lift state of both: the tree's cost is the least, the closed form's is real
+                assert got[key] >= g - 1e-9
+            if not key[1]:  # 3-finger lift states: the same cost
+                assert math.isclose(got[key], g, rel_tol=1e-12, abs_tol=1e-9), (root, key)
+            else:  # 2-finger: one of the closed form's, same grasp, is no worse whatever the free finger does next
+                assert any(
+                    other[0] == key[0] and c <= g + 1e-9 and np.all(c + held[other[1][0]] <= g + held[key[1][0]] + 1e-9)
+                    for other, c in got.items()), (root, key)
+            compared += 1
+        # its moves replay through the lattice rules at the cost found
+        for g, key in list(lifts.seeds)[:: max(1, len(lifts.seeds) // 25)]:
+            actions = labelled_actions(rules, start, lifts.moves_to(key), [], None)  # type: ignore[arg-type]
+            state, cost = start, 0.0
+            for a in actions:
+                state, c = rules.apply(state, a, 0.0)
+                cost += c
+            assert resting_root(rules, state) == key and math.isclose(cost, g, rel_tol=1e-12, abs_tol=1e-9)
+    assert compared > 200
+
+
+def _reference(model, w_rot: float) -> StableRotationPlanner:
+    """Plain Dijkstra with the resting phase searched state by state (the resting tree)."""
+    ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False)
+    ref.graph.resting_detach_useless = False
+    return ref
+
+
+@pytest.mark.parametrize("w_rot", W_ROTS)
+def test_random_policy_starts_same_cost_as_dijkstra(model, w_rot):
+    """Hundreds of starts a random policy visits (resting and held, 1–3 contacts, any parks,
+    unreachable goals included): A* equals plain Dijkstra with the resting tree."""
+    rules = LatticeRules(model, w_rot)
+    rng = np.random.default_rng(7 + model.n_samples + int(100 * w_rot))
+    starts = random_walk_states(rules, rng, episodes=40)
+    fast, tree_ref = StableRotationPlanner(model, w_rot=w_rot), _reference(model, w_rot)
+    ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False)
+    compared = unreachable = resting = 0
+    for i, (state, goal) in enumerate(starts[:200]):
+        turns = goal + float(rng.choice((-1, 1))) * 2 * math.pi * float(rng.integers(1, 4))
+        for theta_goal in (goal, turns) if i % 4 == 0 else (goal,):
+            # plain Dijkstra; every 8th start with the resting phase searched state by state
+            b = (tree_ref if i % 8 == 0 else ref).plan(theta_goal, start=state)
+            a = fast.plan(theta_goal, start=state)
+            assert a.found == b.found, (state, theta_goal, a.reason, b.reason)
+            assert "budget" not in a.reason and "budget" not in b.reason
+            if a.found:
+                assert math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9), (state, theta_goal)
+            unreachable += not a.found
+            resting += state.resting
+            compared += 1
+    assert compared >= 220 and unreachable > 0 and resting > 20
+
+
+@pytest.mark.parametrize("w_rot", W_ROTS)
+def test_random_policy_starts_agree_with_the_baseline(w_rot):
+    """The stable-grasp baseline (an independent search over the lattice) from random starts."""
+    model = small_model("b", 20)
+    rules = LatticeRules(model, w_rot)
+    rng = np.random.default_rng(11 + int(100 * w_rot))
+    starts = random_walk_states(rules, rng, episodes=15)
+    fast, base = StableRotationPlanner(model, w_rot=w_rot), StableGraspPlanner(model, w_rot=w_rot)
+    compared = 0
+    for state, goal in starts[::2]:
+        a, b = fast.plan(goal, start=state), base.plan(goal, start=state)
+        assert a.found == b.found, (state, goal, a.reason, b.reason)
+        if a.found:
+            assert math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9)
+        compared += 1
+    assert compared >= 40
+
+
+@seed(3)
+@settings(max_examples=8)
+@given(data=st.data())
+def test_random_polygon_random_starts_hypothesis(data):
+    """Random polygons, random-policy starts, both weights: A* equals plain Dijkstra."""
+    poly_seed = data.draw(st.integers(0, 2**31 - 1), label="polygon seed")
+    model = small_model(random_planar_object(np.random.default_rng(poly_seed)), 16)
+    w_rot = data.draw(st.sampled_from(W_ROTS), label="w_rot")
+    rules = LatticeRules(model, w_rot)
+    starts = random_walk_states(rules, np.random.default_rng(poly_seed), episodes=6)
+    fast, ref = StableRotationPlanner(model, w_rot=w_rot), _reference(model, w_rot)
+    for state, goal in starts[:20]:
+        a, b = fast.plan(goal, start=state), ref.plan(goal, start=state)
+        assert a.found == b.found and (not a.found or math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9))
