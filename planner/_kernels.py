@@ -154,21 +154,22 @@ def seed_bounds(
 
 
 @njit
-def resting_lift_costs(
-    lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray,
-    detach_cost: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Least resting cost from a resting start to every lift grasp, finger by finger (exact when
-    a finger never gains by stopping on the way, :attr:`StableRotationGraph.resting_detach_useless`).
+def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray,
+                  detach_cost: float) -> np.ndarray:
+    """Least cost of every lift state of the resting phase from one resting start, finger by
+    finger (exact when a finger never gains by stopping on the way,
+    :attr:`StableRotationGraph.resting_detach_useless`).
 
     The start's three fingers are at park rows ``rows`` (``contact[f]``: finger ``f`` touches
     sample ``rows[f]`` instead). Finger ``f`` reaches target sample ``t`` at cost 0 if it touches
     ``t``, else ``C·contact[f] + rest[rows[f], t]``; a finger left free costs ``C·contact[f]``
-    and waits at row ``rows[f]``.
+    and waits at row ``rows[f]``. A 3-finger lift grasp costs the least over the 6 assignments of
+    fingers to its samples; a 2-finger one is one lift state per finger left free (its park row
+    ``rows[free]``), ``inf`` where another finger left free waits at the same row for less (or as
+    little, and comes first).
 
-    :returns: ``g3`` ``(n3,)`` and ``who3`` ``(n3, 3)`` (the finger sent to each target) of the
-        3-finger lift grasps; ``g2``, ``who2`` ``(n2, 3, 2)`` and ``park2`` ``(n2, 3)`` of the
-        2-finger ones, per choice of the finger left free.
+    :returns: ``g`` ``(n3 + 3·n2,)``: the 3-finger lift grasps in the order of ``lift3``, then per
+        2-finger one its three choices of the finger left free.
     """
     n3, n2 = lift3.shape[0], lift2.shape[0]
     l = rest.shape[1]
@@ -177,36 +178,27 @@ def resting_lift_costs(
         extra = detach_cost if contact[f] else 0.0
         for t in range(l):
             to[f, t] = 0.0 if (contact[f] and rows[f] == t) else rest[rows[f], t] + extra
-    g3 = np.empty(n3)
-    who3 = np.empty((n3, 3), dtype=np.int64)
-    perms = np.array([[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]], dtype=np.int64)
+    g = np.empty(n3 + 3 * n2)
     for i in range(n3):
         s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
-        best = np.inf
-        bp = 0
-        for p in range(6):
-            c = to[perms[p, 0], s0] + to[perms[p, 1], s1] + to[perms[p, 2], s2]
-            if c < best:
-                best = c
-                bp = p
-        g3[i] = best
-        who3[i, 0], who3[i, 1], who3[i, 2] = perms[bp, 0], perms[bp, 1], perms[bp, 2]
-    g2 = np.empty((n2, 3))
-    who2 = np.empty((n2, 3, 2), dtype=np.int64)
-    park2 = np.empty((n2, 3), dtype=np.int64)
+        a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
+        b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
+        c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
+        best = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
+        g[i] = best
+    cost = np.empty(3)
     for i in range(n2):
         s0, s1 = lift2[i, 0], lift2[i, 1]
         for free in range(3):
             a = 1 if free == 0 else 0
             b = 1 if free == 2 else 2
             base = detach_cost if contact[free] else 0.0
-            c1 = base + to[a, s0] + to[b, s1]
-            c2 = base + to[b, s0] + to[a, s1]
-            if c1 <= c2:
-                g2[i, free] = c1
-                who2[i, free, 0], who2[i, free, 1] = a, b
-            else:
-                g2[i, free] = c2
-                who2[i, free, 0], who2[i, free, 1] = b, a
-            park2[i, free] = rows[free]
-    return g3, who3, g2, who2, park2
+            cost[free] = base + min(to[a, s0] + to[b, s1], to[b, s0] + to[a, s1])
+        for free in range(3):
+            kept = True
+            for other in range(3):
+                if other != free and rows[other] == rows[free] and (
+                        cost[other] < cost[free] or (cost[other] == cost[free] and other < free)):
+                    kept = False
+            g[n3 + 3 * i + free] = cost[free] if kept else np.inf
+    return g

@@ -618,3 +618,19 @@ def seed_orders(
         out_idx[start[r]:start[r + 1]] = rows_idx[r]
         out_bound[start[r]:start[r + 1]] = rows_bound[r]
     return start, out_idx, out_bound
+
+
+@njit
+def lift_bounds(values: np.ndarray, g: np.ndarray, one_edge: np.ndarray, pos: np.ndarray, length: np.ndarray,
+                d: int) -> np.ndarray:
+    """The bounds of :func:`seed_orders` for one goal offset ``D = d``, unsorted (``inf``: no
+    plan), from that offset's gait values ``values`` (a row of :func:`seed_table_values`)."""
+    n = len(g)
+    out = np.empty(n)
+    for i in range(n):
+        b = g[i]
+        if not (-pos[i] - 1 <= d <= length[i] - 1 - pos[i]):
+            t = np.float64(values[i])
+            b += t if t > one_edge[i] else one_edge[i]
+        out[i] = b
+    return out

@@ -24,7 +24,7 @@ from . import _search_kernels as kernels
 from .graph import StableRotationGraph
 from .heuristic import GaitHeuristic
 from .plan import GOAL_EPS, QueryBounds, labelled_actions
-from .resting import RestingTree, resting_root
+from .resting import RestingLifts, RestingTree, lift_grasps, resting_root
 from .search import SearchQuery
 from .seeds import _seed_columns
 
@@ -63,6 +63,34 @@ def seed_orders(tree: RestingTree, gait: GaitHeuristic, graph: StableRotationGra
     return orders
 
 
+def lift_gait_row(graph: StableRotationGraph, gait: GaitHeuristic, d: int) -> np.ndarray:
+    """Gait-table values of every lift state row of :func:`planner.resting.lift_grasps` for goal
+    offset ``D = d`` (:func:`planner._search_kernels.seed_table_values`; a 2-finger row reads
+    the slot of the park its finger left free would have: its home, or the least over rows), kept
+    on the graph per ``D`` (a query from any resting start reads one contiguous row)."""
+    lifts = lift_grasps(graph)
+    cached = lifts.get("gait_rows")
+    if cached is None or cached[0] is not gait:
+        cached = lifts["gait_rows"] = (gait, {})
+    rows = cached[1]
+    row = rows.get(d)
+    if row is None:
+        n3 = len(lifts["tri3"])
+        tri = lifts["tri"]
+        slot = np.full(len(tri), 3, dtype=np.int64)  # 2-finger rows: per finger left free, filled in below
+        node = lifts["node"]
+        values = kernels.seed_table_values(
+            gait.tri, gait.pair_seed, tri, np.where(tri, node, 0), np.where(tri, 0, node), slot, lifts["pos"],
+            d, 1, gait.offset_lo)[0]
+        # 2-finger rows: the four slots (homes 0-2, least over rows 3); the park picks one per query
+        pair = np.arange(n3, len(tri))
+        by_slot = np.stack([kernels.seed_table_values(
+            gait.tri, gait.pair_seed, tri[pair], np.zeros(len(pair), dtype=np.int64), node[pair],
+            np.full(len(pair), k, dtype=np.int64), lifts["pos"][pair], d, 1, gait.offset_lo)[0] for k in range(4)])
+        row = rows[d] = (values, by_slot)
+    return row
+
+
 def gait_offsets(gait: GaitHeuristic, start_k: int) -> range:
     """The goal offsets ``D`` of every goal the gait table covers (``|θ_goal| ≤ max_goal``)."""
     top = math.ceil(gait.max_goal / gait.graph.rules.dtheta) + 1
@@ -80,6 +108,8 @@ class CompiledSearch(SearchQuery):
         super().__init__(rules, graph, bounds, use_heuristic=use_heuristic, max_expansions=max_expansions,
                          time_budget=time_budget, gait=gait)
         self.runs = 0
+        self.lift_take = 64  #: lift states of a closed-form resting phase given to the kernel
+        self._lift_bounds: np.ndarray | None = None
 
     def _seeds(self, start: LatticeState) -> tuple:
         """The kernel's lift-state arguments: the tree's settled lift states, or the held start."""
@@ -97,6 +127,8 @@ class CompiledSearch(SearchQuery):
                     np.zeros(0, dtype=np.int64), np.zeros(0), False, self._theta_h(start.k), start.k,
                     math.inf, True)
         tree = self.tree
+        if isinstance(tree, RestingLifts) and self.gait is not None:
+            return self._lift_seeds(tree, start)
         rows = tree.seed_table(graph)
         columns = _seed_columns(tree, graph, self.rules, rows)
         order, lower, use_order = np.zeros(0, dtype=np.int64), np.zeros(0), False
@@ -106,6 +138,35 @@ class CompiledSearch(SearchQuery):
             use_order = True
         return (rows["g"], rows["tri"], rows["node"], rows["pos"], rows["park"], columns["out"], columns["length"],
                 order, lower, use_order, self._theta_h(start.k), start.k, tree.frontier(), False)
+
+    def _lift_seeds(self, tree: RestingLifts, start: LatticeState) -> tuple:
+        """The kernel's lift-state arguments from a closed-form resting phase with the gait table:
+        every lift state is known, so the kernel gets the ``self.lift_take`` of least ``f`` bound
+        (the bounds of :func:`seed_orders`) in that order, and the next one's bound as the
+        frontier (it asks for more past it)."""
+        gait = self.gait
+        full = tree.full_table(self.graph)
+        if self._lift_bounds is None:
+            d = self.goal_index - start.k
+            values, by_slot = lift_gait_row(self.graph, gait, d)
+            n3 = len(values) - by_slot.shape[1]
+            values = values.copy()
+            values[n3:] = by_slot[full["slot"][n3:], np.arange(by_slot.shape[1])]
+            self._lift_bounds = kernels.lift_bounds(values, full["g"], full["out"], full["pos"], full["length"], d)
+        bounds = self._lift_bounds
+        theta_h0 = self._theta_h(start.k)
+        finite = np.flatnonzero(np.isfinite(bounds))
+        take = min(self.lift_take, len(finite))
+        if take < len(finite):
+            part = np.argpartition(bounds[finite], take)
+            chosen, rest_min = finite[part[:take]], float(bounds[finite[part[take]]])
+            frontier = rest_min + theta_h0
+            frontier -= 1e-9 * max(1.0, abs(frontier))
+        else:
+            chosen, frontier = finite, math.inf
+        order = chosen[np.lexsort((chosen, bounds[chosen]))]
+        return (full["g"], full["tri"], full["node"], full["pos"], full["park"], full["out"], full["length"],
+                order, bounds[order], True, theta_h0, start.k, frontier, False)
 
     def run(self, start: LatticeState, tree: RestingTree | None = None) -> tuple[list[int], float] | None:
         """Search; the labelled actions and cost of the cheapest plan, or ``None``.
@@ -138,6 +199,9 @@ class CompiledSearch(SearchQuery):
             if status != kernels.NEED_RESTING or self.runs >= _MAX_RERUNS:
                 break
             assert self.tree is not None
+            if isinstance(self.tree, RestingLifts) and self.gait is not None:
+                self.lift_take *= 8  # more of the lift states, in order of their f bound
+                continue
             if math.isfinite(cost):  # settling up to the best plan's cost is enough
                 limit = cost
             else:
@@ -158,7 +222,10 @@ class CompiledSearch(SearchQuery):
         resting: list[tuple] = []
         if seed >= 0:
             assert self.tree is not None
-            resting = self.tree.moves_to(self.tree.seeds[int(seed)][1])
+            if isinstance(self.tree, RestingLifts) and self.gait is not None:
+                resting = self.tree.moves_from(int(seed))
+            else:
+                resting = self.tree.moves_to(self.tree.seeds[int(seed)][1])
         return labelled_actions(rules, start, resting, moves.tolist(), b), float(cost)
 
     def stats(self, seconds: float) -> dict[str, Any]:

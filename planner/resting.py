@@ -12,6 +12,7 @@ fingers)`` (rows as in :attr:`LatticeRules.park_points`).
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 import time
 
@@ -157,8 +158,10 @@ def lift_grasps(graph) -> dict[str, np.ndarray]:
     """The grasps the object can be lifted in from a resting state (accessible samples, pairwise
     separated, a pick-up grasp), with their stable-rotation node and position; kept on ``graph``.
 
-    :returns: ``tri3`` ``(n3, 3)`` and ``pair2`` ``(n2, 2)`` sorted samples; ``node3``, ``pos3``,
-        ``node2``, ``pos2``.
+    :returns: ``tri3`` ``(n3, 3)`` and ``pair2`` ``(n2, 2)`` sorted samples; per lift state row of
+        :func:`planner._kernels.resting_lifts` (3-finger grasps, then each 2-finger grasp thrice,
+        once per finger left free): ``tri``, ``node``, ``pos``, ``free`` (2-finger rows) and
+        ``targets`` ``(n, 3)`` (samples, −1 padded).
     """
     cached = graph.__dict__.get("_lift_grasps")
     if cached is not None:
@@ -176,10 +179,19 @@ def lift_grasps(graph) -> dict[str, np.ndarray]:
     rows2 = graph.pair_lookup[p2[:, 0], p2[:, 1]] if len(p2) else np.zeros(0, dtype=np.int64)
     if np.any(rows3 < 0) or np.any(rows2 < 0):  # pragma: no cover - a pick-up grasp is stable
         raise RuntimeError("a pick-up grasp is not a stable grasp of the graph")
+    n3, n2 = len(p3), len(p2)
+    targets = np.full((n3 + 3 * n2, 3), -1, dtype=np.int64)
+    targets[:n3] = p3
+    targets[n3:, :2] = np.repeat(p2, 3, axis=0)
     out = {
         "tri3": np.ascontiguousarray(p3, dtype=np.int64), "pair2": np.ascontiguousarray(p2, dtype=np.int64),
-        "node3": graph.tri_chain[rows3], "pos3": graph.tri_pos[rows3],
-        "node2": graph.pair_chain[rows2], "pos2": graph.pair_pos[rows2],
+        # per lift state row of :func:`planner._kernels.resting_lifts`
+        "tri": np.concatenate([np.ones(n3, dtype=bool), np.zeros(3 * n2, dtype=bool)]),
+        "node": np.concatenate([graph.tri_chain[rows3], np.repeat(graph.pair_chain[rows2], 3)]).astype(np.int64),
+        "pos": np.concatenate([graph.tri_pos[rows3], np.repeat(graph.pair_pos[rows2], 3)]).astype(np.int64),
+        "length": np.concatenate([graph.tri_length[graph.tri_chain[rows3]],
+                                  np.repeat(graph.pair_length[graph.pair_chain[rows2]], 3)]).astype(np.int64),
+        "free": np.concatenate([np.full(n3, -1), np.tile(np.arange(3), n2)]).astype(np.int64), "targets": targets,
     }
     graph.__dict__["_lift_grasps"] = out
     return out
@@ -228,35 +240,15 @@ class RestingLifts:
         present, parks = root
         self._rows = np.array([*present, *parks], dtype=np.int64)
         self._contact = np.array([True] * len(present) + [False] * len(parks))
-        lifts = lift_grasps(graph)
-        g3, who3, g2, who2, park2 = _kernels.resting_lift_costs(
-            lifts["tri3"], lifts["pair2"], self._rows, self._contact, rules.attach_cost_resting, rules.detach_cost)
-        # 2-finger lifts: one lift state per distinct park row of the finger left free (the cheapest)
-        n2 = len(g2)
-        keep = np.ones((n2, 3), dtype=bool)
-        for f in range(3):
-            for other in range(3):
-                if other == f:
-                    continue
-                same = park2[:, other] == park2[:, f]
-                better = (g2[:, other] < g2[:, f]) | ((g2[:, other] == g2[:, f]) & (other < f))
-                keep[:, f] &= ~(same & better)
-        i2, f2 = np.nonzero(keep)
-        n3 = len(g3)
-        self.g = np.concatenate([g3, g2[i2, f2]])
-        self.tri = np.concatenate([np.ones(n3, dtype=bool), np.zeros(len(i2), dtype=bool)])
-        self.node = np.concatenate([lifts["node3"], lifts["node2"][i2]]).astype(np.int64)
-        self.pos = np.concatenate([lifts["pos3"], lifts["pos2"][i2]]).astype(np.int64)
-        self.park = np.concatenate([np.full(n3, -1, dtype=np.int64), park2[i2, f2]]).astype(np.int64)
-        self._targets = np.full((len(self.g), 3), -1, dtype=np.int64)
-        self._targets[:n3] = lifts["tri3"]
-        self._targets[n3:, :2] = lifts["pair2"][i2]
-        self._who = np.full((len(self.g), 3), -1, dtype=np.int64)
-        self._who[:n3] = who3
-        self._who[n3:, :2] = who2[i2, f2]
-        self._free = np.concatenate([np.full(n3, -1, dtype=np.int64), f2]).astype(np.int64)
-        finite = np.isfinite(self.g)
-        self._pending = np.flatnonzero(finite)
+        lifts = self._lifts = lift_grasps(graph)
+        self.g = _kernels.resting_lifts(lifts["tri3"], lifts["pair2"], self._rows, self._contact,
+                                        rules.attach_cost_resting, rules.detach_cost)
+        self.tri, self.node, self.pos = lifts["tri"], lifts["node"], lifts["pos"]
+        n3 = len(lifts["tri3"])
+        self.park = np.full(len(self.g), -1, dtype=np.int64)
+        self.park[n3:] = self._rows[lifts["free"][n3:]]
+        self._pending = np.flatnonzero(np.isfinite(self.g))
+        self._frontier = float(self.g[self._pending].min()) if len(self._pending) else math.inf
         self._settled = np.zeros(0, dtype=np.int64)
         self._row_of: dict[RestingKey, int] = {}
         self.seeds = _SeedView(self)
@@ -264,6 +256,7 @@ class RestingLifts:
         self.relaxed = 0
         self.derived: dict = {}
         self._table: dict[str, np.ndarray] | None = None
+        self._full: dict[str, np.ndarray] | None = None
 
     @property
     def size(self) -> int:
@@ -272,13 +265,13 @@ class RestingLifts:
 
     def key_of(self, row: int) -> RestingKey:
         """The label-free key ``(contacts, park rows)`` of lift state ``row``."""
-        targets = tuple(int(x) for x in self._targets[row] if x >= 0)
+        targets = tuple(int(x) for x in self._lifts["targets"][row] if x >= 0)
         parks = () if self.tri[row] else (int(self.park[row]),)
         return targets, parks
 
     def frontier(self) -> float:
         """Smallest cost not yet settled (``inf`` once every lift state is settled)."""
-        return float(self.g[self._pending].min()) if len(self._pending) else math.inf
+        return self._frontier
 
     def grow(self, limit: float, deadline: float = math.inf) -> None:
         """Settle every lift state of cost ≤ ``limit``, in order of cost (ties: by row)."""
@@ -288,7 +281,8 @@ class RestingLifts:
             return
         new = pending[take]
         new = new[np.lexsort((new, self.g[new]))]
-        self._pending = pending[~take]
+        self._pending = pending = pending[~take]
+        self._frontier = float(self.g[pending].min()) if len(pending) else math.inf
         self._settled = np.concatenate([self._settled, new])
         self.expansions += len(new)
         self.relaxed += len(new)
@@ -306,17 +300,45 @@ class RestingLifts:
                            "park": self.park[rows]}
         return self._table
 
+    def full_table(self, graph) -> dict[str, np.ndarray]:
+        """Every lift state as arrays (rows of :func:`planner._kernels.resting_lifts`), with the
+        columns the search derives from them (:func:`planner.seeds._seed_columns`)."""
+        cached = self._full
+        if cached is None:
+            lifts, rules = self._lifts, self.rules
+            n3 = len(lifts["tri3"])
+            out = np.full(len(self.g), rules.detach_cost)
+            out[n3:] = graph.pair_out_cost[self.node[n3:], self.park[n3:]]
+            slot = np.full(len(self.g), 3, dtype=np.int64)
+            slot[n3:] = np.where(self.park[n3:] >= rules.n_samples, self.park[n3:] - rules.n_samples, 3)
+            cached = self._full = {"g": self.g, "tri": self.tri, "node": self.node, "pos": self.pos,
+                                   "park": self.park, "out": out, "slot": slot, "length": lifts["length"]}
+        return cached
+
     def moves_to(self, key: RestingKey) -> list[tuple]:
-        """The resting moves from the root to a settled lift state: the detaches of the contacts
-        that move or are left free, then the attaches."""
+        """The resting moves from the root to a settled lift state."""
         row = self._row_of.get(key)
         if row is None:
             settled = [int(r) for r in self._settled if self.key_of(int(r)) == key]
             if not settled:
                 raise KeyError(f"{key} is not a settled lift state")
             row = settled[0]
+        return self.moves_from(row)
+
+    def moves_from(self, row: int) -> list[tuple]:
+        """The resting moves from the root to lift state ``row``: the detaches of the contacts
+        that move or are left free, then the attaches."""
         rows, contact = self._rows.tolist(), self._contact.tolist()
-        assigned = {int(f): int(t) for f, t in zip(self._who[row], self._targets[row], strict=True) if f >= 0}
+        targets = [int(x) for x in self._lifts["targets"][row] if x >= 0]
+        free = None if self.tri[row] else int(self._lifts["free"][row])
+        rest, c = self.rules.attach_cost_resting, self.rules.detach_cost
+
+        def to(f: int, t: int) -> float:
+            return 0.0 if contact[f] and rows[f] == t else float(rest[rows[f], t]) + (c if contact[f] else 0.0)
+
+        fingers = [f for f in range(3) if f != free]
+        best = min(itertools.permutations(fingers), key=lambda order: sum(map(to, order, targets)))
+        assigned = dict(zip(best, targets, strict=True))
         moving = [f for f in range(3) if not (contact[f] and assigned.get(f) == rows[f])]
         moves: list[tuple] = [("detach", rows[f]) for f in moving if contact[f]]
         moves += [("attach", rows[f], assigned[f]) for f in moving if f in assigned]

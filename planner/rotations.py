@@ -34,7 +34,7 @@ from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeState
 
 from .graph import StableRotationGraph
-from .held import CompiledSearch, gait_offsets, seed_orders
+from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
 from .heuristic import GaitHeuristic
 from .plan import (
     Plan,
@@ -117,6 +117,9 @@ class StableRotationPlanner(PlannerSettings):
             tree.seed_table(self.graph)
             if self.heuristic and self.engine == "numba":
                 seed_orders(tree, self.gait, self.graph, gait_offsets(self.gait, start.k))
+                if self.graph.resting_detach_useless:  # other resting starts: their lift states' gait values
+                    for d in gait_offsets(self.gait, 0):
+                        lift_gait_row(self.graph, self.gait, d)
         return time.perf_counter() - t0
 
     def _tree(self, start: LatticeState) -> RestingTree:
