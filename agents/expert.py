@@ -61,11 +61,20 @@ class PlannerExpert:
     one. When no plan exists from the current state the expert falls back to the
     lowest-numbered feasible action.
 
+    With ``replan_every_step=True`` (the default) the expert plans again at every call from
+    wherever the hand is (a closed loop: a disturbance, another agent's action or observation
+    noise never leaves it following a stale plan; each query takes about a millisecond on the
+    built-ins); with ``False`` it follows its plan while the state is one of the plan's and plans
+    again only when the state leaves it.
+
     Counters: :attr:`n_plans` (planner calls) and :attr:`n_replans` (calls made because the
     state left the current plan).
     """
 
-    def __init__(self, env: gym.Env, planner: Any | None = None) -> None:
+    def __init__(self, env: gym.Env, planner: Any | None = None, replan_every_step: bool = True) -> None:
+        if not isinstance(replan_every_step, bool):
+            raise TypeError(f"replan_every_step must be a bool, got {type(replan_every_step).__name__}")
+        self.replan_every_step = replan_every_step
         self.env = env
         self.base = unwrap_microhand(env)
         if planner is None:
@@ -118,10 +127,13 @@ class PlannerExpert:
 
     # -- planning ----------------------------------------------------------------------------
     def next_action(self) -> int:
-        """The next action: follow the plan while on it, re-plan when off it."""
+        """The next action: plan from the current state (every call, or when it left the plan)."""
         state, goal = self.base.state, self.base.theta_goal
         index = self._locate(state, goal)
-        if index is None:
+        if self.replan_every_step and index is not None:  # on the plan: plan again all the same
+            self._replan(state, goal)
+            index = 0 if self.plan is not None else None
+        elif index is None:
             if self.plan is not None and goal == self._goal:
                 self.n_replans += 1
             self._replan(state, goal)

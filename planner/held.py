@@ -109,6 +109,7 @@ class CompiledSearch(SearchQuery):
                          time_budget=time_budget, gait=gait)
         self.runs = 0
         self.lift_take = 64  #: lift states of a closed-form resting phase given to the kernel
+        self.cost_only = False  #: :meth:`run` returns the cost alone (no labelled actions)
         self._lift_bounds: np.ndarray | None = None
 
     def _seeds(self, start: LatticeState) -> tuple:
@@ -219,6 +220,8 @@ class CompiledSearch(SearchQuery):
             self.exhausted = f"resting phase not settled after {_MAX_RERUNS} rounds"
         if status != kernels.FOUND:
             return None
+        if self.cost_only:
+            return [], float(cost)
         resting: list[tuple] = []
         if seed >= 0:
             assert self.tree is not None

@@ -31,7 +31,7 @@ from micromanip_env.lattice import (
 from ._search_kernels import MOVE_GOAL, MOVE_HATTACH, MOVE_HDETACH, MOVE_LIFT
 
 __all__ = [
-    "GOAL_EPS", "Plan", "QueryBounds", "check_start", "empty_plan", "labelled_actions", "no_plan",
+    "GOAL_EPS", "MAX_GOAL", "Plan", "QueryBounds", "check_goal", "check_start", "empty_plan", "labelled_actions", "no_plan",
     "plan_from_actions", "start_problem", "structural_reason",
 ]
 
@@ -127,11 +127,32 @@ def structural_reason(rules: LatticeRules, start: LatticeState) -> str:
     """Why no plan can exist whatever the goal (empty if one may): no stable grasp at all, or a
     resting start and no grasp that can lift the object."""
     tables = rules.tables
-    if not tables.stable2.any() and not tables.stable3.any():
+    flags = rules.__dict__.get("_any_grasps")
+    if flags is None:  # once per rules: the tables are large
+        flags = rules.__dict__["_any_grasps"] = (
+            bool(tables.stable2.any() or tables.stable3.any()), bool(tables.pickup2.any() or tables.pickup3.any()))
+    if not flags[0]:
         return "not stable anywhere: the object has no stable grasp"
-    if start.resting and not tables.pickup2.any() and not tables.pickup3.any():
+    if start.resting and not flags[1]:
         return "not stable anywhere while resting: no grasp can lift the object off the substrate"
     return ""
+
+
+#: the largest ``|θ_goal|`` a query accepts: 16 turns, rad
+MAX_GOAL = 32 * math.pi
+
+
+def check_goal(theta_goal: object, name: str = "theta_goal") -> float:
+    """Validate a goal orientation: a real number (``TypeError`` otherwise), finite and with
+    ``|θ_goal| ≤`` :data:`MAX_GOAL` (``ValueError`` naming the value and the range)."""
+    if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.integer | np.floating):
+        raise TypeError(f"{name} must be a real number, got {type(theta_goal).__name__}")
+    value = float(theta_goal)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r} (accepted: |{name}| ≤ {MAX_GOAL:.6g} rad)")
+    if abs(value) > MAX_GOAL:
+        raise ValueError(f"{name} = {value!r} rad is out of range: |{name}| ≤ {MAX_GOAL:.6g} rad (16 turns)")
+    return value
 
 
 def check_start(rules: LatticeRules, start: LatticeState | None, theta_goal: float) -> LatticeState:
@@ -147,8 +168,29 @@ def check_start(rules: LatticeRules, start: LatticeState | None, theta_goal: flo
     if len(start.parks) != 3:
         raise ValueError(f"parks must have 3 entries, got {start.parks!r}")
     for f, (j, p) in enumerate(zip(contacts, start.parks, strict=True)):
-        if j is None and (p is None or not -1 <= p < rules.n_samples):
+        if j is None and (isinstance(p, bool) or not isinstance(p, int | np.integer) or not -1 <= p < rules.n_samples):
             raise ValueError(f"free finger {f} needs a park code in [-1, {rules.n_samples - 1}], got {p!r}")
+        if j is not None and p is not None:
+            raise ValueError(f"parks[{f}] = {p!r}: finger {f} is in contact at sample {j}, so its park must be None")
+    if not isinstance(start.resting, bool | np.bool_):
+        raise TypeError(f"resting must be a bool, got {type(start.resting).__name__}")
+    if isinstance(start.k, bool) or not isinstance(start.k, int | np.integer):
+        raise TypeError(f"k must be an int, got {type(start.k).__name__}")
+    if start.resting:
+        if start.k != 0 or start.theta != 0.0:
+            raise ValueError(
+                f"a resting start lies at θ = 0 (k = 0), got k = {start.k!r}, θ = {start.theta!r}: "
+                "the object rests only before it is lifted")
+        present = [j for j in contacts if j is not None]
+        for j in present:
+            if not rules.tables.accessible[j]:
+                raise ValueError(f"contacts: sample {j} is not accessible while the object rests "
+                                 f"(accessible samples: {np.flatnonzero(rules.tables.accessible).tolist()})")
+        for a in range(len(present)):
+            for b in range(a + 1, len(present)):
+                if not rules.separated[present[a], present[b]]:
+                    raise ValueError(f"contacts: samples {present[a]} and {present[b]} are closer than two finger "
+                                     "radii plus the clearance (inadmissible contacts)")
     off_lattice = not math.isfinite(start.theta) or abs(start.theta - start.k * rules.dtheta) > 1e-9
     if off_lattice and not rules.at_goal(start, theta_goal):
         raise ValueError(

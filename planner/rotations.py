@@ -30,6 +30,8 @@ import math
 import time
 from collections.abc import Sequence
 
+import numpy as np
+
 from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeState
 
@@ -79,6 +81,10 @@ class StableRotationPlanner(PlannerSettings):
         self._graph: StableRotationGraph | None = None
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
+        #: answers of :meth:`cost_to_go` kept, and its counters
+        self.oracle_cache_size = 200_000
+        self._oracle_cache: dict[tuple[LatticeState, float], float] = {}
+        self.oracle_stats = {"queries": 0, "hits": 0, "budget_exhausted": 0}
 
     @property
     def graph(self) -> StableRotationGraph:
@@ -137,6 +143,63 @@ class StableRotationPlanner(PlannerSettings):
             rest = resting_root(self.rules, self.rules.initial_state())
             self._trees.pop(next(k for k in self._trees if k != rest))
         return tree
+
+    def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
+        """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm
+        (``inf`` where there is no plan; also where a query ran out of its budget, counted in
+        :attr:`oracle_stats`). Same costs as :meth:`plan`, without building the plans: each
+        query runs the compiled search alone, and answers are memoised per ``(state, goal)``
+        (:attr:`oracle_cache_size` of them, least recently used dropped first).
+
+        :param states: lattice states (resting or held).
+        :param goals: one goal per state, or one for all, rad.
+        :returns: ``float64`` array ``(len(states),)``.
+        """
+        n = len(states)
+        goal_array = np.broadcast_to(np.asarray(goals, dtype=np.float64), (n,)) if np.ndim(goals) == 0 else \
+            np.asarray(goals, dtype=np.float64)
+        if goal_array.shape != (n,):
+            raise ValueError(f"goals must be one value or one per state ({n}), got shape {goal_array.shape}")
+        out = np.empty(n)
+        cache = self._oracle_cache
+        stats = self.oracle_stats
+        for i in range(n):
+            goal = float(goal_array[i])
+            key = (states[i], goal)
+            value = cache.get(key)
+            if value is None:
+                value = self._cost_only(goal, states[i])
+                cache[key] = value
+                if len(cache) > self.oracle_cache_size:
+                    cache.pop(next(iter(cache)))
+                stats["queries"] += 1
+            else:
+                cache[key] = cache.pop(key)  # most recently used last
+                stats["hits"] += 1
+            out[i] = value
+        return out
+
+    def _cost_only(self, theta_goal: float, start: LatticeState) -> float:
+        """The optimal cost of one query, without its plan (``inf``: none, or out of budget)."""
+        graph = self.graph
+        gait = self.gait if self.heuristic else None
+        query = self._open_query(theta_goal, start, {})
+        if isinstance(query, Plan):
+            return float(query.cost)
+        start, bounds = query
+        if self.engine != "numba":
+            return float(self.plan(theta_goal, start).cost)
+        search = CompiledSearch(
+            self.rules, graph, bounds, use_heuristic=self.heuristic, max_expansions=self.max_expansions,
+            time_budget=self.time_budget, gait=gait,
+        )
+        search.cost_only = True
+        result = search.run(start, self._tree(start) if start.resting else None)
+        if result is None:
+            if search.exhausted:
+                self.oracle_stats["budget_exhausted"] += 1
+            return math.inf
+        return result[1]
 
     def plan(self, theta_goal: float, start: LatticeState | None = None) -> Plan:
         """The cheapest plan from ``start`` (default: the rest start) to ``theta_goal``.

@@ -42,6 +42,7 @@ from .heuristic import GaitHeuristic
 from .plan import (
     Plan,
     QueryBounds,
+    check_goal,
     check_start,
     empty_plan,
     labelled_actions,
@@ -84,14 +85,12 @@ class PlannerSettings:
 
     def _open_query(self, theta_goal: float, start: LatticeState | None,
                     stats: dict[str, Any]) -> Plan | tuple[LatticeState, QueryBounds]:
-        """The checks every query begins with: a real goal (``TypeError`` otherwise), a valid
-        start (``ValueError``). Returns the finished :class:`Plan` when no search is needed (a
-        non-finite goal, a start already at the goal, a start or object that cannot begin any
-        plan), else the start and the query's bounds."""
-        if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.floating):
-            raise TypeError(f"theta_goal must be a real number, got {type(theta_goal).__name__}")
-        if not math.isfinite(theta_goal):
-            return no_plan(f"non-finite goal θ = {theta_goal!r}", stats)
+        """The checks every query begins with: a real goal (``TypeError`` otherwise) that is
+        finite and within :data:`~planner.plan.MAX_GOAL` (``ValueError``), a valid start
+        (``ValueError``). Returns the finished :class:`Plan` when no search is needed (a start
+        already at the goal, a start or object that cannot begin any plan), else the start and
+        the query's bounds."""
+        check_goal(theta_goal)
         start = check_start(self.rules, start, float(theta_goal))
         if self.rules.at_goal(start, float(theta_goal)):
             return empty_plan(self.rules, start, stats | {"nodes": 0, "edges": 0, "expansions": 0, "seconds": 0.0})

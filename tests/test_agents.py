@@ -65,17 +65,19 @@ def test_expert_reaches_every_goal_at_the_optimal_cost():
         assert expert.n_replans == 0
 
 
-def test_expert_replans_when_pushed_off_its_plan():
+@pytest.mark.parametrize("every_step", (True, False))
+def test_expert_replans_when_pushed_off_its_plan(every_step):
     env = gym.make("MicroHand-v0", object="b")
-    expert = PlannerExpert(env)
+    expert = PlannerExpert(env, replan_every_step=every_step)
     obs, info = env.reset(seed=3)
     planned = expert.next_action()
     assert expert.n_plans == 1
     detour = int(next(a for a in np.flatnonzero(info["action_mask"]) if a != planned))
     obs, _, terminated, truncated, info = env.step(detour)
-    _, _, info = follow_expert(env, expert, obs, info, done=terminated or truncated)
+    _, actions, info = follow_expert(env, expert, obs, info, done=terminated or truncated)
     assert info["is_success"]
-    assert expert.n_replans == 1 and expert.n_plans == 2
+    # the closed loop plans at every step; the open loop only once more, off its plan
+    assert expert.n_replans == 1 and expert.n_plans == (1 + len(actions) if every_step else 2)
 
 
 def test_expert_predict_follows_stable_baselines3():

@@ -147,12 +147,12 @@ def test_b_229_uses_one_finger_gait():
     assert abs(plan.thetas[-1] - math.radians(229.18)) <= 1e-9
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-def test_non_finite_goal_is_a_clear_no_plan(bad):
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 40 * math.pi, -1e9])
+def test_non_finite_or_out_of_range_goal_is_a_clear_error(bad):
     model = small_model("square120", 16)
     for planner in (StableRotationPlanner(model), StableGraspPlanner(model)):
-        plan = planner.plan(bad)
-        assert not plan.found and "non-finite" in plan.reason and plan.cost == math.inf
+        with pytest.raises(ValueError, match=r"theta_goal.*(finite|out of range)"):
+            planner.plan(bad)
 
 
 def test_bad_queries_raise_or_explain():

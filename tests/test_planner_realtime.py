@@ -176,3 +176,24 @@ def test_random_polygon_random_starts_hypothesis(data):
     for state, goal in starts[:20]:
         a, b = fast.plan(goal, start=state), ref.plan(goal, start=state)
         assert a.found == b.found and (not a.found or math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9))
+
+
+def test_inconsistent_starts_name_the_field():
+    model = small_model("b", 20)
+    rules = LatticeRules(model, 0.01)
+    planner = StableRotationPlanner(model)
+    acc = np.flatnonzero(rules.tables.accessible)
+    close = next((int(a), int(b)) for a in acc for b in acc if a != b and not rules.separated[a, b])
+    cases = [
+        (LatticeState(0, (int(acc[0]), None, None), (3, -1, -1), True, 0.0), r"parks\[0\] = 3"),
+        (LatticeState(1, (None, None, None), (-1, -1, -1), True, model.dtheta), r"resting start lies at θ = 0"),
+        (LatticeState(0, (close[0], close[1], None), (None, None, -1), True, 0.0), "inadmissible"),
+        (LatticeState(0, (None, None, None), (-1, -1, 99), True, 0.0), "park code"),
+    ]
+    inaccessible = np.flatnonzero(~rules.tables.accessible)
+    if len(inaccessible):
+        cases.append((LatticeState(0, (int(inaccessible[0]), None, None), (None, -1, -1), True, 0.0), "not accessible"))
+    for start, message in cases:
+        with pytest.raises(ValueError, match=message):
+            planner.plan(1.0, start=start)
+    assert len(cases) >= 4

@@ -9,7 +9,6 @@ relabel them without the step's ``info``.
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -128,39 +127,36 @@ def _info_list(info: Any, n: int) -> list[Mapping[str, Any]]:
 
 
 class PlannerPotential:
-    """``Φ(s) = −(optimal cost-to-go from s)/ρ`` from :class:`planner.StableRotationPlanner`.
-
-    Potentials are memoised per (state, goal); a state from which the planner finds no plan
-    gets ``no_plan_potential``.
+    """``Φ(s) = −(optimal cost-to-go from s)/ρ`` from the batched cost-to-go oracle of
+    :class:`planner.StableRotationPlanner` (:meth:`~planner.StableRotationPlanner.cost_to_go`,
+    which memoises its answers per (state, goal)); a state from which there is no plan gets
+    ``no_plan_potential``.
 
     :param model: the hand model.
     :param w_rot: rotation weight of the cost.
     :param no_plan_potential: ``Φ`` where there is no plan (≤ 0).
-    :param max_cached: potentials kept in memory.
+    :param max_cached: answers the oracle keeps in memory.
+    :param time_budget: the oracle's budget per query, s (a query out of budget counts as no plan).
     """
 
-    def __init__(self, model: Any, w_rot: float, no_plan_potential: float, max_cached: int = 100_000) -> None:
+    def __init__(self, model: Any, w_rot: float, no_plan_potential: float, max_cached: int = 200_000,
+                 time_budget: float = 1.0) -> None:
         try:
             from planner import StableRotationPlanner
         except ImportError as exc:  # pragma: no cover - depends on the install
             raise ImportError(
                 f"reward_mode='planner' needs planner.StableRotationPlanner: {exc}"
             ) from None
-        self.planner = StableRotationPlanner(model, w_rot=w_rot)
+        self.planner = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget)
+        self.planner.oracle_cache_size = int(max_cached)
         self.rho = float(model.rho)
         self.no_plan_potential = float(no_plan_potential)
         self.max_cached = int(max_cached)
-        self._cache: OrderedDict[tuple[LatticeState, float], float] = OrderedDict()
 
     def __call__(self, state: LatticeState, theta_goal: float) -> float:
-        key = (state, float(theta_goal))
-        value = self._cache.get(key)
-        if value is not None:
-            self._cache.move_to_end(key)
-            return value
-        plan = self.planner.plan(theta_goal, start=state)
-        value = -float(plan.cost) / self.rho if plan.found else self.no_plan_potential
-        self._cache[key] = value
-        if len(self._cache) > self.max_cached:
-            self._cache.popitem(last=False)
-        return value
+        return float(self.many([state], [float(theta_goal)])[0])
+
+    def many(self, states: list[LatticeState], goals: Any) -> np.ndarray:
+        """``Φ`` of several states, each with its goal (one oracle call)."""
+        cost = self.planner.cost_to_go(states, goals)
+        return np.where(np.isfinite(cost), -cost / self.rho, self.no_plan_potential)

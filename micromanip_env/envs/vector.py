@@ -389,13 +389,17 @@ class MicroHandVectorEnv(VectorEnv):
         assert potential is not None
         gamma = self.config.gamma
         goals = self._fs[:, kern.GOAL]
-        for i in np.flatnonzero(~autoreset).tolist():
-            new = 0.0 if terminated[i] else potential(self.state(i), float(goals[i]))
-            shaping[i] = gamma * new - self._potentials[i]
-            self._potentials[i] = new
-            rewards[i] = rewards[i] + shaping[i]
-        for i in restarted:
-            self._potentials[i] = potential(self.state(i), float(goals[i]))
+        stepped = np.flatnonzero(~autoreset)
+        live = stepped[~terminated[stepped]]
+        rows = np.concatenate([live, np.asarray(restarted, dtype=np.int64)])
+        values = potential.many([self.state(i) for i in rows.tolist()], goals[rows]) if len(rows) else np.zeros(0)
+        new = np.zeros(self.num_envs)
+        new[rows] = values
+        shaping[stepped] = gamma * new[stepped] - self._potentials[stepped]
+        self._potentials[stepped] = new[stepped]
+        rewards[stepped] = rewards[stepped] + shaping[stepped]
+        restarted_rows = rows[len(live):]
+        self._potentials[restarted_rows] = values[len(live):]
 
     def _observation(self) -> ObsType:
         buf = self._obs
