@@ -155,3 +155,130 @@ def time_row(
         "rotation_budget_hits": sum(math.isinf(c) for c in r_costs),
         "prepare_s": prep["cold_s"], "prepare_cached_s": prep["cached_s"], "warm_up_s": prep["warm_up_s"],
     }
+
+
+# -- real time: mid-episode starts, multi-turn goals, the cost-to-go oracle, the planner reward ----
+def random_walk_starts(rules: Any, rng: np.random.Generator, episodes: int, steps: int = 12,
+                       goal_range: float = math.pi) -> list[tuple[Any, float]]:
+    """The states a uniform masked random policy visits, each with its episode's goal (uniform in
+    ``±goal_range``): ``episodes`` episodes of at most ``steps`` steps from the rest start, over
+    the lattice rules (the environment's transitions without its disturbances); an episode ends
+    where the object is dropped or the goal is reached."""
+    out = []
+    for _ in range(episodes):
+        state = rules.initial_state()
+        goal = float(rng.uniform(-goal_range, goal_range))
+        for _ in range(steps):
+            legal = np.flatnonzero(rules.action_mask(state, goal))
+            if not len(legal):
+                break
+            state, _ = rules.apply(state, int(rng.choice(legal)), goal)
+            if not state.resting and not rules.model._stable(tuple(j for j in state.contacts if j is not None)):
+                break
+            if abs(state.theta - state.k * rules.dtheta) > 1e-9:  # ended at the goal, off the lattice
+                break
+            out.append((state, goal))
+    return out
+
+
+def _percentiles(times: list[float]) -> dict[str, float]:
+    ms = np.asarray(times) * 1e3
+    return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+            "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
+
+
+def midepisode_row(planner: StableRotationPlanner, name: str, n_starts: int = 200, seed: int = 0) -> dict[str, Any]:
+    """Latency of :meth:`~StableRotationPlanner.plan` from the states a uniform masked random
+    policy visits (40 episodes × ≤ 12 steps, goals in ±π; the first ``n_starts``), no-plan
+    verdicts included; the planner is prepared first (untimed)."""
+    rng = np.random.default_rng(seed)
+    starts = random_walk_starts(planner.rules, rng, episodes=max(40, n_starts // 4))[:n_starts]
+    planner.prepare(warm_up=(math.pi, -math.pi))
+    times, found, budget, resting = [], 0, 0, 0
+    for state, goal in starts:
+        plan = planner.plan(goal, start=state)
+        times.append(plan.stats.get("seconds", 0.0) if plan.found else _query_seconds(plan))
+        found += plan.found
+        budget += "budget" in plan.reason
+        resting += state.resting
+    return {"object": name, "starts": len(starts), "resting_starts": resting, "no_plan": len(starts) - found,
+            "budget_hits": budget} | _percentiles(times)
+
+
+def _query_seconds(plan: Any) -> float:
+    return float(plan.stats.get("seconds", 0.0))
+
+
+def multiturn_row(planner: StableRotationPlanner, name: str, turns: int) -> dict[str, Any]:
+    """Latency of plans from the rest start to ``±turns`` turns (two goals each, a third of a
+    lattice step off the lattice, as the planner table's goals)."""
+    dtheta = planner.rules.dtheta
+    times, costs, budget = [], [], 0
+    for sign in (1, -1):
+        goal = sign * (2 * math.pi * turns + dtheta / 3)
+        t0 = time.perf_counter()
+        plan = planner.plan(goal)
+        times.append(time.perf_counter() - t0)
+        costs.append(plan.cost)
+        budget += "budget" in plan.reason
+    return {"object": name, "turns": turns, "median_ms": float(np.median(times) * 1e3),
+            "max_ms": float(max(times) * 1e3), "found": sum(math.isfinite(c) for c in costs), "budget_hits": budget}
+
+
+def oracle_row(planner: StableRotationPlanner, name: str, n_starts: int = 400, seed: int = 1) -> dict[str, Any]:
+    """Throughput of the cost-to-go oracle, states/s: one batched call over distinct random-policy
+    starts (cold: none memoised), then the same call again (every answer memoised)."""
+    rng = np.random.default_rng(seed)
+    starts = random_walk_starts(planner.rules, rng, episodes=max(40, n_starts // 4))[:n_starts]
+    states, goals = [s for s, _ in starts], np.array([g for _, g in starts])
+    planner._oracle_cache.clear()
+    t0 = time.perf_counter()
+    cost = planner.cost_to_go(states, goals)
+    cold = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    planner.cost_to_go(states, goals)
+    warm = time.perf_counter() - t0
+    return {"object": name, "states": len(states), "cold_states_per_s": len(states) / cold,
+            "memoised_states_per_s": len(states) / warm, "no_plan": int(np.sum(~np.isfinite(cost)))}
+
+
+def reward_row(name: str, steps: int = 20_000, vector_envs: int = 1024, vector_steps: int = 20,
+               seed: int = 0) -> dict[str, Any]:
+    """Steps/s of a uniform masked random policy in ``MicroHand-v0`` with the dense reward and
+    with the planner reward, in the same run (single env, ``steps`` steps each, planner prepared
+    and its first episode untimed), and of the vector env with the planner reward at
+    ``vector_envs`` environments."""
+    import gymnasium as gym
+
+    import micromanip_env  # noqa: F401  (registers the env)
+    from micromanip_env.envs.vector import sample_masked_actions
+
+    out: dict[str, Any] = {"object": name, "steps": steps}
+    for mode in ("dense", "planner"):
+        env = gym.make("MicroHand-v0", object=name, reward_mode=mode)
+        rng = np.random.default_rng(seed)
+        _, info = env.reset(seed=seed)
+        for _ in range(50):  # warm-up: kernels, the planner's graph and tables
+            _, _, term, trunc, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+            if term or trunc:
+                _, info = env.reset()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, term, trunc, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+            if term or trunc:
+                _, info = env.reset()
+        out[f"{mode}_steps_per_s"] = steps / (time.perf_counter() - t0)
+        env.close()
+    out["planner_over_dense"] = out["planner_steps_per_s"] / out["dense_steps_per_s"]
+    envs = gym.make_vec("MicroHand-v0", num_envs=vector_envs, vectorization_mode="vector_entry_point",
+                        object=name, reward_mode="planner")
+    rng = np.random.default_rng(seed)
+    _, infos = envs.reset(seed=seed)
+    _, _, _, _, infos = envs.step(sample_masked_actions(infos["action_mask"], rng))
+    t0 = time.perf_counter()
+    for _ in range(vector_steps):
+        _, _, _, _, infos = envs.step(sample_masked_actions(infos["action_mask"], rng))
+    out["vector_envs"] = vector_envs
+    out["vector_planner_steps_per_s"] = vector_envs * vector_steps / (time.perf_counter() - t0)
+    envs.close()
+    return out

@@ -30,7 +30,16 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b = bench.add_parser("planners", help="graph sizes and planning times of both planners")
     b.add_argument("--objects", nargs="+", default=["a", "b", "c"])
     b.add_argument("--amplitudes", nargs="+", type=float, default=_AMPLITUDES, help="degrees")
-    b.add_argument("--goals", type=int, default=3, help="goals per amplitude (stable-rotation)")
+    b.add_argument("--goals", type=int, default=10, help="goals per amplitude (stable-rotation)")
+    b.add_argument("--starts", type=int, default=200,
+                   help="mid-episode starts per object (states of a uniform masked random policy; 0: skip)")
+    b.add_argument("--turns", nargs="*", type=int, default=list(range(1, 11)),
+                   help="multi-turn amplitudes from rest, turns (none: skip)")
+    b.add_argument("--oracle-starts", type=int, default=400,
+                   help="states per object of the oracle throughput (0: skip)")
+    b.add_argument("--reward-steps", type=int, default=20_000,
+                   help="random-policy steps per reward mode of the env throughput (0: skip)")
+    b.add_argument("--vector-envs", type=int, default=1024, help="environments of the vector-env throughput")
     b.add_argument("--baseline-goals", type=int, default=1, help="goals per amplitude (baseline)")
     b.add_argument("--baseline-budget", type=float, default=3.0, help="baseline budget per query, s")
     b.add_argument("--ratio-amplitude", type=float, default=257.0, help="amplitude of the headline ratio, degrees")
@@ -105,6 +114,7 @@ def _bench(args: argparse.Namespace) -> int:
     report["times"] = distributed_map(time_job, jobs, args.ray, star=True, chunksize=len(args.amplitudes),
                                       desc="planning times")
     report["ray"] = args.ray
+    report |= _realtime(args, tqdm)
     (out / "planners.json").write_text(json.dumps(report, indent=2))
     md = _markdown(report)
     (out / "planners.md").write_text(md)
@@ -116,6 +126,65 @@ def _bench(args: argparse.Namespace) -> int:
 
         return int(pytest.main(["-q", "-m", "slow", str(Path(__file__).resolve().parents[1] / "tests")]))
     return 0
+
+
+def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
+    """The real-time sections: mid-episode starts, multi-turn goals, oracle and reward throughput."""
+    from micromanip_env.hand import HandModel
+
+    from .bench import midepisode_row, multiturn_row, oracle_row, reward_row
+    from .rotations import StableRotationPlanner
+
+    out: dict[str, Any] = {"midepisode": [], "multiturn": [], "oracle": [], "reward": []}
+    for name in tqdm(args.objects, desc="real time"):
+        model = HandModel(name, progress=False)
+        planner = StableRotationPlanner(model, w_rot=args.w_rot, time_budget=args.rotation_budget)
+        if args.starts:
+            out["midepisode"].append(midepisode_row(planner, name, args.starts))
+        if args.turns:  # untimed: the rest start's resting tree grown for the widest goals
+            widest = 2 * math.pi * max(args.turns) + model.dtheta / 3
+            planner.prepare(warm_up=(widest, -widest))
+        for turns in args.turns:
+            out["multiturn"].append(multiturn_row(planner, name, turns))
+        if args.oracle_starts:
+            out["oracle"].append(oracle_row(planner, name, args.oracle_starts))
+        if args.reward_steps:
+            out["reward"].append(reward_row(name, args.reward_steps, args.vector_envs))
+    return out
+
+
+def _realtime_markdown(report: dict[str, Any]) -> list[str]:
+    lines: list[str] = []
+    if report.get("midepisode"):
+        lines += ["", "Mid-episode starts (uniform masked random policy, 40+ episodes × ≤ 12 steps, goals in ±π; "
+                  "no-plan verdicts included):", "",
+                  "| object | starts | resting | no plan | over budget | median ms | p95 ms | p99 ms | max ms |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for r in report["midepisode"]:
+            lines.append(f"| {r['object']} | {r['starts']} | {r['resting_starts']} | {r['no_plan']} | "
+                         f"{r['budget_hits']} | {r['median_ms']:.2f} | {r['p95_ms']:.2f} | {r['p99_ms']:.2f} | "
+                         f"{r['max_ms']:.1f} |")
+    if report.get("multiturn"):
+        lines += ["", "Multi-turn goals from rest (±turns + dθ/3; median and max of the two):", "",
+                  "| object | turns | median ms | max ms | found | over budget |", "|---|---|---|---|---|---|"]
+        for r in report["multiturn"]:
+            lines.append(f"| {r['object']} | {r['turns']} | {r['median_ms']:.2f} | {r['max_ms']:.1f} | "
+                         f"{r['found']}/2 | {r['budget_hits']} |")
+    if report.get("oracle"):
+        lines += ["", "Cost-to-go oracle (`StableRotationPlanner.cost_to_go`, one batched call):", "",
+                  "| object | states | cold states/s | memoised states/s | no plan |", "|---|---|---|---|---|"]
+        for r in report["oracle"]:
+            lines.append(f"| {r['object']} | {r['states']} | {r['cold_states_per_s']:,.0f} | "
+                         f"{r['memoised_states_per_s']:,.0f} | {r['no_plan']} |")
+    if report.get("reward"):
+        lines += ["", "Random masked policy in `MicroHand-v0`, same run:", "",
+                  "| object | dense steps/s | planner steps/s | planner / dense | vector env N | "
+                  "vector planner steps/s |", "|---|---|---|---|---|---|"]
+        for r in report["reward"]:
+            lines.append(f"| {r['object']} | {r['dense_steps_per_s']:,.0f} | {r['planner_steps_per_s']:,.0f} | "
+                         f"{r['planner_over_dense']:.2f} | {r['vector_envs']} | "
+                         f"{r['vector_planner_steps_per_s']:,.0f} |")
+    return lines
 
 
 def _markdown(report: dict[str, Any]) -> str:
@@ -174,6 +243,7 @@ def _markdown(report: dict[str, Any]) -> str:
                      f"{1000 * times.max():.1f} | {sum(t['rotation_budget_hits'] for t in rows)} | "
                      f"{rows[0]['prepare_s']:.1f} | {rows[0]['prepare_cached_s']:.2f} | "
                      f"{rows[0]['warm_up_s']:.2f} | {ratio} |")
+    lines += _realtime_markdown(report)
     return "\n".join(lines) + "\n"
 
 

@@ -47,10 +47,12 @@ from micromanip_env.tables import cache_path
 from . import _kernels
 from .graph import StableRotationGraph
 
-__all__ = ["GaitHeuristic", "chain_graph"]
+__all__ = ["GaitHeuristic", "chain_graph", "default_max_goal"]
 
 HEURISTIC_VERSION = 5
 DEFAULT_MAX_GOAL = 4 * math.pi  #: rad
+MAX_TABLE_TURNS = 10  #: the widest goal range a planner's gait table covers, turns
+GAIT_TABLE_BYTES = 96e6  #: the largest gait table a planner builds for a wider range (:func:`default_max_goal`)
 
 
 def chain_graph(graph: StableRotationGraph) -> dict[str, np.ndarray]:
@@ -102,6 +104,25 @@ def chain_graph(graph: StableRotationGraph) -> dict[str, np.ndarray]:
         "shift": np.concatenate(shift).astype(np.int64), "cost": np.concatenate(cost).astype(np.float64),
         "lengths": lengths, "pair_chain": pair_park[:, 0].astype(np.int64), "park": pair_park[:, 1].astype(np.int64),
     }
+
+
+def default_max_goal(graph: StableRotationGraph, max_bytes: float = GAIT_TABLE_BYTES) -> float:
+    """The goal range of the gait table a planner builds: :data:`MAX_TABLE_TURNS` turns where the
+    table fits in ``max_bytes``, else the most whole turns that fit, at least
+    :data:`DEFAULT_MAX_GOAL` (the table's size grows linearly with its range)."""
+    d = graph.detach_edges
+    n_rows = len(graph.tri_length) + len(np.unique(np.column_stack([d["chain"], d["park"]]), axis=0))
+    n_rows += 4 * len(graph.pair_length)  # the lift states' first-attach rows
+    dtheta = graph.rules.dtheta
+    turns = MAX_TABLE_TURNS
+    while turns > DEFAULT_MAX_GOAL / (2 * math.pi):
+        goal = 2 * math.pi * turns
+        n_offsets = 2 * (math.ceil(goal / dtheta) + 1 + math.floor((goal + 2 * math.pi) / dtheta + 1e-12)) \
+            + graph.max_length + 3
+        if 4 * n_rows * n_offsets <= max_bytes:
+            return goal
+        turns -= 1
+    return DEFAULT_MAX_GOAL
 
 
 def _least_per_edge(src, dst, shift, cost) -> tuple[np.ndarray, ...]:

@@ -31,8 +31,8 @@ from micromanip_env.lattice import (
 from ._search_kernels import MOVE_GOAL, MOVE_HATTACH, MOVE_HDETACH, MOVE_LIFT
 
 __all__ = [
-    "GOAL_EPS", "MAX_GOAL", "Plan", "QueryBounds", "check_goal", "check_start", "empty_plan", "labelled_actions", "no_plan",
-    "plan_from_actions", "start_problem", "structural_reason",
+    "GOAL_EPS", "MAX_GOAL", "Plan", "QueryBounds", "check_goal", "check_start", "empty_plan", "labelled_actions",
+    "no_plan", "plan_from_actions", "start_problem", "structural_reason",
 ]
 
 
@@ -155,6 +155,24 @@ def check_goal(theta_goal: object, name: str = "theta_goal") -> float:
     return value
 
 
+def _check_resting(rules: LatticeRules, start: LatticeState, contacts: tuple) -> None:
+    """A resting start lies at ``θ = 0`` on accessible, pairwise separated samples."""
+    if start.k != 0 or start.theta != 0.0:
+        raise ValueError(
+            f"a resting start lies at θ = 0 (k = 0), got k = {start.k!r}, θ = {start.theta!r}: "
+            "the object rests only before it is lifted")
+    present = [j for j in contacts if j is not None]
+    for j in present:
+        if not rules.tables.accessible[j]:
+            raise ValueError(f"contacts: sample {j} is not accessible while the object rests "
+                             f"(accessible samples: {np.flatnonzero(rules.tables.accessible).tolist()})")
+    for a in range(len(present)):
+        for b in range(a + 1, len(present)):
+            if not rules.separated[present[a], present[b]]:
+                raise ValueError(f"contacts: samples {present[a]} and {present[b]} are closer than two finger "
+                                 "radii plus the clearance (inadmissible contacts)")
+
+
 def check_start(rules: LatticeRules, start: LatticeState | None, theta_goal: float) -> LatticeState:
     """Validate a start state (``None``: the rest start); raises ``ValueError`` if it is not a
     lattice configuration the rules can reach. A held start may lie off the lattice only when it
@@ -177,20 +195,7 @@ def check_start(rules: LatticeRules, start: LatticeState | None, theta_goal: flo
     if isinstance(start.k, bool) or not isinstance(start.k, int | np.integer):
         raise TypeError(f"k must be an int, got {type(start.k).__name__}")
     if start.resting:
-        if start.k != 0 or start.theta != 0.0:
-            raise ValueError(
-                f"a resting start lies at θ = 0 (k = 0), got k = {start.k!r}, θ = {start.theta!r}: "
-                "the object rests only before it is lifted")
-        present = [j for j in contacts if j is not None]
-        for j in present:
-            if not rules.tables.accessible[j]:
-                raise ValueError(f"contacts: sample {j} is not accessible while the object rests "
-                                 f"(accessible samples: {np.flatnonzero(rules.tables.accessible).tolist()})")
-        for a in range(len(present)):
-            for b in range(a + 1, len(present)):
-                if not rules.separated[present[a], present[b]]:
-                    raise ValueError(f"contacts: samples {present[a]} and {present[b]} are closer than two finger "
-                                     "radii plus the clearance (inadmissible contacts)")
+        _check_resting(rules, start, contacts)
     off_lattice = not math.isfinite(start.theta) or abs(start.theta - start.k * rules.dtheta) > 1e-9
     if off_lattice and not rules.at_goal(start, theta_goal):
         raise ValueError(

@@ -15,7 +15,6 @@ import heapq
 import itertools
 import math
 import time
-
 from collections.abc import Sequence
 
 import numpy as np

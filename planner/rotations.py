@@ -37,7 +37,7 @@ from micromanip_env.lattice import LatticeState
 
 from .graph import StableRotationGraph
 from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
-from .heuristic import GaitHeuristic
+from .heuristic import GaitHeuristic, default_max_goal
 from .plan import (
     Plan,
     no_plan,
@@ -97,7 +97,7 @@ class StableRotationPlanner(PlannerSettings):
     def gait(self) -> GaitHeuristic:
         """The gait-cost table of the heuristic (built once, or read from the table cache)."""
         if self._gait is None:
-            self._gait = GaitHeuristic(self.graph)
+            self._gait = GaitHeuristic(self.graph, max_goal=default_max_goal(self.graph))
         return self._gait
 
     def prepare(self, warm_up: Sequence[float] = ()) -> float:

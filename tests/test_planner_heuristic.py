@@ -12,7 +12,7 @@ import pytest
 from micromanip_env import HandModel
 from micromanip_env.lattice import LatticeState
 from planner import QueryBounds, StableGraspPlanner, StableRotationPlanner, _kernels
-from planner.heuristic import _reverse_csr, chain_graph
+from planner.heuristic import GaitHeuristic, _reverse_csr, chain_graph
 
 from strategies import small_model
 
@@ -172,6 +172,7 @@ def test_goals_beyond_the_table_fall_back_exactly():
     model = small_model("b", 20)
     for theta_goal in (6.5 * math.pi, -6.2 * math.pi):
         fast = StableRotationPlanner(model)
+        fast._gait = GaitHeuristic(fast.graph, max_goal=4 * math.pi, cache=False)  # a table of ±2 turns
         bounds = QueryBounds.of(fast.rules, theta_goal, fast.rules.initial_state())
         assert not fast.gait.covers(math.floor(theta_goal / model.dtheta), bounds.k_min, bounds.k_max)
         plans = [fast.plan(theta_goal), StableRotationPlanner(model, heuristic=False).plan(theta_goal),

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from micromanip_env.lattice import LatticeRules, LatticeState
 from planner import StableGraspPlanner, StableRotationPlanner
+from planner.bench import random_walk_starts as random_walk_states
 from planner.graph import StableRotationGraph
 from planner.plan import labelled_actions
 from planner.resting import RestingLifts, RestingTree, resting_root
@@ -27,26 +28,6 @@ W_ROTS = (0.0, 0.01)
 def model(request):
     name, samples = request.param
     return small_model(name, samples)
-
-
-def random_walk_states(rules: LatticeRules, rng: np.random.Generator, episodes: int, steps: int = 12,
-                       goal_range: float = math.pi) -> list[tuple[LatticeState, float]]:
-    """States a uniform masked random policy visits (with the episode's goal), as in the env."""
-    out = []
-    for _ in range(episodes):
-        state = rules.initial_state()
-        goal = float(rng.uniform(-goal_range, goal_range))
-        for _ in range(steps):
-            legal = np.flatnonzero(rules.action_mask(state, goal))
-            if not len(legal):
-                break
-            state, _ = rules.apply(state, int(rng.choice(legal)), goal)
-            if not state.resting and not rules.model._stable(tuple(j for j in state.contacts if j is not None)):
-                break
-            if abs(state.theta - state.k * rules.dtheta) > 1e-9:  # ended at the goal, off the lattice
-                break
-            out.append((state, goal))
-    return out
 
 
 def random_resting_start(rules: LatticeRules, rng: np.random.Generator) -> LatticeState:

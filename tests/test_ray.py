@@ -327,7 +327,8 @@ def test_bench_planners_on_ray_plans_the_same(ray_cluster, tmp_path):
     from agents.cli import main
 
     common = ["bench", "planners", "--objects", "b", "--amplitudes", "60", "229", "--goals", "2",
-              "--baseline-goals", "1", "--baseline-budget", "5", "--no-growth"]
+              "--baseline-goals", "1", "--baseline-budget", "5", "--no-growth",
+              "--starts", "0", "--turns", "--oracle-starts", "0", "--reward-steps", "0"]
     assert main([*common, "--out", str(tmp_path / "here")]) == 0
     assert main([*common, "--out", str(tmp_path / "ray"), "--ray", ray_cluster]) == 0
     here = json.loads((tmp_path / "here" / "planners.json").read_text())["times"]
