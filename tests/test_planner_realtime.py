@@ -178,3 +178,37 @@ def test_inconsistent_starts_name_the_field():
         with pytest.raises(ValueError, match=message):
             planner.plan(1.0, start=start)
     assert len(cases) >= 4
+
+
+def test_python_engine_from_random_starts_same_cost():
+    """The plain Python search (the compiled one's reference) from random-policy starts."""
+    model = small_model("b", 20)
+    rules = LatticeRules(model, 0.01)
+    starts = random_walk_states(rules, np.random.default_rng(23), episodes=10)
+    fast, slow = StableRotationPlanner(model), StableRotationPlanner(model, engine="python")
+    compared = 0
+    for state, goal in starts[:40]:
+        a, b = fast.plan(goal, start=state), slow.plan(goal, start=state)
+        assert a.found == b.found and (not a.found or math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9))
+        compared += 1
+    assert compared >= 30
+
+
+def test_oracle_matches_plan_costs():
+    """``cost_to_go`` gives the plans' costs (``inf`` for no plan), memoised, for one goal or one
+    per state; a wrong number of goals is an error."""
+    model = small_model("b", 20)
+    planner = StableRotationPlanner(model)
+    starts = random_walk_states(planner.rules, np.random.default_rng(29), episodes=12)[:50]
+    states, goals = [s for s, _ in starts], np.array([g for _, g in starts])
+    costs = planner.cost_to_go(states, goals)
+    want = np.array([planner.plan(float(g), start=s).cost for s, g in starts])
+    assert np.array_equal(np.isfinite(costs), np.isfinite(want)) and np.isinf(costs).any()
+    np.testing.assert_allclose(costs[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-9)
+    queries = planner.oracle_stats["queries"]
+    again = planner.cost_to_go(states, goals)
+    assert np.array_equal(again, costs) and planner.oracle_stats["queries"] == queries
+    assert planner.oracle_stats["hits"] >= len(states)
+    np.testing.assert_allclose(planner.cost_to_go(states[:3], 1.0), [planner.plan(1.0, s).cost for s in states[:3]])
+    with pytest.raises(ValueError, match="goals"):
+        planner.cost_to_go(states[:3], [1.0, 2.0])
