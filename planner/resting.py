@@ -222,7 +222,7 @@ class RestingLifts:
     contact, and attaches at most once: :attr:`StableRotationGraph.resting_detach_useless`), the
     cheapest way from a resting start to a lift grasp sends each finger straight to its target
     (its detach first, if it touches another sample) and the cost is the sum over fingers, least
-    over the ≤ 6 assignments of fingers to targets (:func:`planner._kernels.resting_lift_costs`).
+    over the ≤ 6 assignments of fingers to targets (:func:`planner._kernels.resting_lifts`).
     Separated targets can be attached in any order after the detaches. The result is the
     :class:`RestingTree`'s set of lift states with the same costs (compared in the tests), with its
     interface: lift states settle in order of cost as a query asks for more (:meth:`grow`).
