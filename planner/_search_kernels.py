@@ -27,6 +27,7 @@ from numba import types
 from numba.typed import Dict
 
 from ._kernels import JIT, pair_lookahead, seed_bound
+from ._kernels import resting_lifts as _kernels_resting_lifts
 
 #: the package's kernel policy; without ``nogil``, which the clock read (object mode) cannot keep
 njit = numba.njit(**{**JIT, "nogil": False})
@@ -621,16 +622,57 @@ def seed_orders(
 
 
 @njit
-def lift_bounds(values: np.ndarray, g: np.ndarray, one_edge: np.ndarray, pos: np.ndarray, length: np.ndarray,
-                d: int) -> np.ndarray:
-    """The bounds of :func:`seed_orders` for one goal offset ``D = d``, unsorted (``inf``: no
-    plan), from that offset's gait values ``values`` (a row of :func:`seed_table_values`)."""
-    n = len(g)
-    out = np.empty(n)
-    for i in range(n):
+def lift_select(
+    lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray, detach_cost: float,
+    values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
+    pair_out_cost: np.ndarray, n_samples: int, d: int, take: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """The ``take`` lift states of least ``f`` bound from one resting start, in one pass:
+    :func:`planner._kernels.resting_lifts` (the costs ``g``) and the bounds of
+    :func:`seed_orders` for goal offset ``d`` a 2-finger row reading ``by_slot`` at its park's slot and its one-edge
+    bound from ``pair_out_cost``) fused, the smallest kept in a bounded heap.
+
+    :returns: ``(rows, g, bound, park)`` of the chosen lift states in order of ``(bound, row)``,
+        and the next bound (the least over the others; ``inf`` when none is left).
+    """
+    g = _kernels_resting_lifts(lift3, lift2, rows, contact, rest, detach_cost)
+    n3 = lift3.shape[0]
+    heap = [(0.0, np.int64(0))]
+    heap.pop()
+    for i in range(len(g)):
+        if not np.isfinite(g[i]):
+            continue
+        if i < n3:
+            park, t, one = -1, np.float64(values[i]), detach_cost
+        else:
+            park = rows[(i - n3) % 3]
+            slot = park - n_samples if park >= n_samples else 3
+            t = np.float64(by_slot[slot, i - n3])
+            one = pair_out_cost[node[i], park]
         b = g[i]
         if not (-pos[i] - 1 <= d <= length[i] - 1 - pos[i]):
-            t = np.float64(values[i])
-            b += t if t > one_edge[i] else one_edge[i]
-        out[i] = b
-    return out
+            b += t if t > one else one
+        if not np.isfinite(b):
+            continue
+        if len(heap) <= take:
+            heapq.heappush(heap, (-b, -np.int64(i)))
+        elif b < -heap[0][0] or (b == -heap[0][0] and i < -heap[0][1]):
+            heapq.heapreplace(heap, (-b, -np.int64(i)))
+    m = len(heap)
+    out_rows = np.empty(m, dtype=np.int64)
+    out_b = np.empty(m)
+    for j in range(m - 1, -1, -1):
+        nb, ni = heapq.heappop(heap)
+        out_rows[j], out_b[j] = -ni, -nb
+    nxt = np.inf
+    if m > take:  # the (take + 1)-th: the frontier of the others
+        nxt = out_b[m - 1]
+        m = take
+    rows_k = out_rows[:m]
+    out_g = np.empty(m)
+    out_park = np.empty(m, dtype=np.int64)
+    for j in range(m):
+        i = rows_k[j]
+        out_g[j] = g[i]
+        out_park[j] = -1 if i < n3 else rows[(i - n3) % 3]
+    return rows_k, out_g, out_b[:m], out_park, nxt

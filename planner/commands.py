@@ -40,6 +40,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--reward-steps", type=int, default=20_000,
                    help="random-policy steps per reward mode of the env throughput (0: skip)")
     b.add_argument("--vector-envs", type=int, default=1024, help="environments of the vector-env throughput")
+    b.add_argument("--realtime-only", action="store_true",
+                   help="only the real-time sections (no graph sizes, no planner comparison)")
     b.add_argument("--baseline-goals", type=int, default=1, help="goals per amplitude (baseline)")
     b.add_argument("--baseline-budget", type=float, default=3.0, help="baseline budget per query, s")
     b.add_argument("--ratio-amplitude", type=float, default=257.0, help="amplitude of the headline ratio, degrees")
@@ -97,6 +99,14 @@ def _bench(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"cores": available_cpus(), "w_rot": args.w_rot}
+    if args.realtime_only:
+        report |= _realtime(args, tqdm)
+        (out / "planners.json").write_text(json.dumps(report, indent=2))
+        md = "\n".join(_realtime_markdown(report)) + "\n"
+        (out / "planners.md").write_text(md)
+        print(md)
+        print(f"written: {out / 'planners.json'}, {out / 'planners.md'}")
+        return 0
     report["graphs"] = [graph_row(name, w_rot=args.w_rot) for name in tqdm(args.objects, desc="graphs")]
     if not args.no_growth:
         growth = []

@@ -110,7 +110,7 @@ class CompiledSearch(SearchQuery):
         self.runs = 0
         self.lift_take = 64  #: lift states of a closed-form resting phase given to the kernel
         self.cost_only = False  #: :meth:`run` returns the cost alone (no labelled actions)
-        self._lift_bounds: np.ndarray | None = None
+        self.lift_rows = np.zeros(0, dtype=np.int64)  #: the lift states given to the kernel (rows)
 
     def _seeds(self, start: LatticeState) -> tuple:
         """The kernel's lift-state arguments: the tree's settled lift states, or the held start."""
@@ -142,32 +142,28 @@ class CompiledSearch(SearchQuery):
 
     def _lift_seeds(self, tree: RestingLifts, start: LatticeState) -> tuple:
         """The kernel's lift-state arguments from a closed-form resting phase with the gait table:
-        every lift state is known, so the kernel gets the ``self.lift_take`` of least ``f`` bound
-        (the bounds of :func:`seed_orders`) in that order, and the next one's bound as the
-        frontier (it asks for more past it)."""
-        gait = self.gait
-        full = tree.full_table(self.graph)
-        if self._lift_bounds is None:
-            d = self.goal_index - start.k
-            values, by_slot = lift_gait_row(self.graph, gait, d)
-            n3 = len(values) - by_slot.shape[1]
-            values = values.copy()
-            values[n3:] = by_slot[full["slot"][n3:], np.arange(by_slot.shape[1])]
-            self._lift_bounds = kernels.lift_bounds(values, full["g"], full["out"], full["pos"], full["length"], d)
-        bounds = self._lift_bounds
+        the ``self.lift_take`` lift states of least ``f`` bound (the bounds of
+        :func:`seed_orders`) in that order, found in one pass over every lift state
+        (:func:`planner._search_kernels.lift_select`), and the next one's bound as the frontier
+        (the kernel asks for more past it)."""
+        graph, gait, rules = self.graph, self.gait, self.rules
+        d = self.goal_index - start.k
+        values, by_slot = lift_gait_row(graph, gait, d)
+        lifts = tree.lifts
+        chosen, g, lower, park, nxt = kernels.lift_select(
+            lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, rules.attach_cost_resting, rules.detach_cost,
+            values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples, d,
+            self.lift_take)
+        self.lift_rows = chosen
         theta_h0 = self._theta_h(start.k)
-        finite = np.flatnonzero(np.isfinite(bounds))
-        take = min(self.lift_take, len(finite))
-        if take < len(finite):
-            part = np.argpartition(bounds[finite], take)
-            chosen, rest_min = finite[part[:take]], float(bounds[finite[part[take]]])
-            frontier = rest_min + theta_h0
+        frontier = nxt + theta_h0
+        if math.isfinite(frontier):
             frontier -= 1e-9 * max(1.0, abs(frontier))
-        else:
-            chosen, frontier = finite, math.inf
-        order = chosen[np.lexsort((chosen, bounds[chosen]))]
-        return (full["g"], full["tri"], full["node"], full["pos"], full["park"], full["out"], full["length"],
-                order, bounds[order], True, theta_h0, start.k, frontier, False)
+        tri = lifts["tri"][chosen]
+        node = lifts["node"][chosen]
+        out = np.where(tri, rules.detach_cost, graph.pair_out_cost[np.where(tri, 0, node), np.maximum(park, 0)])
+        return (g, tri, node, lifts["pos"][chosen], park, out, lifts["length"][chosen],
+                np.arange(len(chosen), dtype=np.int64), lower, True, theta_h0, start.k, frontier, False)
 
     def run(self, start: LatticeState, tree: RestingTree | None = None) -> tuple[list[int], float] | None:
         """Search; the labelled actions and cost of the cheapest plan, or ``None``.
@@ -226,7 +222,7 @@ class CompiledSearch(SearchQuery):
         if seed >= 0:
             assert self.tree is not None
             if isinstance(self.tree, RestingLifts) and self.gait is not None:
-                resting = self.tree.moves_from(int(seed))
+                resting = self.tree.moves_from(int(self.lift_rows[int(seed)]))
             else:
                 resting = self.tree.moves_to(self.tree.seeds[int(seed)][1])
         return labelled_actions(rules, start, resting, moves.tolist(), b), float(cost)

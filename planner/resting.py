@@ -240,14 +240,8 @@ class RestingLifts:
         self._rows = np.array([*present, *parks], dtype=np.int64)
         self._contact = np.array([True] * len(present) + [False] * len(parks))
         lifts = self._lifts = lift_grasps(graph)
-        self.g = _kernels.resting_lifts(lifts["tri3"], lifts["pair2"], self._rows, self._contact,
-                                        rules.attach_cost_resting, rules.detach_cost)
         self.tri, self.node, self.pos = lifts["tri"], lifts["node"], lifts["pos"]
-        n3 = len(lifts["tri3"])
-        self.park = np.full(len(self.g), -1, dtype=np.int64)
-        self.park[n3:] = self._rows[lifts["free"][n3:]]
-        self._pending = np.flatnonzero(np.isfinite(self.g))
-        self._frontier = float(self.g[self._pending].min()) if len(self._pending) else math.inf
+        self._g: np.ndarray | None = None  # every lift state's cost, computed when first asked for
         self._settled = np.zeros(0, dtype=np.int64)
         self._row_of: dict[RestingKey, int] = {}
         self.seeds = _SeedView(self)
@@ -257,6 +251,44 @@ class RestingLifts:
         self._table: dict[str, np.ndarray] | None = None
         self._full: dict[str, np.ndarray] | None = None
 
+    def _costs(self) -> None:
+        lifts, rules = self._lifts, self.rules
+        self._g = _kernels.resting_lifts(lifts["tri3"], lifts["pair2"], self._rows, self._contact,
+                                         rules.attach_cost_resting, rules.detach_cost)
+        n3 = len(lifts["tri3"])
+        self._park = np.full(len(self._g), -1, dtype=np.int64)
+        self._park[n3:] = self._rows[lifts["free"][n3:]]
+        self._pending = np.flatnonzero(np.isfinite(self._g))
+        self._frontier = float(self._g[self._pending].min()) if len(self._pending) else math.inf
+
+    @property
+    def g(self) -> np.ndarray:
+        """Every lift state's least cost (rows of :func:`planner._kernels.resting_lifts`)."""
+        if self._g is None:
+            self._costs()
+        return self._g  # type: ignore[return-value]
+
+    @property
+    def park(self) -> np.ndarray:
+        """Every lift state's park row of the finger left free (−1 for 3 fingers)."""
+        if self._g is None:
+            self._costs()
+        return self._park
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The start's fingers: park rows, or contact samples (:attr:`contact`)."""
+        return self._rows
+
+    @property
+    def contact(self) -> np.ndarray:
+        return self._contact
+
+    @property
+    def lifts(self) -> dict[str, np.ndarray]:
+        """The graph's lift grasps (:func:`lift_grasps`)."""
+        return self._lifts
+
     @property
     def size(self) -> int:
         """Lift states of the resting phase (all known from the start)."""
@@ -265,23 +297,26 @@ class RestingLifts:
     def key_of(self, row: int) -> RestingKey:
         """The label-free key ``(contacts, park rows)`` of lift state ``row``."""
         targets = tuple(int(x) for x in self._lifts["targets"][row] if x >= 0)
-        parks = () if self.tri[row] else (int(self.park[row]),)
+        parks = () if self.tri[row] else (int(self._rows[self._lifts["free"][row]]),)
         return targets, parks
 
     def frontier(self) -> float:
         """Smallest cost not yet settled (``inf`` once every lift state is settled)."""
+        if self._g is None:
+            self._costs()
         return self._frontier
 
     def grow(self, limit: float, deadline: float = math.inf) -> None:
         """Settle every lift state of cost ≤ ``limit``, in order of cost (ties: by row)."""
+        g = self.g
         pending = self._pending
-        take = self.g[pending] <= limit
+        take = g[pending] <= limit
         if not take.any():
             return
         new = pending[take]
-        new = new[np.lexsort((new, self.g[new]))]
+        new = new[np.lexsort((new, g[new]))]
         self._pending = pending = pending[~take]
-        self._frontier = float(self.g[pending].min()) if len(pending) else math.inf
+        self._frontier = float(g[pending].min()) if len(pending) else math.inf
         self._settled = np.concatenate([self._settled, new])
         self.expansions += len(new)
         self.relaxed += len(new)

@@ -214,28 +214,33 @@ def test_oracle_matches_plan_costs():
         planner.cost_to_go(states[:3], [1.0, 2.0])
 
 
-def test_lift_bounds_kernel_matches_seed_orders(model):
-    """:func:`lift_bounds` (one goal offset, unsorted) against :func:`seed_orders` (sorted)."""
+def test_lift_select_kernel_matches_seed_orders(model):
+    """:func:`lift_select` (one pass, the least bounds) against :func:`seed_orders` (all lift
+    states sorted by bound) and the closed-form costs."""
     from planner import _search_kernels as kernels
     from planner.held import lift_gait_row
 
     planner = StableRotationPlanner(model)
     graph, gait, rules = planner.graph, planner.gait, planner.rules
-    lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, np.random.default_rng(2))))
-    full = lifts.full_table(graph)
+    rng = np.random.default_rng(2)
     compared = 0
     for d in (-5, -1, 0, 2, 7):
+        lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, rng)))
+        full = lifts.full_table(graph)
         values, by_slot = lift_gait_row(graph, gait, d)
-        n3 = len(values) - by_slot.shape[1]
-        values = values.copy()
-        values[n3:] = by_slot[full["slot"][n3:], np.arange(by_slot.shape[1])]
-        got = kernels.lift_bounds(values, full["g"], full["out"], full["pos"], full["length"], d)
         pair_node = np.where(full["tri"], 0, full["node"])
         table = kernels.seed_table_values(gait.tri, gait.pair_seed, full["tri"], np.where(full["tri"], full["node"], 0),
                                           pair_node, full["slot"], full["pos"], d, 1, gait.offset_lo)
         _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
-        finite = np.flatnonzero(np.isfinite(got))
-        assert sorted(finite.tolist()) == sorted(idx.tolist())
-        np.testing.assert_array_equal(got[idx], bound)
-        compared += len(idx)
+        for take in (1, 10, len(full["g"])):
+            rows, g, lower, park, nxt = kernels.lift_select(
+                lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, rules.attach_cost_resting,
+                rules.detach_cost, values, by_slot, lifts.lifts["node"], lifts.lifts["pos"], lifts.lifts["length"],
+                graph.pair_out_cost, rules.n_samples, d, take)
+            assert rows.tolist() == idx[:take].tolist()
+            np.testing.assert_array_equal(lower, bound[:take])
+            np.testing.assert_array_equal(g, full["g"][rows])
+            np.testing.assert_array_equal(park, full["park"][rows])
+            assert nxt == (bound[take] if take < len(bound) else math.inf)
+            compared += len(rows)
     assert compared > 0
