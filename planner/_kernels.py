@@ -151,3 +151,54 @@ def seed_bounds(
         out[i] = seed_bound(g[i], pos[i], length[i], bound, start_k, k_min, k_max, dtheta, theta_goal, goal_eps,
                             rotation_bound)
     return out
+
+
+@njit
+def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray,
+                  detach_cost: float) -> np.ndarray:
+    """Least cost of every lift state of the resting phase from one resting start, finger by
+    finger (exact when a finger never gains by stopping on the way,
+    :attr:`StableRotationGraph.resting_detach_useless`).
+
+    The start's three fingers are at park rows ``rows`` (``contact[f]``: finger ``f`` touches
+    sample ``rows[f]`` instead). Finger ``f`` reaches target sample ``t`` at cost 0 if it touches
+    ``t``, else ``C·contact[f] + rest[rows[f], t]``; a finger left free costs ``C·contact[f]``
+    and waits at row ``rows[f]``. A 3-finger lift grasp costs the least over the 6 assignments of
+    fingers to its samples; a 2-finger one is one lift state per finger left free (its park row
+    ``rows[free]``), ``inf`` where another finger left free waits at the same row for less (or as
+    little, and comes first).
+
+    :returns: ``g`` ``(n3 + 3·n2,)``: the 3-finger lift grasps in the order of ``lift3``, then per
+        2-finger one its three choices of the finger left free.
+    """
+    n3, n2 = lift3.shape[0], lift2.shape[0]
+    l = rest.shape[1]
+    to = np.empty((3, l))  # to[f, t]: finger f to sample t
+    for f in range(3):
+        extra = detach_cost if contact[f] else 0.0
+        for t in range(l):
+            to[f, t] = 0.0 if (contact[f] and rows[f] == t) else rest[rows[f], t] + extra
+    g = np.empty(n3 + 3 * n2)
+    for i in range(n3):
+        s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
+        a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
+        b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
+        c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
+        best = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
+        g[i] = best
+    cost = np.empty(3)
+    for i in range(n2):
+        s0, s1 = lift2[i, 0], lift2[i, 1]
+        for free in range(3):
+            a = 1 if free == 0 else 0
+            b = 1 if free == 2 else 2
+            base = detach_cost if contact[free] else 0.0
+            cost[free] = base + min(to[a, s0] + to[b, s1], to[b, s0] + to[a, s1])
+        for free in range(3):
+            kept = True
+            for other in range(3):
+                if other != free and rows[other] == rows[free] and (
+                        cost[other] < cost[free] or (cost[other] == cost[free] and other < free)):
+                    kept = False
+            g[n3 + 3 * i + free] = cost[free] if kept else np.inf
+    return g

@@ -30,25 +30,27 @@ import math
 import time
 from collections.abc import Sequence
 
+import numpy as np
+
 from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeState
 
 from .graph import StableRotationGraph
-from .held import CompiledSearch, gait_offsets, seed_orders
-from .heuristic import GaitHeuristic
+from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
+from .heuristic import GaitHeuristic, default_max_goal
 from .plan import (
     Plan,
     no_plan,
     plan_from_actions,
 )
-from .resting import RestingTree, resting_root
+from .resting import RestingLifts, RestingTree, resting_root
 from .search import LabelFreeSearch, PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
 
 _ENGINES = {"numba": CompiledSearch, "python": LabelFreeSearch}
 _WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
-_KEPT_TREES = 8  #: resting trees kept per planner (the rest start and recent resting starts)
+_KEPT_TREES = 32  #: resting trees kept per planner (the rest start and recent resting starts)
 
 
 class StableRotationPlanner(PlannerSettings):
@@ -79,6 +81,10 @@ class StableRotationPlanner(PlannerSettings):
         self._graph: StableRotationGraph | None = None
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
+        #: answers of :meth:`cost_to_go` kept, and its counters
+        self.oracle_cache_size = 200_000
+        self._oracle_cache: dict[tuple[LatticeState, float], float] = {}
+        self.oracle_stats = {"queries": 0, "hits": 0, "budget_exhausted": 0}
 
     @property
     def graph(self) -> StableRotationGraph:
@@ -91,7 +97,7 @@ class StableRotationPlanner(PlannerSettings):
     def gait(self) -> GaitHeuristic:
         """The gait-cost table of the heuristic (built once, or read from the table cache)."""
         if self._gait is None:
-            self._gait = GaitHeuristic(self.graph)
+            self._gait = GaitHeuristic(self.graph, max_goal=default_max_goal(self.graph))
         return self._gait
 
     def prepare(self, warm_up: Sequence[float] = ()) -> float:
@@ -117,17 +123,83 @@ class StableRotationPlanner(PlannerSettings):
             tree.seed_table(self.graph)
             if self.heuristic and self.engine == "numba":
                 seed_orders(tree, self.gait, self.graph, gait_offsets(self.gait, start.k))
+                if self.graph.resting_detach_useless:  # other resting starts: their lift states' gait values
+                    for d in gait_offsets(self.gait, 0):
+                        lift_gait_row(self.graph, self.gait, d)
         return time.perf_counter() - t0
 
     def _tree(self, start: LatticeState) -> RestingTree:
         """The resting tree rooted at a resting start, kept for later queries (a few roots)."""
         root = resting_root(self.rules, start)
-        detaches = bool(root[0]) or not self.graph.resting_detach_useless
-        tree = self._trees.pop(root, None) or RestingTree(self.rules, root, detaches)
+        tree = self._trees.pop(root, None)
+        if tree is None:
+            graph = self.graph
+            if root != resting_root(self.rules, self.rules.initial_state()) and graph.resting_detach_useless:
+                tree = RestingLifts(self.rules, graph, root)  # every lift state at once, in closed form
+            else:
+                tree = RestingTree(self.rules, root, bool(root[0]) or not graph.resting_detach_useless)
         self._trees[root] = tree  # most recently used last
-        while len(self._trees) > _KEPT_TREES:
-            self._trees.pop(next(iter(self._trees)))
+        while len(self._trees) > _KEPT_TREES:  # the oldest goes, never the rest start's (grown by prepare)
+            rest = resting_root(self.rules, self.rules.initial_state())
+            self._trees.pop(next(k for k in self._trees if k != rest))
         return tree
+
+    def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
+        """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm
+        (``inf`` where there is no plan; also where a query ran out of its budget, counted in
+        :attr:`oracle_stats`). Same costs as :meth:`plan`, without building the plans: each
+        query runs the compiled search alone, and answers are memoised per ``(state, goal)``
+        (:attr:`oracle_cache_size` of them, least recently used dropped first).
+
+        :param states: lattice states (resting or held).
+        :param goals: one goal per state, or one for all, rad.
+        :returns: ``float64`` array ``(len(states),)``.
+        """
+        n = len(states)
+        goal_array = np.broadcast_to(np.asarray(goals, dtype=np.float64), (n,)) if np.ndim(goals) == 0 else \
+            np.asarray(goals, dtype=np.float64)
+        if goal_array.shape != (n,):
+            raise ValueError(f"goals must be one value or one per state ({n}), got shape {goal_array.shape}")
+        out = np.empty(n)
+        cache = self._oracle_cache
+        stats = self.oracle_stats
+        for i in range(n):
+            goal = float(goal_array[i])
+            key = (states[i], goal)
+            value = cache.get(key)
+            if value is None:
+                value = self._cost_only(goal, states[i])
+                cache[key] = value
+                if len(cache) > self.oracle_cache_size:
+                    cache.pop(next(iter(cache)))
+                stats["queries"] += 1
+            else:
+                cache[key] = cache.pop(key)  # most recently used last
+                stats["hits"] += 1
+            out[i] = value
+        return out
+
+    def _cost_only(self, theta_goal: float, start: LatticeState) -> float:
+        """The optimal cost of one query, without its plan (``inf``: none, or out of budget)."""
+        graph = self.graph
+        gait = self.gait if self.heuristic else None
+        query = self._open_query(theta_goal, start, {})
+        if isinstance(query, Plan):
+            return float(query.cost)
+        start, bounds = query
+        if self.engine != "numba":
+            return float(self.plan(theta_goal, start).cost)
+        search = CompiledSearch(
+            self.rules, graph, bounds, use_heuristic=self.heuristic, max_expansions=self.max_expansions,
+            time_budget=self.time_budget, gait=gait,
+        )
+        search.cost_only = True
+        result = search.run(start, self._tree(start) if start.resting else None)
+        if result is None:
+            if search.exhausted:
+                self.oracle_stats["budget_exhausted"] += 1
+            return math.inf
+        return result[1]
 
     def plan(self, theta_goal: float, start: LatticeState | None = None) -> Plan:
         """The cheapest plan from ``start`` (default: the rest start) to ``theta_goal``.

@@ -1,0 +1,246 @@
+"""The stable-rotation planner from the states a random policy visits: the closed-form resting
+phase against the resting Dijkstra tree, plans from random starts against plain Dijkstra with
+the resting tree and against the stable-grasp baseline, and the checks of bad queries."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, seed, settings
+from hypothesis import strategies as st
+
+from micromanip_env.lattice import LatticeRules, LatticeState
+from planner import StableGraspPlanner, StableRotationPlanner
+from planner.bench import random_walk_starts as random_walk_states
+from planner.graph import StableRotationGraph
+from planner.plan import labelled_actions
+from planner.resting import RestingLifts, RestingTree, resting_root
+
+from strategies import random_planar_object, small_model
+
+SMALL = [("b", 20), ("a", 24), ("c", 28), ("square120", 16)]
+W_ROTS = (0.0, 0.01)
+
+
+@pytest.fixture(scope="module", params=SMALL, ids=[f"{n}-{l}" for n, l in SMALL])
+def model(request):
+    name, samples = request.param
+    return small_model(name, samples)
+
+
+def random_resting_start(rules: LatticeRules, rng: np.random.Generator) -> LatticeState:
+    """A random resting start: separated accessible contacts on random fingers, the other
+    fingers parked at their home or behind a random sample."""
+    acc = np.flatnonzero(rules.tables.accessible)
+    n = int(rng.integers(0, 4))
+    present: list[int] = []
+    for j in rng.permutation(acc).tolist():
+        if len(present) == n:
+            break
+        if all(rules.separated[j, x] for x in present):
+            present.append(j)
+    fingers = rng.permutation(3).tolist()
+    contacts: list[int | None] = [None] * 3
+    parks: list[int | None] = [None] * 3
+    for f, j in zip(fingers, present, strict=False):
+        contacts[f] = j
+    for f in range(3):
+        if contacts[f] is None:
+            parks[f] = -1 if rng.random() < 0.4 else int(rng.integers(0, rules.n_samples))
+    return LatticeState(0, tuple(contacts), tuple(parks), True, 0.0)  # type: ignore[arg-type]
+
+
+def test_closed_form_resting_phase_matches_the_resting_tree(model):
+    """Every lift state and its least resting cost, from random resting starts: the closed form
+    (:class:`RestingLifts`) against the Dijkstra tree over resting states grown to the end."""
+    rules = LatticeRules(model, 0.01)
+    graph = StableRotationGraph(rules)
+    assert graph.resting_detach_useless
+    rng = np.random.default_rng(model.n_samples)
+    compared = 0
+    for _ in range(12):
+        start = random_resting_start(rules, rng)
+        root = resting_root(rules, start)
+        tree = RestingTree(rules, root, detaches=True)
+        tree.grow(math.inf)
+        want = dict((key, g) for g, key in tree.seeds)
+        lifts = RestingLifts(rules, graph, root)
+        lifts.grow(math.inf)
+        got = {key: g for g, key in lifts.seeds}
+        assert set(got) <= set(want), root
+        held = rules.attach_cost_held
+        for key, g in want.items():
+            if key in got:  # a lift state of both: the tree's cost is the least, the closed form's is real
+                assert got[key] >= g - 1e-9
+            if not key[1]:  # 3-finger lift states: the same cost
+                assert math.isclose(got[key], g, rel_tol=1e-12, abs_tol=1e-9), (root, key)
+            else:  # 2-finger: one of the closed form's, same grasp, is no worse whatever the free finger does next
+                assert any(
+                    other[0] == key[0] and c <= g + 1e-9 and np.all(c + held[other[1][0]] <= g + held[key[1][0]] + 1e-9)
+                    for other, c in got.items()), (root, key)
+            compared += 1
+        # its moves replay through the lattice rules at the cost found
+        for g, key in list(lifts.seeds)[:: max(1, len(lifts.seeds) // 25)]:
+            actions = labelled_actions(rules, start, lifts.moves_to(key), [], None)  # type: ignore[arg-type]
+            state, cost = start, 0.0
+            for a in actions:
+                state, c = rules.apply(state, a, 0.0)
+                cost += c
+            assert resting_root(rules, state) == key and math.isclose(cost, g, rel_tol=1e-12, abs_tol=1e-9)
+    assert compared > 200
+
+
+def _reference(model, w_rot: float) -> StableRotationPlanner:
+    """Plain Dijkstra with the resting phase searched state by state (the resting tree)."""
+    ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False)
+    ref.graph.resting_detach_useless = False
+    return ref
+
+
+@pytest.mark.parametrize("w_rot", W_ROTS)
+def test_random_policy_starts_same_cost_as_dijkstra(model, w_rot):
+    """Hundreds of starts a random policy visits (resting and held, 1–3 contacts, any parks,
+    unreachable goals included): A* equals plain Dijkstra with the resting tree."""
+    rules = LatticeRules(model, w_rot)
+    rng = np.random.default_rng(7 + model.n_samples + int(100 * w_rot))
+    starts = random_walk_states(rules, rng, episodes=40)
+    fast, tree_ref = StableRotationPlanner(model, w_rot=w_rot), _reference(model, w_rot)
+    ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False)
+    compared = unreachable = resting = 0
+    for i, (state, goal) in enumerate(starts[:200]):
+        turns = goal + float(rng.choice((-1, 1))) * 2 * math.pi * float(rng.integers(1, 4))
+        for theta_goal in (goal, turns) if i % 4 == 0 else (goal,):
+            # plain Dijkstra; every 8th start with the resting phase searched state by state
+            b = (tree_ref if i % 8 == 0 else ref).plan(theta_goal, start=state)
+            a = fast.plan(theta_goal, start=state)
+            assert a.found == b.found, (state, theta_goal, a.reason, b.reason)
+            assert "budget" not in a.reason and "budget" not in b.reason
+            if a.found:
+                assert math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9), (state, theta_goal)
+            unreachable += not a.found
+            resting += state.resting
+            compared += 1
+    assert compared >= 220 and unreachable > 0 and resting > 20
+
+
+@pytest.mark.parametrize("w_rot", W_ROTS)
+def test_random_policy_starts_agree_with_the_baseline(w_rot):
+    """The stable-grasp baseline (an independent search over the lattice) from random starts."""
+    model = small_model("b", 20)
+    rules = LatticeRules(model, w_rot)
+    rng = np.random.default_rng(11 + int(100 * w_rot))
+    starts = random_walk_states(rules, rng, episodes=15)
+    fast, base = StableRotationPlanner(model, w_rot=w_rot), StableGraspPlanner(model, w_rot=w_rot)
+    compared = 0
+    for state, goal in starts[::2]:
+        a, b = fast.plan(goal, start=state), base.plan(goal, start=state)
+        assert a.found == b.found, (state, goal, a.reason, b.reason)
+        if a.found:
+            assert math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9)
+        compared += 1
+    assert compared >= 40
+
+
+@seed(3)
+@settings(max_examples=8)
+@given(data=st.data())
+def test_random_polygon_random_starts_hypothesis(data):
+    """Random polygons, random-policy starts, both weights: A* equals plain Dijkstra."""
+    poly_seed = data.draw(st.integers(0, 2**31 - 1), label="polygon seed")
+    model = small_model(random_planar_object(np.random.default_rng(poly_seed)), 16)
+    w_rot = data.draw(st.sampled_from(W_ROTS), label="w_rot")
+    rules = LatticeRules(model, w_rot)
+    starts = random_walk_states(rules, np.random.default_rng(poly_seed), episodes=6)
+    fast, ref = StableRotationPlanner(model, w_rot=w_rot), _reference(model, w_rot)
+    for state, goal in starts[:20]:
+        a, b = fast.plan(goal, start=state), ref.plan(goal, start=state)
+        assert a.found == b.found and (not a.found or math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9))
+
+
+def test_inconsistent_starts_name_the_field():
+    model = small_model("b", 20)
+    rules = LatticeRules(model, 0.01)
+    planner = StableRotationPlanner(model)
+    acc = np.flatnonzero(rules.tables.accessible)
+    close = next((int(a), int(b)) for a in acc for b in acc if a != b and not rules.separated[a, b])
+    cases = [
+        (LatticeState(0, (int(acc[0]), None, None), (3, -1, -1), True, 0.0), r"parks\[0\] = 3"),
+        (LatticeState(1, (None, None, None), (-1, -1, -1), True, model.dtheta), r"resting start lies at θ = 0"),
+        (LatticeState(0, (close[0], close[1], None), (None, None, -1), True, 0.0), "inadmissible"),
+        (LatticeState(0, (None, None, None), (-1, -1, 99), True, 0.0), "park code"),
+    ]
+    inaccessible = np.flatnonzero(~rules.tables.accessible)
+    if len(inaccessible):
+        cases.append((LatticeState(0, (int(inaccessible[0]), None, None), (None, -1, -1), True, 0.0), "not accessible"))
+    for start, message in cases:
+        with pytest.raises(ValueError, match=message):
+            planner.plan(1.0, start=start)
+    assert len(cases) >= 4
+
+
+def test_python_engine_from_random_starts_same_cost():
+    """The plain Python search (the compiled one's reference) from random-policy starts."""
+    model = small_model("b", 20)
+    rules = LatticeRules(model, 0.01)
+    starts = random_walk_states(rules, np.random.default_rng(23), episodes=10)
+    fast, slow = StableRotationPlanner(model), StableRotationPlanner(model, engine="python")
+    compared = 0
+    for state, goal in starts[:40]:
+        a, b = fast.plan(goal, start=state), slow.plan(goal, start=state)
+        assert a.found == b.found and (not a.found or math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9))
+        compared += 1
+    assert compared >= 30
+
+
+def test_oracle_matches_plan_costs():
+    """``cost_to_go`` gives the plans' costs (``inf`` for no plan), memoised, for one goal or one
+    per state; a wrong number of goals is an error."""
+    model = small_model("b", 20)
+    planner = StableRotationPlanner(model)
+    starts = random_walk_states(planner.rules, np.random.default_rng(29), episodes=12)[:50]
+    states, goals = [s for s, _ in starts], np.array([g for _, g in starts])
+    costs = planner.cost_to_go(states, goals)
+    want = np.array([planner.plan(float(g), start=s).cost for s, g in starts])
+    assert np.array_equal(np.isfinite(costs), np.isfinite(want)) and np.isinf(costs).any()
+    np.testing.assert_allclose(costs[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-9)
+    queries = planner.oracle_stats["queries"]
+    again = planner.cost_to_go(states, goals)
+    assert np.array_equal(again, costs) and planner.oracle_stats["queries"] == queries
+    assert planner.oracle_stats["hits"] >= len(states)
+    np.testing.assert_allclose(planner.cost_to_go(states[:3], 1.0), [planner.plan(1.0, s).cost for s in states[:3]])
+    with pytest.raises(ValueError, match="goals"):
+        planner.cost_to_go(states[:3], [1.0, 2.0])
+
+
+def test_lift_select_kernel_matches_seed_orders(model):
+    """:func:`lift_select` (one pass, the least bounds) against :func:`seed_orders` (all lift
+    states sorted by bound) and the closed-form costs."""
+    from planner import _search_kernels as kernels
+    from planner.held import lift_gait_row
+
+    planner = StableRotationPlanner(model)
+    graph, gait, rules = planner.graph, planner.gait, planner.rules
+    rng = np.random.default_rng(2)
+    compared = 0
+    for d in (-5, -1, 0, 2, 7):
+        lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, rng)))
+        full = lifts.full_table(graph)
+        values, by_slot = lift_gait_row(graph, gait, d)
+        pair_node = np.where(full["tri"], 0, full["node"])
+        table = kernels.seed_table_values(gait.tri, gait.pair_seed, full["tri"], np.where(full["tri"], full["node"], 0),
+                                          pair_node, full["slot"], full["pos"], d, 1, gait.offset_lo)
+        _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
+        for take in (1, 10, len(full["g"])):
+            rows, g, lower, park, nxt = kernels.lift_select(
+                lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, rules.attach_cost_resting,
+                rules.detach_cost, values, by_slot, lifts.lifts["node"], lifts.lifts["pos"], lifts.lifts["length"],
+                graph.pair_out_cost, rules.n_samples, d, take)
+            assert rows.tolist() == idx[:take].tolist()
+            np.testing.assert_array_equal(lower, bound[:take])
+            np.testing.assert_array_equal(g, full["g"][rows])
+            np.testing.assert_array_equal(park, full["park"][rows])
+            assert nxt == (bound[take] if take < len(bound) else math.inf)
+            compared += len(rows)
+    assert compared > 0
