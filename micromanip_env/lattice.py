@@ -64,17 +64,17 @@ GOAL_LIMIT = 20.0 * math.pi
 
 def check_goal(theta_goal: object, name: str = "theta_goal") -> float:
     """``theta_goal`` as a float, or ``ValueError``/``TypeError`` naming the problem: not a real
-    number, NaN, infinite, or beyond ±:data:`GOAL_LIMIT` (ten turns)."""
+    number, NaN, infinite, or out of the range ±:data:`GOAL_LIMIT` (ten turns)."""
     if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.integer | np.floating):
         raise TypeError(f"{name} must be a real number of rad, got {type(theta_goal).__name__}")
     goal = float(theta_goal)
+    accepted = f"|{name}| ≤ {GOAL_LIMIT:.4f} rad (±3600°, ten turns)"
     if math.isnan(goal):
-        raise ValueError(f"{name} is NaN; give a goal within ±{GOAL_LIMIT:.4f} rad (±3600°, ten turns)")
-    if not abs(goal) <= GOAL_LIMIT:
-        raise ValueError(
-            f"{name} = {goal:.6g} rad ({math.degrees(goal):.6g}°) is beyond the ±{GOAL_LIMIT:.4f} rad "
-            f"(±3600°, ten turns) that plans may span"
-        )
+        raise ValueError(f"{name} is NaN, not a finite number; accepted: {accepted}")
+    if math.isinf(goal):
+        raise ValueError(f"{name} = {goal} is not finite; accepted: {accepted}")
+    if abs(goal) > GOAL_LIMIT:
+        raise ValueError(f"{name} = {goal:.6g} rad ({math.degrees(goal):.6g}°) is out of range; accepted: {accepted}")
     return goal
 
 

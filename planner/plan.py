@@ -17,6 +17,7 @@ import numpy as np
 
 from micromanip_env.lattice import (
     GOAL_EPS,
+    GOAL_LIMIT,
     LIFT,
     ROTATE_CCW,
     ROTATE_CW,
@@ -25,6 +26,7 @@ from micromanip_env.lattice import (
     LatticeRules,
     LatticeState,
     attach_action,
+    check_goal,
     detach_action,
 )
 
@@ -138,21 +140,9 @@ def structural_reason(rules: LatticeRules, start: LatticeState) -> str:
     return ""
 
 
-#: the largest ``|θ_goal|`` a query accepts: 16 turns, rad
-MAX_GOAL = 32 * math.pi
-
-
-def check_goal(theta_goal: object, name: str = "theta_goal") -> float:
-    """Validate a goal orientation: a real number (``TypeError`` otherwise), finite and with
-    ``|θ_goal| ≤`` :data:`MAX_GOAL` (``ValueError`` naming the value and the range)."""
-    if isinstance(theta_goal, bool) or not isinstance(theta_goal, int | float | np.integer | np.floating):
-        raise TypeError(f"{name} must be a real number, got {type(theta_goal).__name__}")
-    value = float(theta_goal)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r} (accepted: |{name}| ≤ {MAX_GOAL:.6g} rad)")
-    if abs(value) > MAX_GOAL:
-        raise ValueError(f"{name} = {value!r} rad is out of range: |{name}| ≤ {MAX_GOAL:.6g} rad (16 turns)")
-    return value
+#: the largest ``|θ_goal|`` a query accepts (ten turns, rad): one bound for the planners, the
+#: environments and the command line
+MAX_GOAL = GOAL_LIMIT
 
 
 def _check_resting(rules: LatticeRules, start: LatticeState, contacts: tuple) -> None:

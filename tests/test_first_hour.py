@@ -45,9 +45,9 @@ def test_check_goal_names_the_problem():
     assert check_goal(GOAL_LIMIT) == GOAL_LIMIT and check_goal(-3) == -3.0
     with pytest.raises(ValueError, match="theta_goal is NaN"):
         check_goal(math.nan)
-    with pytest.raises(ValueError, match="beyond"):
-        check_goal(math.inf)
-    with pytest.raises(ValueError, match="beyond"):
+    with pytest.raises(ValueError, match="theta_goal = -inf is not finite"):
+        check_goal(-math.inf)
+    with pytest.raises(ValueError, match=r"out of range; accepted: .* ten turns"):
         check_goal(np.nextafter(GOAL_LIMIT, math.inf))
     with pytest.raises(TypeError, match="real number"):
         check_goal("1.0")
@@ -61,7 +61,7 @@ def test_env_reset_goal_errors_say_what_is_wrong():
         env.reset(options={"theta_goal": math.nan})
     with pytest.raises(ValueError, match=r"outside this env's goal bound ±3\.14159 rad.*goal_range=\(-4, 4\)"):
         env.reset(options={"theta_goal": 4.0})
-    with pytest.raises(ValueError, match="beyond"):
+    with pytest.raises(ValueError, match="out of range"):
         env.reset(options={"theta_goal": 1e9})
     wide = gym.make("MicroHand-v0", object="b", goal_range=(-4.0, 4.0))
     assert wide.reset(options={"theta_goal": 4.0})[0]["desired_goal"] is not None
