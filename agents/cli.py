@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import re
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 from micromanip_env.extras import missing_extra, missing_extra_message
 
@@ -84,9 +86,27 @@ def _compile_kernels(args: argparse.Namespace) -> None:
         ensure_compiled(kernel_groups(*names), load=())  # cached kernels load when first called
 
 
+def _keep_matplotlib_in_the_cache() -> None:
+    """Figures of the commands keep matplotlib's font cache in the table cache folder
+    (``<cache>/matplotlib``) when the user has no matplotlib folder of their own (no
+    ``MPLCONFIGDIR``, no ``~/.config/matplotlib`` nor ``~/.cache/matplotlib``): a command then
+    writes only where it was asked to and into the documented cache. A user's own matplotlib
+    set-up is left as it is."""
+    if "MPLCONFIGDIR" in os.environ or "matplotlib" in sys.modules:
+        return
+    home = Path.home()
+    config = Path(os.environ.get("XDG_CONFIG_HOME") or home / ".config") / "matplotlib"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or home / ".cache") / "matplotlib"
+    if not config.exists() and not cache.exists():
+        from micromanip_env.tables import cache_dir
+
+        os.environ["MPLCONFIGDIR"] = str(cache_dir() / "matplotlib")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _keep_matplotlib_in_the_cache()
     shown, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         _compile_kernels(args)

@@ -186,3 +186,24 @@ def test_gym_make_accepts_a_planar_object_and_a_vertex_list():
         gym.make("MicroHand-v0", object=5)
     with pytest.raises(ValueError, match="unknown object 'zzz'"):
         gym.make("MicroHand-v0", object="zzz")
+
+
+def test_a_figure_command_writes_only_the_documented_cache_in_a_fresh_home(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("MPLCONFIGDIR", "XDG_CACHE_HOME", "XDG_CONFIG_HOME",
+                                                             "MICROMANIP_CACHE")}
+    env |= {"HOME": str(home), "MPLBACKEND": "Agg"}
+    out = subprocess.run([sys.executable, "-m", "agents.cli", "plan", "--object", "square120", "--samples", "24",
+                          "--rotate", "90", "--out", str(tmp_path / "plan.png")],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "plan.png").is_file()
+    written = sorted(str(p.relative_to(home)) for p in home.rglob("*"))
+    assert written[:2] == [".cache", ".cache/micromanip"], written
+    assert all(p.startswith(".cache/micromanip") for p in written[1:]), written
+    assert any(p.startswith(".cache/micromanip/matplotlib") for p in written), "matplotlib's cache moved there"
