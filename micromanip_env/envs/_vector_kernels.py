@@ -13,6 +13,12 @@ attach_cost, q2, q3, features, scalars)`` and ``params`` a ``float64`` array ind
 
 Per-step outputs (``out_f``: ``float64[N, 3]`` = reward, step cost, previous scaled ``θ``;
 ``out_b``: ``uint8[N, 7]`` indexed by the ``O_*`` constants).
+
+Disturbances (:mod:`._disturb_kernels`): ``disturbance`` is the tuple ``(dparams, admissible,
+frames, bounds, uniforms, normals, outcome, noisy)``: the single environment's settings and
+model arrays, each row's draws of the step (``float64[N, 5]`` and ``[N, 4]``, drawn by the
+caller from that environment's generator), each row's outcome (``int64[N, 4]``) and noisy
+observation (``float32[N, 27]``, written only when a noise level is on).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ import numba
 import numpy as np
 
 from .._kernels import njit, njit_parallel
+from . import _disturb_kernels as dkern
 from . import _step_kernels as kern
 
 P_SPARSE, P_DROP_ON_INFEASIBLE, P_MAX_STEPS, P_TIME_LIMIT = 0, 1, 2, 3
@@ -58,17 +65,18 @@ def _reset_row(i, goal, st, fs, masks, obs, steps, costs, model):
 
 
 @njit
-def _finish_row(i, success, st, fs, steps, params, out_f, out_b):
+def _finish_row(i, success, st, fs, steps, params, out_f, out_b, outcome):
     """Termination, truncation and reward of row ``i`` once its success is known
     (``MicroHandEnv.step`` and ``RewardTerms.step``, the same operations in the same order)."""
     feasible = out_b[i, O_FEASIBLE] != 0
-    dropped = (not feasible) and params[P_DROP_ON_INFEASIBLE] != 0.0
+    action_drop = (not feasible) and params[P_DROP_ON_INFEASIBLE] != 0.0
+    dropped = action_drop or outcome[i, dkern.OUT_DROPPED] != 0
     dead_end = (not success) and fs[i, kern.N_LEGAL] == 0.0
     terminated = success or dropped or dead_end
     truncated = (not terminated) and steps[i] >= params[P_MAX_STEPS]
     if params[P_TIME_LIMIT] > 0.0 and steps[i] >= params[P_TIME_LIMIT]:
         truncated = True  # gym.make's TimeLimit wrapper
-    noop = (not feasible) and (not dropped)
+    noop = (not feasible) and (not action_drop)
     if params[P_SPARSE] != 0.0:
         reward = 0.0 if success else -1.0
     else:
@@ -94,10 +102,29 @@ def _finish_row(i, success, st, fs, steps, params, out_f, out_b):
 
 
 @njit
-def _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs, model, params, out_f, out_b):
+def _clear_outcome(i, outcome):
+    outcome[i, dkern.OUT_SLIP_FINGER] = -1
+    outcome[i, dkern.OUT_SLIP_SHIFT] = 0
+    outcome[i, dkern.OUT_LOST_FINGER] = -1
+    outcome[i, dkern.OUT_DROPPED] = 0
+
+
+@njit
+def _observe_noisy(i, st, fs, obs, model, disturbance):
+    dparams, _, frames, bounds, _, normals, _, noisy = disturbance
+    if dparams[dkern.D_THETA_NOISE] > 0.0 or dparams[dkern.D_CONTACT_NOISE] > 0.0:
+        dkern.noisy_observation(st[i], fs[i], normals[i], dparams, frames, bounds, model[7], obs[i], noisy[i])
+
+
+@njit
+def _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs, model, params, out_f, out_b,
+                 disturbance):
     """One environment's share of a vector step: an autoreset to ``goals[i]``, or ``actions[i]``."""
+    dparams, admissible, _, _, uniforms, _, outcome, _ = disturbance
+    _clear_outcome(i, outcome)
     if autoreset[i]:
         _reset_row(i, goals[i], st, fs, masks, obs, steps, costs, model)
+        _observe_noisy(i, st, fs, obs, model, disturbance)
         out_f[i, F_REWARD] = 0.0
         out_f[i, F_STEP_COST] = 0.0
         out_f[i, F_PREVIOUS] = fs[i, kern.THETA_SCALED]
@@ -119,8 +146,14 @@ def _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs,
         out_f[i, F_STEP_COST] = 0.0
     steps[i] += 1
     out_b[i, O_FEASIBLE] = feasible
+    action_drop = (not feasible) and params[P_DROP_ON_INFEASIBLE] != 0.0
+    # with both probabilities 0 (disturbances off or noise only) this changes nothing
+    if not action_drop and dkern.disturb(st[i], uniforms[i], dparams, admissible, per_sample, flags2, flags3,
+                                         outcome[i]):
+        kern.refresh(st[i], fs[i], flags3, flags2, per_sample, q2, q3, features, scalars, masks[i], obs[i])
+    _observe_noisy(i, st, fs, obs, model, disturbance)
     success = False
-    if feasible and st[i, kern.RESTING] == 0:
+    if feasible and st[i, kern.RESTING] == 0 and outcome[i, dkern.OUT_DROPPED] == 0:
         distance = abs(fs[i, kern.THETA] - fs[i, kern.GOAL])
         if distance <= params[P_SURE_SUCCESS]:
             success = True
@@ -128,29 +161,35 @@ def _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs,
             # decided by the caller on the float32 goals, as the single environment does
             out_b[i, O_PENDING] = 1
             return
-    _finish_row(i, success, st, fs, steps, params, out_f, out_b)
+    _finish_row(i, success, st, fs, steps, params, out_f, out_b, outcome)
 
 
 @njit_parallel
-def step_batch(actions, autoreset, goals, st, fs, masks, obs, steps, costs, model, params, out_f, out_b):
+def step_batch(actions, autoreset, goals, st, fs, masks, obs, steps, costs, model, params, out_f, out_b,
+               disturbance):
     """Advance every environment, the rows spread over numba's threads (the caller sets how
     many; compiled as a parallel loop, it is also the fastest form on one thread)."""
     for i in numba.prange(st.shape[0]):
-        _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs, model, params, out_f, out_b)
+        _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs, model, params, out_f, out_b,
+                     disturbance)
 
 
 @njit
-def finish_rows(rows, successes, st, fs, steps, params, out_f, out_b):
+def finish_rows(rows, successes, st, fs, steps, params, out_f, out_b, outcome):
     """Complete the rows left pending by a step, given their success."""
     for n in range(rows.shape[0]):
-        _finish_row(rows[n], successes[n] != 0, st, fs, steps, params, out_f, out_b)
+        _finish_row(rows[n], successes[n] != 0, st, fs, steps, params, out_f, out_b, outcome)
 
 
 @njit
-def reset_rows(rows, goals, st, fs, masks, obs, steps, costs, model):
+def reset_rows(rows, goals, st, fs, masks, obs, steps, costs, model, disturbance):
     """Reset the listed rows to the resting start with goals ``goals`` (one per listed row)."""
+    outcome = disturbance[6]
     for n in range(rows.shape[0]):
-        _reset_row(rows[n], goals[n], st, fs, masks, obs, steps, costs, model)
+        i = rows[n]
+        _reset_row(i, goals[n], st, fs, masks, obs, steps, costs, model)
+        _clear_outcome(i, outcome)
+        _observe_noisy(i, st, fs, obs, model, disturbance)
 
 
 @njit

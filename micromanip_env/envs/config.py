@@ -17,10 +17,12 @@ from typing import Any
 from ..geometry import BUILTIN_OBJECTS, PlanarObject
 from ..params import HandParams
 
-__all__ = ["INFEASIBLE_POLICIES", "REWARD_MODES", "MicroHandConfig"]
+__all__ = ["DISTURBANCE_FIELDS", "INFEASIBLE_POLICIES", "REWARD_MODES", "MicroHandConfig"]
 
 REWARD_MODES = ("sparse", "dense", "planner")
 INFEASIBLE_POLICIES = ("terminate", "noop")
+#: the disturbance settings (all 0 = off, the default); see ``docs/disturbances.md``
+DISTURBANCE_FIELDS = ("slip_probability", "loss_probability", "theta_noise", "contact_noise")
 
 _HAND = HandParams()
 
@@ -70,6 +72,14 @@ class MicroHandConfig:
         Set it in the configuration (YAML, ``config={...}``): ``gym.make``'s own
         ``max_episode_steps`` keyword never reaches the environment (Gymnasium turns it into a
         ``TimeLimit`` wrapper, which can only shorten episodes).
+    :param slip_probability: contact slip: the probability per step, in [0, 1], that one contact
+        of the held object slides 1 or 2 samples along its edge (0 = off).
+    :param loss_probability: finger loss: the probability per step, in [0, 1], that one contact
+        finger of the held object lets go (0 = off).
+    :param theta_noise: standard deviation of the Gaussian noise on the observed ``θ``, rad,
+        in [0, π] (0 = off).
+    :param contact_noise: standard deviation of the Gaussian noise on the observed contact
+        positions (arc length along the contour), µm, in [0, 1000] (0 = off).
     """
 
     object: str = "b"
@@ -97,10 +107,15 @@ class MicroHandConfig:
     gamma: float = 0.99  # 1
     no_plan_potential: float = -10.0  # ρ of cost-to-go
     max_episode_steps: int = 200  # steps
+    slip_probability: float = 0.0  # per step
+    loss_probability: float = 0.0  # per step
+    theta_noise: float = 0.0  # rad (standard deviation)
+    contact_noise: float = 0.0  # µm (standard deviation)
 
     def __post_init__(self) -> None:
         self._check_model_fields()
         self._check_episode_fields()
+        self._check_disturbance_fields()
 
     def _check_model_fields(self) -> None:
         if not isinstance(self.object, str | Path):
@@ -148,7 +163,22 @@ class MicroHandConfig:
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
             raise ValueError(f"max_episode_steps must be an integer ≥ 1, got {steps!r}")
 
+    def _check_disturbance_fields(self) -> None:
+        ranges = {"slip_probability": (1.0, ""), "loss_probability": (1.0, ""),
+                  "theta_noise": (math.pi, " rad"), "contact_noise": (1000.0, " µm")}
+        for name, (high, unit) in ranges.items():
+            value = _real(name, getattr(self, name))
+            if not 0.0 <= value <= high:
+                shown = "π" if high == math.pi else f"{high:g}"
+                raise ValueError(f"{name} must lie in [0, {shown}]{unit}, got {value}")
+            object.__setattr__(self, name, value)
+
     # -- derived -----------------------------------------------------------------------------
+    @property
+    def disturbed(self) -> bool:
+        """Some disturbance is on (a nonzero slip or loss probability or noise level)."""
+        return any(getattr(self, name) > 0 for name in DISTURBANCE_FIELDS)
+
     def hand_params(self) -> HandParams:
         """The :class:`HandParams` of this configuration."""
         return HandParams.from_dict({name: getattr(self, name) for name in HandParams.field_names()})

@@ -77,6 +77,12 @@ class LatticeEngine:
         self.quality2 = np.ascontiguousarray(t.quality2, dtype=np.float64)
         self.quality3 = np.ascontiguousarray(t.quality3, dtype=np.float64)
         self.features = self._features()
+        #: disturbance arrays (:mod:`._disturb_kernels`): admissible samples, contact frames
+        self.admissible = np.ascontiguousarray(t.admissible.astype(np.uint8))
+        phase_rate = 2 * np.pi / model.obj.perimeter
+        self.frames = np.ascontiguousarray(np.column_stack([
+            phase_rate * model.samples.s, np.full(l, phase_rate), model.samples.tangents / self.rho,
+        ]))
         params = model.params
         force = max(params.pull_off, math.hypot(params.max_push, params.mu * (params.max_push + params.pull_off)))
         #: |quality| ≤ Σ over 3 contacts of the largest wrench norm (|moment/ρ| ≤ |force|)

@@ -14,14 +14,24 @@ from gymnasium import spaces
 
 from ..hand import HandModel
 from ..lattice import LatticeRules, LatticeState
+from . import _disturb_kernels as dkern
 from . import _step_kernels as kern
 from .config import MicroHandConfig
 from .engine import GOAL_SIZE, OBS_SIZE, LatticeEngine, engine_for
 from .rewards import SUCCESS_BAND, PlannerPotential, RewardTerms, goal_success
 
-__all__ = ["MicroHandEnv"]
+__all__ = ["MicroHandEnv", "disturbance_generator"]
 
 ObsType = dict[str, np.ndarray]
+
+#: spawn key of the disturbance stream: a seed's disturbances never share draws with its goals
+DISTURBANCE_STREAM = 0xD157
+
+
+def disturbance_generator(seed: int | None) -> np.random.Generator:
+    """The disturbance generator of an environment reset with ``seed`` (``None``: entropy), a
+    stream apart from the goal generator ``seeding.np_random(seed)``."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(DISTURBANCE_STREAM,))))
 
 
 class MicroHandEnv(gym.Env[ObsType, np.int64]):
@@ -110,7 +120,30 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
     2. Termination: an infeasible action under ``infeasible_action="terminate"`` drops the
        object (``info["dropped"]``, failure; the last observation is the one before the drop).
     3. Termination: no action is feasible (``info["dead_end"]``, failure).
-    4. Truncation: ``max_episode_steps`` steps (default 200).
+    4. Termination: a disturbance leaves an unstable grasp (``info["dropped"]`` and
+       ``info["disturbance"]["dropped"]``, failure; only with disturbances on).
+    5. Truncation: ``max_episode_steps`` steps (default 200).
+
+    ## Disturbances
+
+    Seeded and off by default (``docs/disturbances.md`` has the details). After each step's
+    action, while the object is held:
+
+    - contact slip (``slip_probability``): one contact, drawn uniformly, slides ``±1`` or
+      ``±2`` samples (drawn uniformly) along its edge, stopping early before a vertex, an
+      inadmissible sample or another finger; the object keeps its orientation ``θ``;
+    - finger loss (``loss_probability``): one contact finger, drawn uniformly, lets go and is
+      parked where a detach would park it (in a 2-contact grasp the object then always drops:
+      one contact is never stable);
+    - the object drops (termination, failure) when the grasp left is not stable.
+
+    Observation noise (``theta_noise`` rad, ``contact_noise`` µm of arc length, Gaussian)
+    perturbs every observed copy of ``θ`` (``observation`` and ``achieved_goal``) and the
+    phase and centre of each contact in ``observation``; never the state, the reward, the
+    success, the mask or ``info``. The draws come from a generator of their own, seeded with
+    the reset seed (goals do not change when disturbances are turned on). With a disturbance
+    on, ``info["disturbance"]`` reports ``slip_finger`` (``-1``: none), ``slip`` (signed
+    samples moved), ``lost_finger`` and ``dropped``.
 
     ## Arguments
 
@@ -122,7 +155,8 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
 
     ``config`` is a :class:`MicroHandConfig`, a mapping or a YAML path; every other keyword is
     a field of :class:`MicroHandConfig` (object, ``n_samples``, the hand parameters, goal range
-    and tolerance, reward mode and weights, infeasible-action policy, episode length). Unknown
+    and tolerance, reward mode and weights, infeasible-action policy, episode length,
+    disturbances). Unknown
     keywords raise ``ValueError`` listing the known ones. The episode length is the field
     ``max_episode_steps``, set through ``config`` (``gym.make``'s keyword of that name only
     adds a ``TimeLimit`` wrapper, which can shorten episodes, never lengthen them).
@@ -194,6 +228,15 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             cfg.progress_weight, cfg.success_bonus, cfg.drop_penalty, cfg.infeasible_penalty,
         )
         self._renderer: Any = None
+        self._disturbed = cfg.disturbed
+        self._noisy = cfg.theta_noise > 0 or cfg.contact_noise > 0
+        self._dparams = np.array([cfg.slip_probability, cfg.loss_probability, cfg.theta_noise, cfg.contact_noise])
+        self._obs_bound = high.astype(np.float64)
+        self._uniforms = np.zeros(dkern.N_UNIFORMS)
+        self._normals = np.zeros(dkern.N_NORMALS)
+        self._outcome = np.array([-1, 0, -1, 0], dtype=np.int64)
+        self._noisy_buf = np.zeros_like(self._obs_buf)
+        self._disturb_rng: np.random.Generator | None = None
         self._refresh()
 
     # -- public views ------------------------------------------------------------------------
@@ -222,6 +265,50 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         """Cost of the episode so far, µm."""
         return self._cost
 
+    @property
+    def disturbance_random(self) -> np.random.Generator:
+        """The generator of the disturbances (seeded by ``reset(seed=...)``, apart from
+        :attr:`np_random`)."""
+        if self._disturb_rng is None:
+            self._disturb_rng = disturbance_generator(None)
+        return self._disturb_rng
+
+    def estimate_state(self, observation: Mapping[str, np.ndarray]) -> LatticeState:
+        """The lattice configuration an observation of this environment shows (with observation
+        noise: the nearest one): ``θ`` from ``achieved_goal`` rounded to the lattice (``0``
+        while resting), each contact at the sample nearest its observed phase, each free
+        finger at the park point (or home) nearest its observed centre, resting from the flag.
+
+        :param observation: an observation of this environment (unbatched).
+        """
+        try:
+            vector = np.asarray(observation["observation"], dtype=np.float64)
+            achieved = np.asarray(observation["achieved_goal"], dtype=np.float64)
+        except (KeyError, TypeError, IndexError):
+            raise ValueError("observation must be this environment's dict with 'observation' and "
+                             "'achieved_goal'") from None
+        if vector.shape != (OBS_SIZE,) or achieved.shape != (GOAL_SIZE,):
+            raise ValueError(f"observation shapes must be ({OBS_SIZE},) and ({GOAL_SIZE},), got "
+                             f"{vector.shape} and {achieved.shape}")
+        e = self._engine
+        l = e.n_samples
+        resting = vector[2] > 0.5
+        k = 0 if resting else round(float(achieved[2]) * self._theta_max / e.dtheta)
+        contacts: list[int | None] = []
+        parks: list[int | None] = []
+        for f in range(3):
+            row = vector[3 + 5 * f : 8 + 5 * f]
+            if row[0] > 0.5:
+                phase = math.atan2(row[2], row[1]) % (2 * math.pi)
+                contacts.append(round(phase * l / (2 * math.pi) - 0.5) % l)  # s_j = (j + ½)·L/l
+                parks.append(None)
+            else:
+                places = e.features[l:, 3:]
+                nearest = int(np.argmin(np.sum((places - row[3:]) ** 2, axis=1)))
+                contacts.append(None)
+                parks.append(-1 if nearest >= l else nearest)
+        return LatticeState(k, tuple(contacts), tuple(parks), bool(resting), k * e.dtheta)  # type: ignore[arg-type]
+
     def action_masks(self) -> np.ndarray:
         """``int8`` mask of the feasible actions (the sb3-contrib ``MaskablePPO`` convention)."""
         return self._mask_buf.copy()
@@ -238,7 +325,10 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[ObsType, dict[str, Any]]:
-        super().reset(seed=int(seed) if isinstance(seed, np.integer) else seed)  # numpy ints too
+        seed = int(seed) if isinstance(seed, np.integer) else seed  # numpy ints too
+        super().reset(seed=seed)
+        if seed is not None:
+            self._disturb_rng = disturbance_generator(seed)
         options = options or {}
         unknown = sorted(set(options) - {"theta_goal"})
         if unknown:
@@ -256,6 +346,10 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._steps = 0
         self._cost = 0.0
         self._refresh()
+        if self._disturbed:
+            self.disturbance_random.standard_normal(out=self._normals)
+            self._outcome[:] = (-1, 0, -1, 0)
+            self._observe_noisy()
         if self._planner_potential is not None:
             self._potential = self._planner_potential(self.state, goal)
         if self.render_mode == "human":
@@ -272,19 +366,22 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             st[kern.ACTION] = a
             kern.step(st, fs, *self._args, self._mask_buf, self._obs_buf)
         self._steps += 1
+        action_drop = not feasible and self._drop_on_infeasible
+        disturbance_drop = self._disturbed and self._disturb(not action_drop)
         theta, goal, cost, _, n_legal, after, goal_scaled = fs.tolist()
         if feasible:
             self._cost += cost
         else:
             cost = 0.0
+        success = (feasible and not st[kern.RESTING] and not disturbance_drop
+                   and self._succeeded(abs(theta - goal)))
         obs = self._observation()
-        success = feasible and not st[kern.RESTING] and self._succeeded(abs(theta - goal), obs)
-        dropped = not feasible and self._drop_on_infeasible
+        dropped = action_drop or disturbance_drop
         dead_end = not success and n_legal == 0.0
         terminated = success or dropped or dead_end
         truncated = not terminated and self._steps >= self._max_steps
         shaping = 0.0 if self._planner_potential is None else self._shaping(terminated)
-        noop = not feasible and not dropped
+        noop = not feasible and not action_drop
         reward = self._terms.step(success, before, after, goal_scaled, cost, dropped or dead_end, noop, shaping)
         info = self._info(cost, feasible, success, dropped, dead_end, before, shaping)
         if self.render_mode == "human":
@@ -306,15 +403,37 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             )
         return a
 
-    def _succeeded(self, distance: float, obs: ObsType) -> bool:
-        """Held within tolerance; near the tolerance, decided on the float32 goals exactly as
-        :meth:`compute_reward` decides."""
+    def _succeeded(self, distance: float) -> bool:
+        """Held within tolerance; near the tolerance, decided on the float32 goals (free of
+        observation noise) exactly as :meth:`compute_reward` decides."""
         if distance <= self._sure_success:
             return True
         if distance > self._sure_failure:
             return False
         tol = self.config.goal_tolerance
-        return bool(goal_success(obs["achieved_goal"], obs["desired_goal"], tol, self._theta_max))
+        buf = self._obs_buf
+        return bool(goal_success(buf[0:4], buf[4:8], tol, self._theta_max))
+
+    def _disturb(self, apply: bool) -> bool:
+        """Draw this step's disturbance block; when ``apply``, strike the state with it.
+        Returns whether the object dropped."""
+        rng = self.disturbance_random
+        rng.random(out=self._uniforms)
+        rng.standard_normal(out=self._normals)
+        e = self._engine
+        if apply:
+            if dkern.disturb(self._st, self._uniforms, self._dparams, e.admissible, e.per_sample, e.flags2,
+                             e.flags3, self._outcome):
+                self._refresh()
+        else:
+            self._outcome[:] = (-1, 0, -1, 0)
+        self._observe_noisy()
+        return bool(self._outcome[dkern.OUT_DROPPED])
+
+    def _observe_noisy(self) -> None:
+        if self._noisy:
+            dkern.noisy_observation(self._st, self._fs, self._normals, self._dparams, self._engine.frames,
+                                    self._obs_bound, self._scalars, self._obs_buf, self._noisy_buf)
 
     def _shaping(self, terminated: bool) -> float:
         assert self._planner_potential is not None
@@ -327,13 +446,13 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._engine.refresh(self._st, self._fs, self._mask_buf, self._obs_buf, self._scalars)
 
     def _observation(self) -> ObsType:
-        buf = self._obs_buf.copy()
+        buf = (self._noisy_buf if self._noisy else self._obs_buf).copy()
         return {"achieved_goal": buf[0:4], "desired_goal": buf[4:8], "observation": buf[8:]}
 
     def _info(self, cost: float, feasible: bool, success: bool, dropped: bool, dead_end: bool,
               previous: float, shaping: float) -> dict[str, Any]:
         _, c0, c1, c2, _, _, _, resting, _ = self._st.tolist()
-        return {
+        info = {
             "is_success": success,
             "cost_so_far": self._cost,
             "step_cost": cost,
@@ -348,6 +467,11 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             "previous_scaled_theta": previous,
             "shaping": shaping,
         }
+        if self._disturbed:
+            slip_finger, slip, lost_finger, dropped_by = self._outcome.tolist()
+            info["disturbance"] = {"slip_finger": slip_finger, "slip": slip, "lost_finger": lost_finger,
+                                   "dropped": dropped_by != 0}
+        return info
 
     # -- rendering ---------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
@@ -373,7 +497,8 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             "render_mode": self.render_mode, "config": self.config, "spec": self.spec,
             "st": self._st.copy(), "fs": self._fs.copy(), "steps": self._steps, "cost": self._cost,
             "potential": self._potential, "np_random": self._np_random,
-            "np_random_seed": self._np_random_seed,
+            "np_random_seed": self._np_random_seed, "disturb_rng": self._disturb_rng,
+            "normals": self._normals.copy(), "outcome": self._outcome.copy(),
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -382,4 +507,8 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._st, self._fs = state["st"].copy(), state["fs"].copy()
         self._steps, self._cost, self._potential = state["steps"], state["cost"], state["potential"]
         self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self._disturb_rng = state.get("disturb_rng")
+        self._normals[:] = state.get("normals", 0.0)
+        self._outcome[:] = state.get("outcome", (-1, 0, -1, 0))
         self._refresh()
+        self._observe_noisy()

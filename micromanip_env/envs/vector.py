@@ -23,11 +23,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..lattice import LatticeState
+from . import _disturb_kernels as dkern
 from . import _step_kernels as kern
 from . import _vector_kernels as vkern
 from .config import MicroHandConfig
 from .engine import LatticeEngine
-from .micro_hand import MicroHandEnv
+from .micro_hand import MicroHandEnv, disturbance_generator
 from .rewards import goal_success
 
 __all__ = ["MicroHandVectorEnv", "sample_masked_actions"]
@@ -86,6 +87,11 @@ class MicroHandVectorEnv(VectorEnv):
       ``(num_envs, n_actions)``; ``contacts`` is ``int64`` ``(num_envs, 3)``, ``-1`` for a free
       finger (``SyncVectorEnv`` holds the single environment's tuples, ``None`` for free).
     - :meth:`action_masks` gives the current ``(num_envs, n_actions)`` ``int8`` masks.
+    - Disturbances (``slip_probability``, ``loss_probability``, ``theta_noise``,
+      ``contact_noise``; off by default): those of the single environment, environment ``i``
+      drawing from its own disturbance generator (seeded with ``s_i`` as the single
+      environment's is); ``infos["disturbance"]`` holds ``slip_finger``, ``slip``,
+      ``lost_finger`` (``int64``) and ``dropped`` (``bool``), each with its mask.
     - ``max_episode_steps`` as a keyword acts as ``gym.make``'s ``TimeLimit`` (it can only shorten
       episodes); the configuration field of that name sets the environment's own limit.
     - ``render_mode="rgb_array"``: :meth:`render` returns one picture per environment.
@@ -166,8 +172,18 @@ class MicroHandVectorEnv(VectorEnv):
         self._threads = threads
         self._needs_reset = True
         self._renderer: Any = None
+        self._disturbed = cfg.disturbed
+        self._noisy = self._single._noisy
+        self._disturb_rngs: list[np.random.Generator | None] = [None] * n
+        self._uniforms = np.zeros((n, dkern.N_UNIFORMS))
+        self._normals = np.zeros((n, dkern.N_NORMALS))
+        self._outcome = np.zeros((n, dkern.N_OUTCOME), dtype=np.int64)
+        self._noisy_obs = np.zeros_like(self._obs)
+        single = self._single
+        self._disturbance = (single._dparams, self._engine.admissible, self._engine.frames, single._obs_bound,
+                             self._uniforms, self._normals, self._outcome, self._noisy_obs)
         vkern.reset_rows(np.arange(n), np.zeros(n), self._st, self._fs, self._masks, self._obs,
-                         self._steps, self._costs, self._model)
+                         self._steps, self._costs, self._model, self._disturbance)
 
     def _reward_params(self, cfg: MicroHandConfig, time_limit: int | None) -> np.ndarray:
         """The ``params`` array of the kernels (the single environment's reward terms)."""
@@ -244,12 +260,15 @@ class MicroHandVectorEnv(VectorEnv):
         for i in rows.tolist():
             if seeds[i] is not None:
                 self._rngs[i], self._rng_seeds[i] = seeding.np_random(int(seeds[i]))
+                self._disturb_rngs[i] = disturbance_generator(int(seeds[i]))
             if goals is None:
                 self._goals[i] = self._draw_goal(i)
             else:
                 self._goals[i] = goals[i]
+            if self._disturbed:
+                self._disturb_rng(i).standard_normal(out=self._normals[i])
         vkern.reset_rows(rows, self._goals[rows], self._st, self._fs, self._masks, self._obs,
-                         self._steps, self._costs, self._model)
+                         self._steps, self._costs, self._model, self._disturbance)
         self._autoreset[rows] = False
         self._needs_reset = False
         self._out_f[rows] = 0.0
@@ -271,12 +290,15 @@ class MicroHandVectorEnv(VectorEnv):
         restarted = np.flatnonzero(autoreset).tolist()
         for i in restarted:
             self._goals[i] = self._draw_goal(i)
+        if self._disturbed:
+            self._draw_disturbances(autoreset)
         out_f, out_b = self._out_f, self._out_b
         previous = numba.get_num_threads()
         numba.set_num_threads(self._threads)
         try:
             vkern.step_batch(chosen, autoreset, self._goals, self._st, self._fs, self._masks, self._obs,
-                             self._steps, self._costs, self._model, self._params, out_f, out_b)
+                             self._steps, self._costs, self._model, self._params, out_f, out_b,
+                             self._disturbance)
         finally:
             numba.set_num_threads(previous)
         pending = np.flatnonzero(out_b[:, vkern.O_PENDING])
@@ -319,6 +341,21 @@ class MicroHandVectorEnv(VectorEnv):
             rng, self._rng_seeds[i] = seeding.np_random()
             self._rngs[i] = rng
         return rng
+
+    def _disturb_rng(self, i: int) -> np.random.Generator:
+        rng = self._disturb_rngs[i]
+        if rng is None:
+            rng = self._disturb_rngs[i] = disturbance_generator(None)
+        return rng
+
+    def _draw_disturbances(self, autoreset: np.ndarray) -> None:
+        """Each environment's draws of this step, as the single environment makes them: a
+        reset's normals for those being reset, a step's uniforms and normals for the others."""
+        for i, resetting in enumerate(autoreset.tolist()):
+            rng = self._disturb_rng(i)
+            if not resetting:
+                rng.random(out=self._uniforms[i])
+            rng.standard_normal(out=self._normals[i])
 
     def _draw_goal(self, i: int) -> float:
         low, high = self.config.goal_range
@@ -379,7 +416,8 @@ class MicroHandVectorEnv(VectorEnv):
             [bool(goal_success(self._obs[i, 0:4], self._obs[i, 4:8], tol, self._theta_max)) for i in rows.tolist()],
             dtype=np.uint8,
         )
-        vkern.finish_rows(rows, successes, self._st, self._fs, self._steps, self._params, self._out_f, self._out_b)
+        vkern.finish_rows(rows, successes, self._st, self._fs, self._steps, self._params, self._out_f, self._out_b,
+                          self._outcome)
 
     def _shape(self, rewards: np.ndarray, shaping: np.ndarray, terminated: np.ndarray,
                autoreset: np.ndarray, restarted: list[int]) -> None:
@@ -398,7 +436,7 @@ class MicroHandVectorEnv(VectorEnv):
             self._potentials[i] = potential(self.state(i), float(goals[i]))
 
     def _observation(self) -> ObsType:
-        buf = self._obs
+        buf = self._noisy_obs if self._noisy else self._obs
         return {"achieved_goal": buf[:, 0:4].copy(), "desired_goal": buf[:, 4:8].copy(),
                 "observation": buf[:, kern.OBS_GOAL:].copy()}
 
@@ -419,4 +457,17 @@ class MicroHandVectorEnv(VectorEnv):
                 value[~rows] = 0
             infos[key] = value
             infos[f"_{key}"] = present.copy()
+        if self._disturbed:
+            outcome = self._outcome
+            disturbance: dict[str, Any] = {}
+            for key, value in (("slip_finger", outcome[:, dkern.OUT_SLIP_FINGER].copy()),
+                               ("slip", outcome[:, dkern.OUT_SLIP_SHIFT].copy()),
+                               ("lost_finger", outcome[:, dkern.OUT_LOST_FINGER].copy()),
+                               ("dropped", outcome[:, dkern.OUT_DROPPED] != 0)):
+                if rows is not None:
+                    value[~rows] = 0
+                disturbance[key] = value
+                disturbance[f"_{key}"] = present.copy()
+            infos["disturbance"] = disturbance
+            infos["_disturbance"] = present.copy()
         return infos
