@@ -1,4 +1,4 @@
-"""Agent commands of ``micromanip``: ``demos``, ``train`` and ``evaluate``.
+"""Agent commands of ``micromanip``: ``demos``, ``train``, ``evaluate`` and ``bench closed-loop``.
 
 Heavy imports (torch, stable-baselines3, minari) happen inside the handlers.
 
@@ -8,6 +8,7 @@ Heavy imports (torch, stable-baselines3, minari) happen inside the handlers.
     $ micromanip train configs/agents/bc.yml --seed 0 --out runs/bc-b
     $ micromanip train configs/agents/maskable_ppo.yml --seed 0 --out runs/maskable_ppo-b
     $ micromanip evaluate runs/bc-b runs/maskable_ppo-b --episodes 200 --seed 2024 --out results/b
+    $ micromanip bench closed-loop --objects a b c --episodes 20 --time-budget 1.0
 """
 
 from __future__ import annotations
@@ -83,8 +84,25 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_closed_loop(args: argparse.Namespace) -> int:
+    from micromanip_env.distributed import available_cpus
+
+    from .robustness import bench_closed_loop, markdown_table, write_report
+
+    rows = bench_closed_loop(args.objects, kinds=args.kinds, levels=args.levels, episodes=args.episodes,
+                             seed=args.seed, time_budget=args.time_budget, max_steps=args.max_steps,
+                             progress=not args.no_progress)
+    settings = {"objects": args.objects, "kinds": args.kinds, "levels": args.levels, "episodes": args.episodes,
+                "seed": args.seed, "time_budget_s": args.time_budget, "max_steps": args.max_steps,
+                "cores": available_cpus()}
+    print(markdown_table(rows))
+    paths = write_report(rows, args.out, settings)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def register(commands: Any, bench: Any) -> None:
-    """Add ``demos``, ``train`` and ``evaluate`` to the ``micromanip`` sub-parsers."""
+    """Add ``demos``, ``train``, ``evaluate`` and ``bench closed-loop`` to the ``micromanip`` sub-parsers."""
     p = commands.add_parser("demos", help="record expert (planner) episodes as a Minari dataset")
     p.add_argument("--env", default="MicroHand-v0", help="environment id (default %(default)s)")
     p.add_argument("--object", default="b", help="built-in object or object file (default %(default)s)")
@@ -123,3 +141,18 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_evaluate)
+
+    p = bench.add_parser("closed-loop",
+                         help="open-loop plan vs closed-loop expert success under seeded disturbances")
+    p.add_argument("--objects", nargs="+", default=["a", "b", "c"], help="objects (default %(default)s)")
+    p.add_argument("--kinds", nargs="+", default=["slip", "loss", "noise", "all"],
+                   choices=["slip", "loss", "noise", "all"], help="disturbance kinds (default: all four)")
+    p.add_argument("--levels", nargs="+", type=float, default=[0.0, 0.01, 0.05, 0.1],
+                   help="disturbance levels p (default %(default)s)")
+    p.add_argument("--episodes", type=int, default=20, help="goals per object, kind and level (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the goals; episode i resets with seed+i")
+    p.add_argument("--time-budget", type=float, default=1.0, help="planner budget per query, s (default %(default)s)")
+    p.add_argument("--max-steps", type=int, default=64, help="episode length limit (default %(default)s)")
+    p.add_argument("--out", default="results/closed_loop", help="output folder (default %(default)s)")
+    p.add_argument("--no-progress", action="store_true", help="no per-row progress lines")
+    p.set_defaults(handler=_bench_closed_loop)

@@ -3,7 +3,10 @@
 :class:`PlannerExpert` is bound to one environment. At every call it reads the environment's
 current lattice configuration and goal; while the configuration is one of its plan's, it
 returns the plan's next action, otherwise (a new episode, another goal, or a state the plan
-does not visit because someone else acted) it plans again from where the environment is.
+does not visit because someone else acted or a disturbance struck: a contact slipped, a finger
+was lost) it plans again from where the environment is. With ``observe="observation"`` it
+reads the configuration from the observation it is given instead
+(:meth:`~micromanip_env.envs.MicroHandEnv.estimate_state`), so observation noise reaches it.
 
 >>> import gymnasium as gym, micromanip_env
 >>> from agents import PlannerExpert
@@ -29,7 +32,10 @@ import numpy as np
 from micromanip_env.envs import MicroHandEnv
 from micromanip_env.lattice import LatticeState
 
-__all__ = ["PlannerExpert", "unwrap_microhand"]
+__all__ = ["OBSERVE_MODES", "PlannerExpert", "unwrap_microhand"]
+
+#: where the expert reads the configuration it plans from
+OBSERVE_MODES = ("state", "observation")
 
 
 def unwrap_microhand(env: gym.Env) -> MicroHandEnv:
@@ -54,19 +60,26 @@ class PlannerExpert:
     :param env: a ``MicroHand-v0`` environment (wrapped or not); the expert reads its state.
     :param planner: a planner with ``plan(theta_goal, start=...) -> Plan``; default
         :class:`planner.StableRotationPlanner` with the environment's ``w_rot``.
+    :param observe: ``"state"`` (default): plan from the environment's true configuration;
+        ``"observation"``: from the configuration the observation passed to each call shows
+        (the nearest lattice configuration under observation noise).
 
     Calling the expert, ``expert(obs)``, returns the action as an ``int`` (the Minari
-    ``expert_policy`` convention); :meth:`predict` follows stable-baselines3. ``obs`` is not
-    needed (the state is read from the bound environment) and only checked for a batch of
-    one. When no plan exists from the current state the expert falls back to the
-    lowest-numbered feasible action.
+    ``expert_policy`` convention); :meth:`predict` follows stable-baselines3. With
+    ``observe="state"`` ``obs`` is not needed (the state is read from the bound environment)
+    and only checked for a batch of one. When no plan exists from the current configuration
+    (none at all, the planner's budget ran out, or an observed configuration is not a valid
+    start) the expert falls back to the lowest-numbered feasible action.
 
-    Counters: :attr:`n_plans` (planner calls) and :attr:`n_replans` (calls made because the
-    state left the current plan).
+    Counters: :attr:`n_plans` (planner calls), :attr:`n_replans` (calls made because the
+    state left the current plan) and :attr:`n_no_plan` (calls that found no plan).
     """
 
-    def __init__(self, env: gym.Env, planner: Any | None = None) -> None:
+    def __init__(self, env: gym.Env, planner: Any | None = None, observe: str = "state") -> None:
+        if observe not in OBSERVE_MODES:
+            raise ValueError(f"observe must be one of {OBSERVE_MODES}, got {observe!r}")
         self.env = env
+        self.observe = observe
         self.base = unwrap_microhand(env)
         if planner is None:
             from planner import StableRotationPlanner
@@ -76,13 +89,14 @@ class PlannerExpert:
         self.plan: Any | None = None
         self.n_plans = 0
         self.n_replans = 0
+        self.n_no_plan = 0
         self._goal = math.nan
         self._index = 0
 
     # -- policy interface --------------------------------------------------------------------
     def __call__(self, obs: Any = None) -> int:
         """The expert's next action in the bound environment."""
-        return self.next_action()
+        return self.next_action(obs)
 
     def predict(
         self,
@@ -105,7 +119,9 @@ class PlannerExpert:
         batched = _batch_size(observation)
         if batched is not None and batched != 1:
             raise ValueError(f"PlannerExpert is bound to one environment; got a batch of {batched}")
-        action = self.next_action()
+        if batched == 1 and isinstance(observation, dict):
+            observation = {key: np.asarray(value)[0] for key, value in observation.items()}
+        action = self.next_action(observation)
         if batched is None:
             return np.asarray(action, dtype=np.int64), None
         return np.asarray([action], dtype=np.int64), None
@@ -117,9 +133,18 @@ class PlannerExpert:
         self._index = 0
 
     # -- planning ----------------------------------------------------------------------------
-    def next_action(self) -> int:
-        """The next action: follow the plan while on it, re-plan when off it."""
-        state, goal = self.base.state, self.base.theta_goal
+    def next_action(self, obs: Any = None) -> int:
+        """The next action: follow the plan while on it, re-plan when off it.
+
+        :param obs: the current observation (needed with ``observe="observation"``).
+        """
+        goal = self.base.theta_goal
+        if self.observe == "state":
+            state = self.base.state
+        elif obs is None:
+            raise ValueError("PlannerExpert(observe='observation') needs the current observation")
+        else:
+            state = self.base.estimate_state(obs)
         index = self._locate(state, goal)
         if index is None:
             if self.plan is not None and goal == self._goal:
@@ -148,8 +173,13 @@ class PlannerExpert:
         self.n_plans += 1
         self._goal = goal
         self._index = 0
-        plan = self.planner.plan(goal, start=state)
-        self.plan = plan if plan.found and plan.actions else None
+        try:
+            plan = self.planner.plan(goal, start=state)
+        except ValueError:  # an observed configuration that is no valid start
+            plan = None
+        if plan is None or not plan.found:
+            self.n_no_plan += 1
+        self.plan = plan if plan is not None and plan.found and plan.actions else None
 
     def _fallback(self) -> int:
         feasible = np.flatnonzero(self.base.action_masks())
