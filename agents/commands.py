@@ -8,12 +8,13 @@ Heavy imports (torch, stable-baselines3, minari) happen inside the handlers.
     $ micromanip train configs/agents/bc.yml --seed 0 --out runs/bc-b
     $ micromanip train configs/agents/maskable_ppo.yml --seed 0 --out runs/maskable_ppo-b
     $ micromanip evaluate runs/bc-b runs/maskable_ppo-b --episodes 200 --seed 2024 --out results/b
-    $ micromanip bench closed-loop --objects a b c --episodes 20 --time-budget 1.0
+    $ micromanip bench closed-loop --objects a b c --episodes 20 --time-budget 0.25
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 from typing import Any
@@ -91,9 +92,11 @@ def _bench_closed_loop(args: argparse.Namespace) -> int:
 
     rows = bench_closed_loop(args.objects, kinds=args.kinds, levels=args.levels, episodes=args.episodes,
                              seed=args.seed, time_budget=args.time_budget, max_steps=args.max_steps,
+                             goal_range=(math.radians(args.goal_range[0]), math.radians(args.goal_range[1])),
                              progress=not args.no_progress)
     settings = {"objects": args.objects, "kinds": args.kinds, "levels": args.levels, "episodes": args.episodes,
                 "seed": args.seed, "time_budget_s": args.time_budget, "max_steps": args.max_steps,
+                "goal_range_deg": args.goal_range,
                 "cores": available_cpus()}
     print(markdown_table(rows))
     paths = write_report(rows, args.out, settings)
@@ -151,8 +154,10 @@ def register(commands: Any, bench: Any) -> None:
                    help="disturbance levels p (default %(default)s)")
     p.add_argument("--episodes", type=int, default=20, help="goals per object, kind and level (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the goals; episode i resets with seed+i")
-    p.add_argument("--time-budget", type=float, default=1.0, help="planner budget per query, s (default %(default)s)")
-    p.add_argument("--max-steps", type=int, default=64, help="episode length limit (default %(default)s)")
+    p.add_argument("--time-budget", type=float, default=0.25, help="planner budget per query, s (default %(default)s)")
+    p.add_argument("--max-steps", type=int, default=32, help="episode length limit (default %(default)s)")
+    p.add_argument("--goal-range", nargs=2, type=float, default=[-180.0, 180.0], metavar=("LOW", "HIGH"),
+                   help="goals drawn uniformly from this range, degrees (default %(default)s)")
     p.add_argument("--out", default="results/closed_loop", help="output folder (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no per-row progress lines")
     p.set_defaults(handler=_bench_closed_loop)

@@ -137,7 +137,8 @@ def _closed_loop(env: Any, expert: PlannerExpert, seed: int, goal: float) -> tup
 
 def bench_closed_loop(
     objects: Sequence[str] = ("a", "b", "c"), kinds: Sequence[str] = KINDS, levels: Sequence[float] = LEVELS,
-    episodes: int = 20, seed: int = 0, time_budget: float = 1.0, max_steps: int = 64, progress: bool = True,
+    episodes: int = 20, seed: int = 0, time_budget: float = 0.25, max_steps: int = 32,
+    goal_range: tuple[float, float] = (-math.pi, math.pi), progress: bool = True,
 ) -> list[RobustnessRow]:
     """Run the benchmark (see the module docstring).
 
@@ -148,6 +149,8 @@ def bench_closed_loop(
     :param seed: seed of the goals; episode ``i`` resets with ``seed + i``.
     :param time_budget: planner budget per query, s (> 0).
     :param max_steps: the environment's ``max_episode_steps`` (≥ 1).
+    :param goal_range: goals are drawn uniformly from it, rad (the environment's
+        ``goal_range``; wider ranges need finger gaits, so the object is held longer).
     """
     import gymnasium as gym
 
@@ -163,7 +166,8 @@ def bench_closed_loop(
     for p in levels:
         disturbance_settings(kinds[0] if kinds else "slip", p, 1.0, 1.0)
     rows = []
-    base_kwargs = {"infeasible_action": "terminate", "max_episode_steps": max_steps, "reward_mode": "sparse"}
+    base_kwargs = {"infeasible_action": "terminate", "max_episode_steps": max_steps, "reward_mode": "sparse",
+                   "goal_range": tuple(goal_range)}
     for name in objects:
         calm = unwrap_microhand(gym.make("MicroHand-v0", object=name, **base_kwargs))
         model = calm.model
