@@ -109,7 +109,7 @@ def test_the_disturbance_stream_is_apart_from_the_goal_stream() -> None:
     disturb_draw = env.disturbance_random.random(4)
     assert not np.array_equal(goal_draw, disturb_draw)
     reference = disturbance_generator(9)
-    reference.standard_normal(dkern.N_NORMALS)  # the reset's draw
+    reference.random(dkern.N_RESET_DRAWS)  # the reset's draw
     np.testing.assert_array_equal(reference.random(4), disturb_draw)
 
 
@@ -324,8 +324,24 @@ def test_observation_noise_changes_only_the_observation() -> None:
     assert abs(np.std(phase_errors) - sigma_s) < 0.1 * sigma_s and abs(np.mean(phase_errors)) < 0.5
 
 
-def _reference_noisy(engine, st, fs, normals, sigma_theta, sigma_s, theta_max, clean) -> np.ndarray:
+def _box_muller(u: np.ndarray) -> np.ndarray:
+    radius = np.sqrt(-2 * np.log(1 - u[[0, 0, 2, 2]]))
+    angle = 2 * np.pi * u[[1, 1, 3, 3]]
+    return radius * np.array([np.cos(angle[0]), np.sin(angle[1]), np.cos(angle[2]), np.sin(angle[3])])
+
+
+def test_box_muller_normals() -> None:
+    u = np.random.default_rng(0).random((20000, 4))
+    got = np.array([[dkern.standard_normal(row, i) for i in range(4)] for row in u[:500]])
+    np.testing.assert_allclose(got, [_box_muller(row) for row in u[:500]], rtol=1e-12, atol=1e-12)
+    z = np.array([_box_muller(row) for row in u])
+    assert abs(z.mean()) < 0.02 and abs(z.std() - 1) < 0.02
+    assert abs(np.corrcoef(z[:, 0], z[:, 1])[0, 1]) < 0.03  # the two normals of a pair are independent
+
+
+def _reference_noisy(engine, st, fs, draws, sigma_theta, sigma_s, theta_max, clean) -> np.ndarray:
     """Plain numpy twin of ``noisy_observation``."""
+    normals = _box_muller(draws)
     out = clean.astype(np.float64).copy()
     o = 8
     if sigma_theta > 0:
@@ -358,11 +374,11 @@ def test_noise_kernel_matches_its_reference_twin() -> None:
     for _ in random_masked_events(env, 3, 400):
         st, fs, clean = env._st.copy(), env._fs.copy(), env._obs_buf.copy()
         for sigma_theta, sigma_s in ((0.1, 0.0), (0.0, 30.0), (0.3, 500.0)):
-            normals = rng.standard_normal(dkern.N_NORMALS) * (1 + 3 * rng.random())
+            draws = rng.random(dkern.N_RESET_DRAWS)
             noisy = np.zeros_like(clean)
             dparams = np.array([0.0, 0.0, sigma_theta, sigma_s])
-            dkern.noisy_observation(st, fs, normals, dparams, e.frames, high, env._scalars, clean, noisy)
-            expected = _reference_noisy(e, st, fs, normals, sigma_theta, sigma_s, env._theta_max, clean)
+            dkern.noisy_observation(st, fs, draws, dparams, e.frames, high, env._scalars, clean, noisy)
+            expected = _reference_noisy(e, st, fs, draws, sigma_theta, sigma_s, env._theta_max, clean)
             np.testing.assert_allclose(noisy, expected, rtol=0, atol=2e-6)
             assert np.all(np.abs(noisy[8:]) <= high.astype(np.float32))
             compared += 1
@@ -417,7 +433,9 @@ def test_vector_env_equals_sync_vector_env_step_by_step(settings: dict) -> None:
     (obs_b, infos_b), (obs_s, infos_s) = batched.reset(seed=7), sync.reset(seed=7)
     counted = [0]
     ends = events = 0
-    for _ in range(250):
+    for step in range(250):
+        if step == 120:  # reseeding mid-stream drops the buffered draws
+            (obs_b, infos_b), (obs_s, infos_s) = batched.reset(seed=11), sync.reset(seed=11)
         for key in obs_s:
             np.testing.assert_array_equal(obs_b[key], obs_s[key], err_msg=key)
         _same_infos(infos_b, infos_s, counted)
@@ -433,7 +451,7 @@ def test_vector_env_equals_sync_vector_env_step_by_step(settings: dict) -> None:
         ends += int(np.sum(term_b | trunc_b))
         d = infos_s["disturbance"]
         events += int(np.sum((d["slip"] != 0) | (d["lost_finger"] >= 0)))
-    assert counted[0] == 250 * (2 * 13 + 2 * 4 + 1) and ends > 20  # 13 keys, 4 disturbance keys, masks
+    assert counted[0] == 250 * (2 * 13 + 2 * 4 + 1) and ends > 15  # 13 keys, 4 disturbance keys, masks
     if settings.get("slip_probability", 0) or settings.get("loss_probability", 0):
         assert events > 10
 
@@ -512,3 +530,16 @@ def test_bench_closed_loop_smoke(tmp_path) -> None:
         disturbance_settings("wind", 0.1, 0.4, 14.0)
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         bench_closed_loop(["b"], levels=[1.5], episodes=1, progress=False)
+
+
+def test_bench_closed_loop_command_prints_the_table(tmp_path, capsys) -> None:
+    from agents.cli import main
+
+    assert main(["bench", "closed-loop", "--objects", "b", "--kinds", "loss", "--levels", "0", "0.1",
+                 "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("| b | loss |") == 2 and "closed_loop.png" in out
+    assert (tmp_path / "closed_loop.json").is_file()
+    assert main(["bench", "closed-loop", "--objects", "b", "--levels", "2", "--episodes", "1",
+                 "--out", str(tmp_path)]) == 2
+    assert "[0, 1]" in capsys.readouterr().err

@@ -1,8 +1,10 @@
 """numba kernels of the seeded disturbances of ``MicroHand-v0`` (private).
 
-The environment draws one block of random numbers per step from its disturbance generator
-(``N_UNIFORMS`` uniforms in [0, 1), then ``N_NORMALS`` standard normals) and one block of
-normals per reset; these kernels turn a block into the disturbance. ``docs/disturbances.md``
+The environment draws ``N_STEP_DRAWS`` uniforms in [0, 1) per step from its disturbance
+generator (five for the slip and the loss, then four that Box–Muller turns into the noise's
+four standard normals) and ``N_RESET_DRAWS`` per reset (the noise's); these kernels turn them
+into the disturbance. Uniforms come off a generator in sequence however they are chunked, so
+the batched environment can draw many steps' worth at once and still match the single one. ``docs/disturbances.md``
 states the rules; ``tests/test_env_disturbances.py`` holds their plain Python twin.
 
 Arrays:
@@ -28,6 +30,8 @@ N_DPARAMS = 4
 U_SLIP, U_SLIP_FINGER, U_SLIP_SHIFT, U_LOSS, U_LOSS_FINGER = range(5)
 N_UNIFORMS = 5
 N_NORMALS = 4  # θ, then one per finger
+N_RESET_DRAWS = N_NORMALS
+N_STEP_DRAWS = N_UNIFORMS + N_NORMALS
 OUT_SLIP_FINGER, OUT_SLIP_SHIFT, OUT_LOST_FINGER, OUT_DROPPED = range(4)
 N_OUTCOME = 4
 #: the signed jumps of a slip, drawn uniformly
@@ -78,8 +82,9 @@ def _slip_target(st, finger, shift, admissible, per_sample, flags2):
 
 @njit
 def disturb(st, uniforms, dparams, admissible, per_sample, flags2, flags3, outcome):
-    """Apply a slip and then a finger loss to a held object, as the draws ``uniforms`` decide;
-    write ``outcome`` and return whether the contacts changed (the caller then refreshes)."""
+    """Apply a slip and then a finger loss to a held object, as the draws ``uniforms`` decide
+    (read only where a probability is above 0); write ``outcome`` and return whether the
+    contacts changed (the caller then refreshes)."""
     outcome[OUT_SLIP_FINGER] = -1
     outcome[OUT_SLIP_SHIFT] = 0
     outcome[OUT_LOST_FINGER] = -1
@@ -90,7 +95,7 @@ def disturb(st, uniforms, dparams, admissible, per_sample, flags2, flags3, outco
     if n < 2:
         return False
     changed = False
-    if uniforms[U_SLIP] < dparams[D_SLIP]:
+    if dparams[D_SLIP] > 0.0 and uniforms[U_SLIP] < dparams[D_SLIP]:
         finger = _nth_contact(st, _pick(uniforms[U_SLIP_FINGER], n))
         shift = SLIP_SHIFTS[_pick(uniforms[U_SLIP_SHIFT], 4)]
         j0 = st[kern.C0 + finger]
@@ -110,7 +115,7 @@ def disturb(st, uniforms, dparams, admissible, per_sample, flags2, flags3, outco
             if not kern._stable(n, a, b, c, flags2, flags3):
                 outcome[OUT_DROPPED] = 1
                 return True
-    if uniforms[U_LOSS] < dparams[D_LOSS]:
+    if dparams[D_LOSS] > 0.0 and uniforms[U_LOSS] < dparams[D_LOSS]:
         finger = _nth_contact(st, _pick(uniforms[U_LOSS_FINGER], n))
         st[kern.P0 + finger] = st[kern.C0 + finger]  # parked where a detach would park it
         st[kern.C0 + finger] = -1
@@ -123,17 +128,27 @@ def disturb(st, uniforms, dparams, admissible, per_sample, flags2, flags3, outco
 
 
 @njit
-def noisy_observation(st, fs, normals, dparams, frames, bounds, scalars, clean, noisy):
+def standard_normal(draws, i):
+    """Normal ``i`` (0 … 3) of the Box–Muller transform of the uniforms ``draws[0:4]`` (pairs
+    ``(0, 1)`` and ``(2, 3)``: ``√(−2 ln(1 − u)) · (cos, sin)(2π v)``)."""
+    pair = 2 * (i // 2)
+    radius = math.sqrt(-2.0 * math.log(1.0 - draws[pair]))
+    angle = 2.0 * math.pi * draws[pair + 1]
+    return radius * (math.cos(angle) if i % 2 == 0 else math.sin(angle))
+
+
+@njit
+def noisy_observation(st, fs, draws, dparams, frames, bounds, scalars, clean, noisy):
     """``noisy`` = the observation buffer ``clean`` with the ``θ`` noise ``dparams[D_THETA_NOISE]
-    · normals[0]`` on every copy of ``θ`` (observation and achieved goal) and the arc-length
-    noise ``dparams[D_CONTACT_NOISE] · normals[1 + f]`` on the contact position (phase and
-    finger centre) of each finger ``f`` in contact; ``bounds[i]`` clips observation entry ``i``
-    to ``±bounds[i]``."""
+    · z_0`` on every copy of ``θ`` (observation and achieved goal) and the arc-length noise
+    ``dparams[D_CONTACT_NOISE] · z_{1+f}`` on the contact position (phase and finger centre) of
+    each finger ``f`` in contact, ``z`` the normals of the uniforms ``draws[0:4]``;
+    ``bounds[i]`` clips observation entry ``i`` to ``±bounds[i]``."""
     noisy[:] = clean
     o = kern.OBS_GOAL
     sigma_theta = dparams[D_THETA_NOISE]
     if sigma_theta > 0.0:
-        theta = fs[kern.THETA] + sigma_theta * normals[0]
+        theta = fs[kern.THETA] + sigma_theta * standard_normal(draws, 0)
         cos_t, sin_t = math.cos(theta), math.sin(theta)
         noisy[0], noisy[1] = cos_t, sin_t
         noisy[2] = min(max(theta / scalars[kern.SC_THETA_MAX], -1.0), 1.0)
@@ -144,7 +159,7 @@ def noisy_observation(st, fs, normals, dparams, frames, bounds, scalars, clean, 
             j = st[kern.C0 + f]
             if j < 0:
                 continue
-            shift = sigma_s * normals[1 + f]  # µm along the contour
+            shift = sigma_s * standard_normal(draws, 1 + f)  # µm along the contour
             phase = frames[j, 0] + shift * frames[j, 1]
             base = o + 3 + 5 * f
             noisy[base + 1] = math.cos(phase)

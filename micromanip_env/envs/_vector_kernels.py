@@ -15,10 +15,12 @@ Per-step outputs (``out_f``: ``float64[N, 3]`` = reward, step cost, previous sca
 ``out_b``: ``uint8[N, 7]`` indexed by the ``O_*`` constants).
 
 Disturbances (:mod:`._disturb_kernels`): ``disturbance`` is the tuple ``(dparams, admissible,
-frames, bounds, uniforms, normals, outcome, noisy)``: the single environment's settings and
-model arrays, each row's draws of the step (``float64[N, 5]`` and ``[N, 4]``, drawn by the
-caller from that environment's generator), each row's outcome (``int64[N, 4]``) and noisy
-observation (``float32[N, 27]``, written only when a noise level is on).
+frames, bounds, draws, cursor, outcome, noisy)``: the single environment's settings and model
+arrays, each row's stream of uniforms (``float64[N, S]``, filled by the caller from that
+environment's generator) and the position of its next unused draw (``int64[N]``; a step takes
+``N_STEP_DRAWS``, a reset ``N_RESET_DRAWS``, and the caller refills a row before it runs out),
+each row's outcome (``int64[N, 4]``) and noisy observation (``float32[N, 27]``, written only when
+a noise level is on). With every setting 0 the draws are never read.
 """
 
 from __future__ import annotations
@@ -110,21 +112,33 @@ def _clear_outcome(i, outcome):
 
 
 @njit
-def _observe_noisy(i, st, fs, obs, model, disturbance):
-    dparams, _, frames, bounds, _, normals, _, noisy = disturbance
+def _take_draws(i, disturbance, count):
+    """The next ``count`` draws of row ``i`` (``None`` of them when every setting is 0)."""
+    dparams, _, _, _, draws, cursor, _, _ = disturbance
+    start = cursor[i]
+    for k in range(dparams.shape[0]):
+        if dparams[k] > 0.0:
+            cursor[i] = start + count
+            break
+    return draws[i, start : start + count]
+
+
+@njit
+def _observe_noisy(i, st, fs, obs, model, disturbance, noise_draws):
+    dparams, _, frames, bounds, _, _, _, noisy = disturbance
     if dparams[dkern.D_THETA_NOISE] > 0.0 or dparams[dkern.D_CONTACT_NOISE] > 0.0:
-        dkern.noisy_observation(st[i], fs[i], normals[i], dparams, frames, bounds, model[7], obs[i], noisy[i])
+        dkern.noisy_observation(st[i], fs[i], noise_draws, dparams, frames, bounds, model[7], obs[i], noisy[i])
 
 
 @njit
 def _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs, model, params, out_f, out_b,
                  disturbance):
     """One environment's share of a vector step: an autoreset to ``goals[i]``, or ``actions[i]``."""
-    dparams, admissible, _, _, uniforms, _, outcome, _ = disturbance
+    dparams, admissible, _, _, _, _, outcome, _ = disturbance
     _clear_outcome(i, outcome)
     if autoreset[i]:
         _reset_row(i, goals[i], st, fs, masks, obs, steps, costs, model)
-        _observe_noisy(i, st, fs, obs, model, disturbance)
+        _observe_noisy(i, st, fs, obs, model, disturbance, _take_draws(i, disturbance, dkern.N_RESET_DRAWS))
         out_f[i, F_REWARD] = 0.0
         out_f[i, F_STEP_COST] = 0.0
         out_f[i, F_PREVIOUS] = fs[i, kern.THETA_SCALED]
@@ -147,11 +161,12 @@ def _advance_row(i, actions, autoreset, goals, st, fs, masks, obs, steps, costs,
     steps[i] += 1
     out_b[i, O_FEASIBLE] = feasible
     action_drop = (not feasible) and params[P_DROP_ON_INFEASIBLE] != 0.0
-    # with both probabilities 0 (disturbances off or noise only) this changes nothing
-    if not action_drop and dkern.disturb(st[i], uniforms[i], dparams, admissible, per_sample, flags2, flags3,
+    draws = _take_draws(i, disturbance, dkern.N_STEP_DRAWS)
+    # with both probabilities 0 (disturbances off or noise only) this reads no draw and changes nothing
+    if not action_drop and dkern.disturb(st[i], draws, dparams, admissible, per_sample, flags2, flags3,
                                          outcome[i]):
         kern.refresh(st[i], fs[i], flags3, flags2, per_sample, q2, q3, features, scalars, masks[i], obs[i])
-    _observe_noisy(i, st, fs, obs, model, disturbance)
+    _observe_noisy(i, st, fs, obs, model, disturbance, draws[dkern.N_UNIFORMS :])
     success = False
     if feasible and st[i, kern.RESTING] == 0 and outcome[i, dkern.OUT_DROPPED] == 0:
         distance = abs(fs[i, kern.THETA] - fs[i, kern.GOAL])
@@ -189,7 +204,7 @@ def reset_rows(rows, goals, st, fs, masks, obs, steps, costs, model, disturbance
         i = rows[n]
         _reset_row(i, goals[n], st, fs, masks, obs, steps, costs, model)
         _clear_outcome(i, outcome)
-        _observe_noisy(i, st, fs, obs, model, disturbance)
+        _observe_noisy(i, st, fs, obs, model, disturbance, _take_draws(i, disturbance, dkern.N_RESET_DRAWS))
 
 
 @njit

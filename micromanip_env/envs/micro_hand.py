@@ -232,8 +232,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._noisy = cfg.theta_noise > 0 or cfg.contact_noise > 0
         self._dparams = np.array([cfg.slip_probability, cfg.loss_probability, cfg.theta_noise, cfg.contact_noise])
         self._obs_bound = high.astype(np.float64)
-        self._uniforms = np.zeros(dkern.N_UNIFORMS)
-        self._normals = np.zeros(dkern.N_NORMALS)
+        self._draws = np.zeros(dkern.N_STEP_DRAWS)  # a step's; a reset's are the last N_RESET_DRAWS
         self._outcome = np.array([-1, 0, -1, 0], dtype=np.int64)
         self._noisy_buf = np.zeros_like(self._obs_buf)
         self._disturb_rng: np.random.Generator | None = None
@@ -347,7 +346,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._cost = 0.0
         self._refresh()
         if self._disturbed:
-            self.disturbance_random.standard_normal(out=self._normals)
+            self.disturbance_random.random(out=self._draws[dkern.N_UNIFORMS :])
             self._outcome[:] = (-1, 0, -1, 0)
             self._observe_noisy()
         if self._planner_potential is not None:
@@ -417,12 +416,10 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
     def _disturb(self, apply: bool) -> bool:
         """Draw this step's disturbance block; when ``apply``, strike the state with it.
         Returns whether the object dropped."""
-        rng = self.disturbance_random
-        rng.random(out=self._uniforms)
-        rng.standard_normal(out=self._normals)
+        self.disturbance_random.random(out=self._draws)
         e = self._engine
         if apply:
-            if dkern.disturb(self._st, self._uniforms, self._dparams, e.admissible, e.per_sample, e.flags2,
+            if dkern.disturb(self._st, self._draws, self._dparams, e.admissible, e.per_sample, e.flags2,
                              e.flags3, self._outcome):
                 self._refresh()
         else:
@@ -432,8 +429,9 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
 
     def _observe_noisy(self) -> None:
         if self._noisy:
-            dkern.noisy_observation(self._st, self._fs, self._normals, self._dparams, self._engine.frames,
-                                    self._obs_bound, self._scalars, self._obs_buf, self._noisy_buf)
+            dkern.noisy_observation(self._st, self._fs, self._draws[dkern.N_UNIFORMS :], self._dparams,
+                                    self._engine.frames, self._obs_bound, self._scalars, self._obs_buf,
+                                    self._noisy_buf)
 
     def _shaping(self, terminated: bool) -> float:
         assert self._planner_potential is not None
@@ -498,7 +496,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             "st": self._st.copy(), "fs": self._fs.copy(), "steps": self._steps, "cost": self._cost,
             "potential": self._potential, "np_random": self._np_random,
             "np_random_seed": self._np_random_seed, "disturb_rng": self._disturb_rng,
-            "normals": self._normals.copy(), "outcome": self._outcome.copy(),
+            "draws": self._draws.copy(), "outcome": self._outcome.copy(),
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -508,7 +506,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._steps, self._cost, self._potential = state["steps"], state["cost"], state["potential"]
         self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
         self._disturb_rng = state.get("disturb_rng")
-        self._normals[:] = state.get("normals", 0.0)
+        self._draws[:] = state.get("draws", 0.0)
         self._outcome[:] = state.get("outcome", (-1, 0, -1, 0))
         self._refresh()
         self._observe_noisy()

@@ -35,6 +35,9 @@ __all__ = ["MicroHandVectorEnv", "sample_masked_actions"]
 
 ObsType = dict[str, np.ndarray]
 
+#: Disturbance draws buffered per environment (64 steps' worth).
+_STREAM = 64 * dkern.N_STEP_DRAWS
+
 #: Info keys, in the single environment's order.
 INFO_KEYS = ("is_success", "cost_so_far", "step_cost", "grasp_quality", "contacts", "resting", "theta",
              "feasible", "dropped", "dead_end", "action_mask", "previous_scaled_theta", "shaping")
@@ -175,13 +178,14 @@ class MicroHandVectorEnv(VectorEnv):
         self._disturbed = cfg.disturbed
         self._noisy = self._single._noisy
         self._disturb_rngs: list[np.random.Generator | None] = [None] * n
-        self._uniforms = np.zeros((n, dkern.N_UNIFORMS))
-        self._normals = np.zeros((n, dkern.N_NORMALS))
+        #: each environment's stream of disturbance uniforms and the position of its next unused one
+        self._draws = np.zeros((n, _STREAM if self._disturbed else dkern.N_STEP_DRAWS))
+        self._cursor = np.full(n, self._draws.shape[1], dtype=np.int64)
         self._outcome = np.zeros((n, dkern.N_OUTCOME), dtype=np.int64)
         self._noisy_obs = np.zeros_like(self._obs)
         single = self._single
         self._disturbance = (single._dparams, self._engine.admissible, self._engine.frames, single._obs_bound,
-                             self._uniforms, self._normals, self._outcome, self._noisy_obs)
+                             self._draws, self._cursor, self._outcome, self._noisy_obs)
         vkern.reset_rows(np.arange(n), np.zeros(n), self._st, self._fs, self._masks, self._obs,
                          self._steps, self._costs, self._model, self._disturbance)
 
@@ -261,12 +265,13 @@ class MicroHandVectorEnv(VectorEnv):
             if seeds[i] is not None:
                 self._rngs[i], self._rng_seeds[i] = seeding.np_random(int(seeds[i]))
                 self._disturb_rngs[i] = disturbance_generator(int(seeds[i]))
+                self._cursor[i] = self._draws.shape[1]  # the old stream's draws are dropped
             if goals is None:
                 self._goals[i] = self._draw_goal(i)
             else:
                 self._goals[i] = goals[i]
-            if self._disturbed:
-                self._disturb_rng(i).standard_normal(out=self._normals[i])
+        if self._disturbed:
+            self._refill(rows, dkern.N_RESET_DRAWS)
         vkern.reset_rows(rows, self._goals[rows], self._st, self._fs, self._masks, self._obs,
                          self._steps, self._costs, self._model, self._disturbance)
         self._autoreset[rows] = False
@@ -291,7 +296,7 @@ class MicroHandVectorEnv(VectorEnv):
         for i in restarted:
             self._goals[i] = self._draw_goal(i)
         if self._disturbed:
-            self._draw_disturbances(autoreset)
+            self._refill(np.arange(self.num_envs), np.where(autoreset, dkern.N_RESET_DRAWS, dkern.N_STEP_DRAWS))
         out_f, out_b = self._out_f, self._out_b
         previous = numba.get_num_threads()
         numba.set_num_threads(self._threads)
@@ -348,14 +353,18 @@ class MicroHandVectorEnv(VectorEnv):
             rng = self._disturb_rngs[i] = disturbance_generator(None)
         return rng
 
-    def _draw_disturbances(self, autoreset: np.ndarray) -> None:
-        """Each environment's draws of this step, as the single environment makes them: a
-        reset's normals for those being reset, a step's uniforms and normals for the others."""
-        for i, resetting in enumerate(autoreset.tolist()):
-            rng = self._disturb_rng(i)
-            if not resetting:
-                rng.random(out=self._uniforms[i])
-            rng.standard_normal(out=self._normals[i])
+    def _refill(self, rows: np.ndarray, need: int | np.ndarray) -> None:
+        """Make sure each of ``rows`` has ``need`` unused draws: a row running short keeps its
+        unused draws and appends new ones from its generator (the uniforms are the ones the
+        single environment draws step by step, however they are chunked)."""
+        size = self._draws.shape[1]
+        short = rows[self._cursor[rows] + need > size]
+        for i in short.tolist():
+            start = int(self._cursor[i])
+            kept = size - start
+            self._draws[i, :kept] = self._draws[i, start:].copy()
+            self._disturb_rng(i).random(out=self._draws[i, kept:])
+            self._cursor[i] = 0
 
     def _draw_goal(self, i: int) -> float:
         low, high = self.config.goal_range
