@@ -137,7 +137,7 @@ def _closed_loop(env: Any, expert: PlannerExpert, seed: int, goal: float) -> tup
 
 def bench_closed_loop(
     objects: Sequence[str] = ("a", "b", "c"), kinds: Sequence[str] = KINDS, levels: Sequence[float] = LEVELS,
-    episodes: int = 20, seed: int = 0, time_budget: float = 0.25, max_steps: int = 32,
+    episodes: int = 20, seed: int = 0, time_budget: float = 0.25, max_steps: int = 200,
     goal_range: tuple[float, float] = (-math.pi, math.pi), progress: bool = True,
 ) -> list[RobustnessRow]:
     """Run the benchmark (see the module docstring).
