@@ -156,7 +156,7 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the goals; episode i resets with seed+i")
     p.add_argument("--time-budget", type=float, default=0.25, help="planner budget per query, s (default %(default)s)")
     p.add_argument("--max-steps", type=int, default=200, help="episode length limit (default %(default)s)")
-    p.add_argument("--goal-range", nargs=2, type=float, default=[-180.0, 180.0], metavar=("LOW", "HIGH"),
+    p.add_argument("--goal-range", nargs=2, type=float, default=[-720.0, 720.0], metavar=("LOW", "HIGH"),
                    help="goals drawn uniformly from this range, degrees (default %(default)s)")
     p.add_argument("--out", default="results/closed_loop", help="output folder (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no per-row progress lines")

@@ -138,7 +138,7 @@ def _closed_loop(env: Any, expert: PlannerExpert, seed: int, goal: float) -> tup
 def bench_closed_loop(
     objects: Sequence[str] = ("a", "b", "c"), kinds: Sequence[str] = KINDS, levels: Sequence[float] = LEVELS,
     episodes: int = 20, seed: int = 0, time_budget: float = 0.25, max_steps: int = 200,
-    goal_range: tuple[float, float] = (-math.pi, math.pi), progress: bool = True,
+    goal_range: tuple[float, float] = (-4 * math.pi, 4 * math.pi), progress: bool = True,
 ) -> list[RobustnessRow]:
     """Run the benchmark (see the module docstring).
 
@@ -150,7 +150,8 @@ def bench_closed_loop(
     :param time_budget: planner budget per query, s (> 0).
     :param max_steps: the environment's ``max_episode_steps`` (≥ 1).
     :param goal_range: goals are drawn uniformly from it, rad (the environment's
-        ``goal_range``; wider ranges need finger gaits, so the object is held longer).
+        ``goal_range``). The default ±4π needs finger gaits, so the object is held for many
+        steps; plans to goals within ±π hold it only for the lift and the last rotation.
     """
     import gymnasium as gym
 
@@ -246,6 +247,7 @@ def plot_rows(rows: Sequence[RobustnessRow], path: str | Path) -> Path:
                     label=f"{kind}: open loop")
         ax.set_title(f"object {name}")
         ax.set_xlabel("disturbance level p")
+        ax.set_ylim(-5, 105)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success (%)")
     axes[0][-1].legend(fontsize=7, loc="lower left")

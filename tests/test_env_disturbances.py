@@ -516,7 +516,7 @@ def test_bench_closed_loop_smoke(tmp_path) -> None:
     from agents.robustness import bench_closed_loop, disturbance_settings, markdown_table, write_report
 
     rows = bench_closed_loop(["b"], kinds=["slip", "noise"], levels=[0.0, 0.1], episodes=2, seed=0,
-                             time_budget=2.0, progress=False)
+                             time_budget=2.0, goal_range=(-math.pi, math.pi), progress=False)
     assert [(r.kind, r.p) for r in rows] == [("slip", 0.0), ("slip", 0.1), ("noise", 0.0), ("noise", 0.1)]
     calm = [r for r in rows if r.p == 0]
     assert all(r.open_loop_success == r.closed_loop_success == 1.0 and r.replans == 0 for r in calm)
