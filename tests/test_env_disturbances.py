@@ -281,7 +281,6 @@ def test_observation_noise_changes_only_the_observation() -> None:
     calm = gym.make("MicroHand-v0", object="b")
     noisy = gym.make("MicroHand-v0", object="b", theta_noise=sigma_theta, contact_noise=sigma_s)
     model = calm.unwrapped.model
-    theta_max = calm.unwrapped._theta_max
     rng = np.random.default_rng(4)
     (obs_c, info_c), (obs_n, info_n) = calm.reset(seed=2), noisy.reset(seed=2)
     theta_errors, phase_errors, compared = [], [], 0
@@ -296,17 +295,14 @@ def test_observation_noise_changes_only_the_observation() -> None:
         assert _same(info_c, info_n) and calm.unwrapped.state == noisy.unwrapped.state
         assert noisy.observation_space.contains(obs_n)
         np.testing.assert_array_equal(obs_c["desired_goal"], obs_n["desired_goal"])
+        np.testing.assert_array_equal(obs_c["achieved_goal"], obs_n["achieved_goal"])  # compute_reward's input
         vc, vn = obs_c["observation"], obs_n["observation"]
         untouched = [2, 18] + [3 + 5 * f for f in range(3)]  # resting, quality, contact flags
         untouched += [3 + 5 * f + i for f in range(3) if vc[3 + 5 * f] == 0 for i in range(1, 5)]  # free fingers
         np.testing.assert_array_equal(vc[untouched], vn[untouched])
-        np.testing.assert_array_equal(obs_c["achieved_goal"][3], obs_n["achieved_goal"][3])
         theta = info_c["theta"]
         observed = math.atan2(vn[1], vn[0])
         theta_errors.append((observed - theta + math.pi) % (2 * math.pi) - math.pi)
-        np.testing.assert_allclose(obs_n["achieved_goal"][:2], vn[:2])
-        if abs(theta) < 0.8 * theta_max:
-            assert abs(obs_n["achieved_goal"][2] * theta_max - theta - theta_errors[-1]) < 1e-5
         for f in range(3):
             if vc[3 + 5 * f]:
                 j = info_c["contacts"][f]
@@ -346,9 +342,7 @@ def _reference_noisy(engine, st, fs, draws, sigma_theta, sigma_s, theta_max, cle
     o = 8
     if sigma_theta > 0:
         theta = fs[0] + sigma_theta * normals[0]
-        out[[0, o]] = math.cos(theta)
-        out[[1, o + 1]] = math.sin(theta)
-        out[2] = np.clip(theta / theta_max, -1, 1)
+        out[o], out[o + 1] = math.cos(theta), math.sin(theta)
     if sigma_s > 0:
         high = engine.observation_bounds()[1]
         model = engine.model
@@ -383,6 +377,22 @@ def test_noise_kernel_matches_its_reference_twin() -> None:
             assert np.all(np.abs(noisy[8:]) <= high.astype(np.float32))
             compared += 1
     assert compared > 1000
+
+
+def test_disturbed_env_passes_the_gymnasium_and_sb3_checks() -> None:
+    """Among others: the step reward is ``compute_reward`` of the returned goals, noise or not."""
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("MicroHand-v0", object="b", **ALL_ON).unwrapped
+    check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=False)
+    sparse = gym.make("MicroHandSparse-v0", object="b", **ALL_ON)
+    compared = 0
+    for _, _, obs, reward, _, _, info in (e[1:] for e in random_masked_events(sparse, 0, 300) if e[0] == "step"):
+        assert reward == sparse.unwrapped.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        compared += 1
+    assert compared == 300
 
 
 # -- settings -------------------------------------------------------------------------------

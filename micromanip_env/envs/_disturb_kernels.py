@@ -140,7 +140,8 @@ def standard_normal(draws, i):
 @njit
 def noisy_observation(st, fs, draws, dparams, frames, bounds, scalars, clean, noisy):
     """``noisy`` = the observation buffer ``clean`` with the ``θ`` noise ``dparams[D_THETA_NOISE]
-    · z_0`` on every copy of ``θ`` (observation and achieved goal) and the arc-length noise
+    · z_0`` on ``cos θ, sin θ`` of the ``observation`` entry (the achieved goal stays exact: the
+    reward is computed from it) and the arc-length noise
     ``dparams[D_CONTACT_NOISE] · z_{1+f}`` on the contact position (phase and finger centre) of
     each finger ``f`` in contact, ``z`` the normals of the uniforms ``draws[0:4]``;
     ``bounds[i]`` clips observation entry ``i`` to ``±bounds[i]``."""
@@ -149,10 +150,7 @@ def noisy_observation(st, fs, draws, dparams, frames, bounds, scalars, clean, no
     sigma_theta = dparams[D_THETA_NOISE]
     if sigma_theta > 0.0:
         theta = fs[kern.THETA] + sigma_theta * standard_normal(draws, 0)
-        cos_t, sin_t = math.cos(theta), math.sin(theta)
-        noisy[0], noisy[1] = cos_t, sin_t
-        noisy[2] = min(max(theta / scalars[kern.SC_THETA_MAX], -1.0), 1.0)
-        noisy[o], noisy[o + 1] = cos_t, sin_t
+        noisy[o], noisy[o + 1] = math.cos(theta), math.sin(theta)
     sigma_s = dparams[D_CONTACT_NOISE]
     if sigma_s > 0.0:
         for f in range(3):

@@ -138,9 +138,9 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
     - the object drops (termination, failure) when the grasp left is not stable.
 
     Observation noise (``theta_noise`` rad, ``contact_noise`` µm of arc length, Gaussian)
-    perturbs every observed copy of ``θ`` (``observation`` and ``achieved_goal``) and the
-    phase and centre of each contact in ``observation``; never the state, the reward, the
-    success, the mask or ``info``. The draws come from a generator of their own, seeded with
+    perturbs ``cos θ, sin θ`` and the phase and centre of each contact in ``observation``;
+    never ``achieved_goal`` (the reward is ``compute_reward`` of it), the state, the reward,
+    the success, the mask or ``info``. The draws come from a generator of their own, seeded with
     the reset seed (goals do not change when disturbances are turned on). With a disturbance
     on, ``info["disturbance"]`` reports ``slip_finger`` (``-1``: none), ``slip`` (signed
     samples moved), ``lost_finger`` and ``dropped``.
@@ -274,8 +274,9 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
 
     def estimate_state(self, observation: Mapping[str, np.ndarray]) -> LatticeState:
         """The lattice configuration an observation of this environment shows (with observation
-        noise: the nearest one): ``θ`` from ``achieved_goal`` rounded to the lattice (``0``
-        while resting), each contact at the sample nearest its observed phase, each free
+        noise: the nearest one): ``θ`` from the observed ``cos θ, sin θ``, its turn (multiple
+        of 2π) from ``achieved_goal``, rounded to the lattice (``0`` while resting), each
+        contact at the sample nearest its observed phase, each free
         finger at the park point (or home) nearest its observed centre, resting from the flag.
 
         :param observation: an observation of this environment (unbatched).
@@ -292,7 +293,9 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         e = self._engine
         l = e.n_samples
         resting = vector[2] > 0.5
-        k = 0 if resting else round(float(achieved[2]) * self._theta_max / e.dtheta)
+        turn = float(achieved[2]) * self._theta_max
+        theta = turn + (math.atan2(vector[1], vector[0]) - turn + math.pi) % (2 * math.pi) - math.pi
+        k = 0 if resting else round(theta / e.dtheta)
         contacts: list[int | None] = []
         parks: list[int | None] = []
         for f in range(3):
