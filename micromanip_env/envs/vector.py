@@ -23,16 +23,20 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..lattice import LatticeState
+from . import _disturb_kernels as dkern
 from . import _step_kernels as kern
 from . import _vector_kernels as vkern
 from .config import MicroHandConfig
 from .engine import LatticeEngine
-from .micro_hand import MicroHandEnv
+from .micro_hand import MicroHandEnv, disturbance_generator
 from .rewards import goal_success
 
 __all__ = ["MicroHandVectorEnv", "sample_masked_actions"]
 
 ObsType = dict[str, np.ndarray]
+
+#: Disturbance draws buffered per environment (64 steps' worth).
+_STREAM = 64 * dkern.N_STEP_DRAWS
 
 #: Info keys, in the single environment's order.
 INFO_KEYS = ("is_success", "cost_so_far", "step_cost", "grasp_quality", "contacts", "resting", "theta",
@@ -86,6 +90,11 @@ class MicroHandVectorEnv(VectorEnv):
       ``(num_envs, n_actions)``; ``contacts`` is ``int64`` ``(num_envs, 3)``, ``-1`` for a free
       finger (``SyncVectorEnv`` holds the single environment's tuples, ``None`` for free).
     - :meth:`action_masks` gives the current ``(num_envs, n_actions)`` ``int8`` masks.
+    - Disturbances (``slip_probability``, ``loss_probability``, ``theta_noise``,
+      ``contact_noise``; off by default): those of the single environment, environment ``i``
+      drawing from its own disturbance generator (seeded with ``s_i`` as the single
+      environment's is); ``infos["disturbance"]`` holds ``slip_finger``, ``slip``,
+      ``lost_finger`` (``int64``) and ``dropped`` (``bool``), each with its mask.
     - ``max_episode_steps`` as a keyword acts as ``gym.make``'s ``TimeLimit`` (it can only shorten
       episodes); the configuration field of that name sets the environment's own limit.
     - ``render_mode="rgb_array"``: :meth:`render` returns one picture per environment.
@@ -166,8 +175,19 @@ class MicroHandVectorEnv(VectorEnv):
         self._threads = threads
         self._needs_reset = True
         self._renderer: Any = None
+        self._disturbed = cfg.disturbed
+        self._noisy = self._single._noisy
+        self._disturb_rngs: list[np.random.Generator | None] = [None] * n
+        #: each environment's stream of disturbance uniforms and the position of its next unused one
+        self._draws = np.zeros((n, _STREAM if self._disturbed else dkern.N_STEP_DRAWS))
+        self._cursor = np.full(n, self._draws.shape[1], dtype=np.int64)
+        self._outcome = np.zeros((n, dkern.N_OUTCOME), dtype=np.int64)
+        self._noisy_obs = np.zeros_like(self._obs)
+        single = self._single
+        self._disturbance = (single._dparams, self._engine.admissible, self._engine.frames, single._obs_bound,
+                             self._draws, self._cursor, self._outcome, self._noisy_obs)
         vkern.reset_rows(np.arange(n), np.zeros(n), self._st, self._fs, self._masks, self._obs,
-                         self._steps, self._costs, self._model)
+                         self._steps, self._costs, self._model, self._disturbance)
 
     def _reward_params(self, cfg: MicroHandConfig, time_limit: int | None) -> np.ndarray:
         """The ``params`` array of the kernels (the single environment's reward terms)."""
@@ -244,12 +264,16 @@ class MicroHandVectorEnv(VectorEnv):
         for i in rows.tolist():
             if seeds[i] is not None:
                 self._rngs[i], self._rng_seeds[i] = seeding.np_random(int(seeds[i]))
+                self._disturb_rngs[i] = disturbance_generator(int(seeds[i]))
+                self._cursor[i] = self._draws.shape[1]  # the old stream's draws are dropped
             if goals is None:
                 self._goals[i] = self._draw_goal(i)
             else:
                 self._goals[i] = goals[i]
+        if self._disturbed:
+            self._refill(rows, dkern.N_RESET_DRAWS)
         vkern.reset_rows(rows, self._goals[rows], self._st, self._fs, self._masks, self._obs,
-                         self._steps, self._costs, self._model)
+                         self._steps, self._costs, self._model, self._disturbance)
         self._autoreset[rows] = False
         self._needs_reset = False
         self._out_f[rows] = 0.0
@@ -271,12 +295,15 @@ class MicroHandVectorEnv(VectorEnv):
         restarted = np.flatnonzero(autoreset).tolist()
         for i in restarted:
             self._goals[i] = self._draw_goal(i)
+        if self._disturbed:
+            self._refill(np.arange(self.num_envs), np.where(autoreset, dkern.N_RESET_DRAWS, dkern.N_STEP_DRAWS))
         out_f, out_b = self._out_f, self._out_b
         previous = numba.get_num_threads()
         numba.set_num_threads(self._threads)
         try:
             vkern.step_batch(chosen, autoreset, self._goals, self._st, self._fs, self._masks, self._obs,
-                             self._steps, self._costs, self._model, self._params, out_f, out_b)
+                             self._steps, self._costs, self._model, self._params, out_f, out_b,
+                             self._disturbance)
         finally:
             numba.set_num_threads(previous)
         pending = np.flatnonzero(out_b[:, vkern.O_PENDING])
@@ -319,6 +346,25 @@ class MicroHandVectorEnv(VectorEnv):
             rng, self._rng_seeds[i] = seeding.np_random()
             self._rngs[i] = rng
         return rng
+
+    def _disturb_rng(self, i: int) -> np.random.Generator:
+        rng = self._disturb_rngs[i]
+        if rng is None:
+            rng = self._disturb_rngs[i] = disturbance_generator(None)
+        return rng
+
+    def _refill(self, rows: np.ndarray, need: int | np.ndarray) -> None:
+        """Make sure each of ``rows`` has ``need`` unused draws: a row running short keeps its
+        unused draws and appends new ones from its generator (the uniforms are the ones the
+        single environment draws step by step, however they are chunked)."""
+        size = self._draws.shape[1]
+        short = rows[self._cursor[rows] + need > size]
+        for i in short.tolist():
+            start = int(self._cursor[i])
+            kept = size - start
+            self._draws[i, :kept] = self._draws[i, start:].copy()
+            self._disturb_rng(i).random(out=self._draws[i, kept:])
+            self._cursor[i] = 0
 
     def _draw_goal(self, i: int) -> float:
         low, high = self.config.goal_range
@@ -379,7 +425,8 @@ class MicroHandVectorEnv(VectorEnv):
             [bool(goal_success(self._obs[i, 0:4], self._obs[i, 4:8], tol, self._theta_max)) for i in rows.tolist()],
             dtype=np.uint8,
         )
-        vkern.finish_rows(rows, successes, self._st, self._fs, self._steps, self._params, self._out_f, self._out_b)
+        vkern.finish_rows(rows, successes, self._st, self._fs, self._steps, self._params, self._out_f, self._out_b,
+                          self._outcome)
 
     def _shape(self, rewards: np.ndarray, shaping: np.ndarray, terminated: np.ndarray,
                autoreset: np.ndarray, restarted: list[int]) -> None:
@@ -402,7 +449,7 @@ class MicroHandVectorEnv(VectorEnv):
         self._potentials[restarted_rows] = values[len(live):]
 
     def _observation(self) -> ObsType:
-        buf = self._obs
+        buf = self._noisy_obs if self._noisy else self._obs
         return {"achieved_goal": buf[:, 0:4].copy(), "desired_goal": buf[:, 4:8].copy(),
                 "observation": buf[:, kern.OBS_GOAL:].copy()}
 
@@ -423,4 +470,17 @@ class MicroHandVectorEnv(VectorEnv):
                 value[~rows] = 0
             infos[key] = value
             infos[f"_{key}"] = present.copy()
+        if self._disturbed:
+            outcome = self._outcome
+            disturbance: dict[str, Any] = {}
+            for key, value in (("slip_finger", outcome[:, dkern.OUT_SLIP_FINGER].copy()),
+                               ("slip", outcome[:, dkern.OUT_SLIP_SHIFT].copy()),
+                               ("lost_finger", outcome[:, dkern.OUT_LOST_FINGER].copy()),
+                               ("dropped", outcome[:, dkern.OUT_DROPPED] != 0)):
+                if rows is not None:
+                    value[~rows] = 0
+                disturbance[key] = value
+                disturbance[f"_{key}"] = present.copy()
+            infos["disturbance"] = disturbance
+            infos["_disturbance"] = present.copy()
         return infos
