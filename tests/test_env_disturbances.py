@@ -513,7 +513,7 @@ def test_expert_on_observations_plans_from_the_estimate() -> None:
     from agents import PlannerExpert
 
     env = gym.make("MicroHand-v0", object="b")
-    expert = PlannerExpert(env, observe="observation")
+    expert = PlannerExpert(env, observe="observation", replan_every_step=False)  # follows one plan
     obs, info = env.reset(seed=0)
     done = False
     while not done:

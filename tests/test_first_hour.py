@@ -135,10 +135,10 @@ def test_model_commands_take_the_config_and_hand_parameters(command):
 
 def test_plan_reads_hand_parameters_and_config(tmp_path, capsys):
     config = tmp_path / "hand.yaml"
-    config.write_text("object: square120\nn_samples: 24\nmu: 0.5\n")
+    config.write_text("object: square120\nn_samples: 28\nmu: 0.5\n")
     assert main(["plan", "--config", str(config), "--rotate", "45"]) == 0
     out = capsys.readouterr().out
-    assert "object square120 (l = 24)" in out
+    assert "object square120 (l = 28)" in out
     assert main(["plan", "--config", str(config), "--object", "b", "--samples", "36", "--finger-radius", "30",
                  "--rotate", "45"]) in (0, 1)
     assert "object b (l = 36)" in capsys.readouterr().out
