@@ -38,6 +38,7 @@ _KERNELS: dict[str, tuple[str, ...]] = {
     "bench model": ("tables", "grasps"),
     "bench env": (*_PLANNING, "vector"),
     "bench planners": ("tables", "paths", "gait", "search"),
+    "bench closed-loop": _PLANNING,
 }
 
 

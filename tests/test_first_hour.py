@@ -180,6 +180,8 @@ def test_gym_make_accepts_a_planar_object_and_a_vertex_list():
         assert info["action_mask"].any()
     np.testing.assert_allclose(by_object.unwrapped.model.obj.vertices, by_list.unwrapped.model.obj.vertices)
     assert by_object.unwrapped.config.as_dict()["object"] == {"name": "plate", "vertices": part.vertices.tolist()}
+    batched = gym.make_vec("MicroHand-v0", num_envs=3, vectorization_mode="vector_entry_point", object=part)
+    assert batched.reset(seed=1)[0]["observation"].shape[0] == 3 and batched.single_action_space.n == 7 + 3 * 50
     with pytest.raises(ValueError, match="self-intersects"):
         gym.make("MicroHand-v0", object=[[0, 0], [1, 1], [0, 1], [1, 0]])
     with pytest.raises(TypeError, match="a PlanarObject or a vertex list"):
