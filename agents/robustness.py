@@ -172,11 +172,19 @@ def bench_closed_loop(
     for name in objects:
         calm = unwrap_microhand(gym.make("MicroHand-v0", object=name, **base_kwargs))
         model = calm.model
-        planner = StableRotationPlanner(model, w_rot=calm.config.w_rot, time_budget=float(time_budget))
+        planner = StableRotationPlanner(model, w_rot=calm.config.w_rot)
         planner.prepare()
         low, high = calm.config.goal_range
         goals = np.random.default_rng(seed).uniform(low, high, episodes).tolist()
+        # the open-loop plans are made offline, before the episodes, under the planner's default
+        # budget (the first query from rest also grows the resting tree, kept for the closed loop);
+        # the closed loop's queries then get the per-step budget
         plans = [planner.plan(g) for g in goals]
+        missing = [g for g, plan in zip(goals, plans, strict=True) if not plan.found]
+        if missing:
+            raise ValueError(f"object {name!r}: no plan from rest to the goal(s) {missing} rad; "
+                             "narrow --goal-range")
+        planner.time_budget = float(time_budget)
         ds = model.obj.perimeter / model.n_samples
         for kind in kinds:
             for p in levels:
@@ -187,8 +195,7 @@ def bench_closed_loop(
                 expert = PlannerExpert(env, timed, observe="observation")
                 opened = closed = disturbed = drops = replans = no_plan = 0
                 for i, (goal, plan) in enumerate(zip(goals, plans, strict=True)):
-                    if plan.found:
-                        opened += _open_loop(env, plan.actions, seed + i, goal)
+                    opened += _open_loop(env, plan.actions, seed + i, goal)
                     ok, hit, dropped = _closed_loop(env, expert, seed + i, goal)
                     closed += ok
                     disturbed += hit
