@@ -5,6 +5,8 @@ held, stable lattice state at ``θ_k`` is a goal when ``|θ_goal − θ_k| ≤ 1
 needed) or when ``θ_goal`` lies within one step of ``θ_k`` and the step toward it is a legal
 rotation (the final rotate-toward-goal action, cost ``w_rot·ρ·|θ_goal − θ_k|``). Orientations
 are bounded by ``|θ| ≤ max(|θ_goal|, |θ_start|) + 2π`` (``|θ_goal| + 2π`` from the rest start).
+In a plan's actions the rolling that ends at the goal is one rotate-toward-goal action (the
+env's action 3), however many lattice steps of one stable rotation it spans.
 """
 
 from __future__ import annotations
