@@ -3,6 +3,10 @@ folder per module, headless SDL, and the built-in models."""
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +19,13 @@ settings.register_profile(
     "microhand", deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
 settings.load_profile("microhand")
+
+# Test modules are imported (collected) before any fixture runs, and matplotlib and ezdxf fix
+# their cache folders when they are imported: point both away from the home folder now.
+_IMPORT_CACHES = tempfile.mkdtemp(prefix="microhand-test-caches-")
+atexit.register(shutil.rmtree, _IMPORT_CACHES, ignore_errors=True)
+os.environ.setdefault("MPLCONFIGDIR", os.path.join(_IMPORT_CACHES, "matplotlib"))
+os.environ.setdefault("XDG_CACHE_HOME", os.path.join(_IMPORT_CACHES, "xdg-cache"))
 
 
 @pytest.fixture(scope="session", autouse=True)
