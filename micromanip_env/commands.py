@@ -23,6 +23,12 @@ from .params import HandParams
 __all__ = ["add_model_options", "model_config", "register"]
 
 
+#: units of the hand parameters, for the help of their flags
+_HAND_UNITS = {"finger_radius": "µm", "mu": "friction coefficient", "pull_off": "µN", "max_push": "µN",
+               "hold_wrench": "µN", "substrate_pull_off": "µN", "clearance": "µm", "vertex_margin": "µm",
+               "substrate_band": "µm", "detach_distance": "µm"}
+
+
 def add_model_options(p: argparse.ArgumentParser, *, default_object: str = "b") -> None:
     """``--object``, ``--samples``, ``--config`` and one flag per hand parameter
     (``--finger-radius``, ``--mu``, … : the fields of :class:`HandParams`), read back by
@@ -40,7 +46,7 @@ def add_model_options(p: argparse.ArgumentParser, *, default_object: str = "b") 
         default = getattr(defaults, name)
         shown = "finger_radius" if name == "detach_distance" else f"{default:g}"
         hand.add_argument(f"--{name.replace('_', '-')}", dest=f"hand_{name}", type=float, default=None,
-                          metavar="X", help=f"{name} (default {shown})")
+                          metavar="X", help=f"{name}, {_HAND_UNITS[name]} (default {shown})")
     p.set_defaults(default_object=default_object)
 
 

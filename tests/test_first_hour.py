@@ -129,8 +129,12 @@ def test_one_flag_name_for_the_sample_count(command):
 
 @pytest.mark.parametrize("command", ["plan", "grasp-map", "render"])
 def test_model_commands_take_the_config_and_hand_parameters(command):
+    from micromanip_env.commands import _HAND_UNITS
+
     flags = _flags(command)
     assert {"--config", "--object", "--finger-radius", "--mu", "--pull-off", "--hold-wrench"} <= flags
+    assert set(_HAND_UNITS) == set(HandParams.field_names())  # every hand parameter has its unit
+    assert {f"--{name.replace('_', '-')}" for name in HandParams.field_names()} <= flags
 
 
 def test_plan_reads_hand_parameters_and_config(tmp_path, capsys):
