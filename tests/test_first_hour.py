@@ -107,7 +107,8 @@ def test_cli_warnings_are_one_line(tmp_path, capsys):
 
 def test_search_summary_prints_only_what_the_query_produced():
     assert search_summary({}) == "search: none run (the query was answered without a search)"
-    assert search_summary({"expansions": None, "nodes": None, "seconds": math.nan}).startswith("search: none run")
+    unset = {"expansions": None, "nodes": None, "seconds": math.nan}  # what a query without a search reports
+    assert search_summary(unset).startswith("search: none run")
     line = search_summary({"expansions": 3, "nodes": 1234, "edges": 5, "seconds": 0.00031})
     assert line == "search: 3 expansions, 1234 nodes, 5 edges, 0.31 ms (query)"
 

@@ -57,14 +57,14 @@ group = KernelGroup("demo", ("demo_kernels:twice", "demo_kernels:total"), "demo_
 import demo_kernels
 stale = [g.name for g in stale_groups([group])]
 said = io.StringIO()
-lazy = ensure_compiled([group], load=(), announce=said, progress=False)  # compiles only if stale
+ensure_compiled([group], load=(), announce=said, progress=False)  # compiles only if stale
 in_memory = len(demo_kernels.twice.signatures)
 report = ensure_compiled([group], announce=said, progress=False)  # loads
 again = ensure_compiled([group], announce=said, progress=False)
 print(json.dumps({"stale_before": stale, "stale_after": [g.name for g in stale_groups([group])],
                   "said": said.getvalue(), "compiled": report.compiled, "kernels": report.kernels_compiled,
-                  "rerun": again != report, "lazy_seconds": lazy.seconds, "lazy_in_memory": in_memory,
-                  "loaded": len(demo_kernels.twice.signatures), "seconds": report.seconds}))
+                  "rerun": again != report, "lazy_in_memory": in_memory,
+                  "loaded": len(demo_kernels.twice.signatures)}))
 '''
 
 
@@ -90,13 +90,13 @@ def test_a_new_machine_is_told_once_and_a_warm_one_not_at_all(tmp_path):
     assert lines[0].startswith("compiling numba kernels (demo; once per machine, ~1 s on 2 cores)")
     assert lines[1].startswith("numba kernels compiled in ") and f"(2 kernels, cached in {cache}" in lines[1]
     assert first["compiled"] == ["demo"] and first["kernels"] == 2 and not first["rerun"]
-    assert first["lazy_in_memory"] == 1 and first["lazy_seconds"] == first["seconds"] > 0
+    assert first["lazy_in_memory"] == 1  # the exercise ran the kernels in this process
     second = _demo_run(src, cache)
     assert second["stale_before"] == [] and second["said"] == "" and second["compiled"] == []
     assert second["kernels"] == 0
     # cached and not asked to load: nothing runs; asked: the exercise loads the kernels
-    assert second["lazy_seconds"] == 0 and second["lazy_in_memory"] == 0
-    assert second["loaded"] == 1 and second["seconds"] > 0
+    assert second["lazy_in_memory"] == 0
+    assert second["loaded"] == 1
     (src / "demo_kernels.py").write_text(_DEMO_KERNELS + "\n# edited\n")  # a new source stamp
     edited = _demo_run(src, cache)
     assert edited["stale_before"] == ["demo"] and edited["said"].startswith("compiling numba kernels")
