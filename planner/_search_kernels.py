@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import heapq
 import time
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -38,6 +39,105 @@ FOUND, NO_PLAN, NEED_RESTING, OUT_OF_EXPANSIONS, OUT_OF_TIME = 0, 1, 2, 3, 4
 MOVE_START, MOVE_LIFT, MOVE_HDETACH, MOVE_HATTACH, MOVE_GOAL = 0, 1, 2, 3, 4
 _POOL = 32  #: lift states selected per release round (as the twin's ``argpartition`` chunks)
 _FRONT = 8  #: attach-batch edges put in order at a time (most batches release only their first few)
+
+
+class HeldGraph(NamedTuple):
+    """The stable-rotation graph as :func:`held_search` reads it
+    (:attr:`planner.graph.StableRotationGraph.kernel_arrays`): per node its length, the CSR
+    detach edges of the 3-finger nodes (``d_*``: start, position ``q``, target chain, its entry
+    position, park row) and attach edges of the 2-finger nodes (``a_*``: start, position ``q``,
+    sample, target chain, entry position), the one-edge lookahead and the held attach costs
+    ``(park row, sample)``."""
+
+    tri_length: np.ndarray
+    pair_length: np.ndarray
+    d_start: np.ndarray
+    d_q: np.ndarray
+    d_chain: np.ndarray
+    d_pos: np.ndarray
+    d_park: np.ndarray
+    a_start: np.ndarray
+    a_q: np.ndarray
+    a_sample: np.ndarray
+    a_chain: np.ndarray
+    a_pos: np.ndarray
+    tri_reach_lo: np.ndarray
+    tri_reach_hi: np.ndarray
+    tri_next_cost: np.ndarray
+    pair_reach_lo: np.ndarray
+    pair_reach_hi: np.ndarray
+    pair_out_cost: np.ndarray
+    attach_held: np.ndarray
+
+
+class GaitTable(NamedTuple):
+    """The gait-cost table of :class:`planner.heuristic.GaitHeuristic` (``use_gait`` false:
+    placeholder arrays, the one-edge heuristic instead)."""
+
+    use_gait: bool
+    tri: np.ndarray
+    pair: np.ndarray
+    pair_index: np.ndarray
+    offset_lo: int
+
+
+class HeldQuery(NamedTuple):
+    """One query's costs, goal, search bound, open-list policy and budgets."""
+
+    detach_cost: float
+    w_rho: float  #: ``w_rot·ρ``
+    step_cost: float  #: ``w_rot·ρ·dθ``
+    theta_goal: float
+    dtheta: float
+    k_min: int
+    k_max: int
+    goal_eps: float
+    goal_index: int  #: floor of the goal's lattice index
+    use_heuristic: bool
+    keep_entry: bool  #: a node's entry position is part of the state
+    bucket: float  #: open-list ``f`` bucket
+    max_len: int  #: the longest node
+    n_park: int  #: park rows of the held attach costs
+    max_expansions: int
+    deadline: float  #: ``time.perf_counter()`` past which the search stops
+
+
+class LiftSeeds(NamedTuple):
+    """The search's roots: the settled lift states of the resting phase (cost ``g``, 3-finger
+    or not, node, entry position, park row, one-edge bound, node length), an optional
+    precomputed release order with its ``f`` lower bounds, or the held start as one root of cost
+    0 (``held_start``)."""
+
+    g: np.ndarray
+    tri: np.ndarray
+    node: np.ndarray
+    pos: np.ndarray
+    park: np.ndarray
+    one_edge: np.ndarray
+    length: np.ndarray
+    order: np.ndarray
+    lower: np.ndarray
+    use_order: bool
+    theta_h0: float  #: ``w_rot·ρ·|θ_goal − θ_start|`` (0 without heuristic)
+    start_k: int
+    frontier: float  #: cost past which the resting phase has more lift states (``inf``: none)
+    held_start: bool
+
+
+class HeldResult(NamedTuple):
+    """What :func:`held_search` returns: ``moves`` the ``(m, 5)`` moves from the root to the
+    goal (kind, fields), ``seed`` the lift state the plan starts from (``-1`` for a held start),
+    ``nodes`` the search states created (the goal included), ``stop_level`` the open list's bound
+    when the search needed more of the resting tree."""
+
+    status: int
+    cost: float
+    moves: np.ndarray
+    seed: int
+    expansions: int
+    relaxed: int
+    nodes: int
+    stop_level: float
 
 
 @njit
@@ -146,24 +246,21 @@ def seed_select(f: np.ndarray, rest: np.ndarray, n_rest: int, take: int) -> np.n
 
 
 @njit
-def held_search(
-    # graph
-    tri_length, pair_length, d_start, d_q, d_chain, d_pos, d_park, a_start, a_q, a_sample, a_chain, a_pos,
-    tri_reach_lo, tri_reach_hi, tri_next_cost, pair_reach_lo, pair_reach_hi, pair_out_cost, attach_held,
-    # costs and query
-    detach_cost, w_rho, step_cost, theta_goal, dtheta, k_min, k_max, goal_eps, goal_index, use_heuristic,
-    use_gait, gait_tri, gait_pair, pair_index, offset_lo, keep_entry, bucket, max_len, n_park,
-    # lift states (or the held start as one state of cost 0)
-    seed_g, seed_tri, seed_node, seed_pos, seed_park, seed_one_edge, seed_length,
-    seed_order, seed_lower, use_order, theta_h0, start_k, frontier, held_start,
-    # budgets
-    max_expansions, deadline,
-):
-    """One held search; returns ``(status, cost, moves, seed, expansions, relaxed, nodes,
-    stop_level)``: ``moves`` the ``(m, 5)`` moves from the root to the goal (kind, fields),
-    ``seed`` the lift state the plan starts from (``-1`` for a held start), ``nodes`` the search
-    states created (the goal included), ``stop_level`` the open list's bound when the search
-    needed more of the resting tree."""
+def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> HeldResult:
+    """One held search (the records: :class:`HeldGraph`, :class:`GaitTable`, :class:`HeldQuery`,
+    :class:`LiftSeeds`); returns a :class:`HeldResult`."""
+    tri_length, pair_length, attach_held = gr.tri_length, gr.pair_length, gr.attach_held
+    d_start, d_q, d_chain, d_pos, d_park = gr.d_start, gr.d_q, gr.d_chain, gr.d_pos, gr.d_park
+    a_start, a_q, a_sample, a_chain, a_pos = gr.a_start, gr.a_q, gr.a_sample, gr.a_chain, gr.a_pos
+    use_gait, gait_tri, offset_lo = gt.use_gait, gt.tri, gt.offset_lo
+    detach_cost, w_rho, step_cost, theta_goal, dtheta = hq.detach_cost, hq.w_rho, hq.step_cost, hq.theta_goal, hq.dtheta
+    k_min, k_max, goal_eps, goal_index, use_heuristic = hq.k_min, hq.k_max, hq.goal_eps, hq.goal_index, hq.use_heuristic
+    keep_entry, bucket, max_len, n_park = hq.keep_entry, hq.bucket, hq.max_len, hq.n_park
+    max_expansions, deadline = hq.max_expansions, hq.deadline
+    seed_g, seed_tri, seed_node, seed_pos, seed_park = sd.g, sd.tri, sd.node, sd.pos, sd.park
+    seed_one_edge, seed_length, seed_order, seed_lower = sd.one_edge, sd.length, sd.order, sd.lower
+    use_order, theta_h0, start_k, frontier = sd.use_order, sd.theta_h0, sd.start_k, sd.frontier
+    held_start = sd.held_start
     inf = np.inf
     k0_min = k_min - max_len
     n_k = k_max - k0_min + 1
@@ -276,15 +373,10 @@ def held_search(
             k0 = start_k - pos
             if seed_tri[i]:
                 kind, park = 0, 0
-                h = _tri_h(node, k0, start_k, tri_length, k_min, k_max,
-                           use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
-                           goal_index, offset_lo, tri_reach_lo, tri_reach_hi, tri_next_cost)
+                h = _tri_h(node, k0, start_k, gr, gt, hq)
             else:
                 kind, park = 1, seed_park[i]
-                h = _pair_h(node, park, k0, start_k, pair_length, k_min, k_max,
-                            use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
-                            gait_pair, pair_index, goal_index, offset_lo, pair_reach_lo, pair_reach_hi, pair_out_cost,
-                            attach_held, a_start, a_q, a_pos, a_chain, a_sample)
+                h = _pair_h(node, park, k0, start_k, gr, gt, hq)
             relaxed += 1
             if h < inf:
                 key = placement_key(kind, node, park, k0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
@@ -401,10 +493,7 @@ def held_search(
                 relaxed += 1
                 if t >= 0 and c >= cost[t]:
                     continue
-                h = _pair_h(chain, pk, nk0, k0 + qq, pair_length, k_min, k_max,
-                            use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
-                            gait_pair, pair_index, goal_index, offset_lo, pair_reach_lo, pair_reach_hi, pair_out_cost,
-                            attach_held, a_start, a_q, a_pos, a_chain, a_sample)
+                h = _pair_h(chain, pk, nk0, k0 + qq, gr, gt, hq)
                 if h == inf:
                     continue
                 counter += 1
@@ -484,9 +573,7 @@ def held_search(
             relaxed += 1
             if t >= 0 and c >= cost[t]:
                 continue
-            h = _tri_h(chain, nk0, k0 + qq, tri_length, k_min, k_max,
-                       use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost, use_gait, gait_tri,
-                       goal_index, offset_lo, tri_reach_lo, tri_reach_hi, tri_next_cost)
+            h = _tri_h(chain, nk0, k0 + qq, gr, gt, hq)
             if h == inf:
                 continue
             counter += 1
@@ -497,7 +584,8 @@ def held_search(
     seed = -1
     nodes = n_states + (1 if goal_set else 0)
     if status != FOUND:
-        return status, found, np.zeros((0, 5), dtype=np.int64), seed, expansions, relaxed, nodes, stop_level
+        return HeldResult(status, found, np.zeros((0, 5), dtype=np.int64), seed, expansions, relaxed, nodes,
+                          stop_level)
     n_moves = 1
     s = goal_parent
     while s >= 0:
@@ -513,49 +601,51 @@ def held_search(
             seed = states[s, 7]
         s = states[s, 5]
         m -= 1
-    return status, found, moves, seed, expansions, relaxed, nodes, stop_level
+    return HeldResult(status, found, moves, seed, expansions, relaxed, nodes, stop_level)
 
 
 @njit
-def _tri_h(node, k0, k_entry, lengths, k_min, k_max, use_heuristic, w_rho, theta_goal, dtheta, goal_eps, detach_cost,
-           use_gait, gait_tri, goal_index, offset_lo, reach_lo, reach_hi, next_cost):
+def _tri_h(node, k0, k_entry, gr, gt, hq):
     """The twin's ``_tri_h``."""
-    if not use_heuristic:
+    w_rho, theta_goal, dtheta, goal_eps, detach_cost = hq.w_rho, hq.theta_goal, hq.dtheta, hq.goal_eps, hq.detach_cost
+    k_min, k_max, lengths = hq.k_min, hq.k_max, gr.tri_length
+    if not hq.use_heuristic:
         return 0.0
     h = w_rho * abs(theta_goal - k_entry * dtheta)
     lo, hi = _span(lengths[node], k0, k_min, k_max)
     if _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps):
         return h
-    if use_gait:
-        t = np.float64(gait_tri[node, goal_index - k0 - offset_lo])
+    if gt.use_gait:
+        t = np.float64(gt.tri[node, hq.goal_index - k0 - gt.offset_lo])
         return h + (detach_cost if detach_cost >= t else t)
     h += detach_cost
-    lo, hi = reach_lo[node], reach_hi[node]
+    lo, hi = gr.tri_reach_lo[node], gr.tri_reach_hi[node]
     if not (lo <= hi and _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps)):
-        h += next_cost[node]
+        h += gr.tri_next_cost[node]
     return h
 
 
 @njit
-def _pair_h(node, park, k0, k_entry, lengths, k_min, k_max, use_heuristic, w_rho, theta_goal, dtheta, goal_eps,
-            detach_cost, use_gait, gait_tri, gait_pair, pair_index, goal_index, offset_lo, reach_lo, reach_hi,
-            out_cost, attach_held, a_start, a_q, a_pos, a_chain, a_sample):
+def _pair_h(node, park, k0, k_entry, gr, gt, hq):
     """The twin's ``_pair_h``."""
-    if not use_heuristic:
+    w_rho, theta_goal, dtheta, goal_eps, detach_cost = hq.w_rho, hq.theta_goal, hq.dtheta, hq.goal_eps, hq.detach_cost
+    k_min, k_max, lengths = hq.k_min, hq.k_max, gr.pair_length
+    goal_index, offset_lo = hq.goal_index, gt.offset_lo
+    if not hq.use_heuristic:
         return 0.0
     h = w_rho * abs(theta_goal - k_entry * dtheta)
     lo, hi = _span(lengths[node], k0, k_min, k_max)
     if _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps):
         return h
-    if use_gait:
-        row = pair_index[node, park]
+    if gt.use_gait:
+        row = gt.pair_index[node, park]
         if row >= 0:
-            return h + np.float64(gait_pair[row, goal_index - k0 - offset_lo])
-        a, b = a_start[node], a_start[node + 1]
-        return h + pair_lookahead(gait_tri, a_q[a:b], a_pos[a:b], a_chain[a:b], attach_held[park], a_sample[a:b],
-                                  lo, hi, goal_index - k0, offset_lo)
-    h += out_cost[node, park]
-    lo, hi = reach_lo[node], reach_hi[node]
+            return h + np.float64(gt.pair[row, goal_index - k0 - offset_lo])
+        a, b = gr.a_start[node], gr.a_start[node + 1]
+        return h + pair_lookahead(gt.tri, gr.a_q[a:b], gr.a_pos[a:b], gr.a_chain[a:b], gr.attach_held[park],
+                                  gr.a_sample[a:b], lo, hi, goal_index - k0, offset_lo)
+    h += gr.pair_out_cost[node, park]
+    lo, hi = gr.pair_reach_lo[node], gr.pair_reach_hi[node]
     if not (lo <= hi and _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps)):
         h += detach_cost
     return h

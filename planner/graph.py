@@ -28,6 +28,8 @@ import numpy as np
 
 from micromanip_env.lattice import LatticeRules
 
+from ._search_kernels import HeldGraph
+
 __all__ = ["StableRotationGraph"]
 
 
@@ -125,16 +127,19 @@ class StableRotationGraph:
         self.build_seconds = time.perf_counter() - t0
 
     @functools.cached_property
-    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """The arrays of :func:`planner._search_kernels.held_search`'s graph arguments, in order."""
+    def kernel_arrays(self) -> HeldGraph:
+        """The graph as :func:`planner._search_kernels.held_search` reads it (contiguous)."""
         d, a = self.detach_edges, self.attach_edges
-        arrays = (
-            self.tri_length, self.pair_length, d["start"], d["q"], d["chain"], d["pos"], d["park"],
-            a["start"], a["q"], a["sample"], a["chain"], a["pos"], self.tri_reach_lo, self.tri_reach_hi,
-            self.tri_next_cost, self.pair_reach_lo, self.pair_reach_hi, self.pair_out_cost,
-            self.rules.attach_cost_held,
+        c = np.ascontiguousarray
+        return HeldGraph(
+            tri_length=c(self.tri_length), pair_length=c(self.pair_length),
+            d_start=c(d["start"]), d_q=c(d["q"]), d_chain=c(d["chain"]), d_pos=c(d["pos"]), d_park=c(d["park"]),
+            a_start=c(a["start"]), a_q=c(a["q"]), a_sample=c(a["sample"]), a_chain=c(a["chain"]), a_pos=c(a["pos"]),
+            tri_reach_lo=c(self.tri_reach_lo), tri_reach_hi=c(self.tri_reach_hi),
+            tri_next_cost=c(self.tri_next_cost), pair_reach_lo=c(self.pair_reach_lo),
+            pair_reach_hi=c(self.pair_reach_hi), pair_out_cost=c(self.pair_out_cost),
+            attach_held=c(self.rules.attach_cost_held),
         )
-        return tuple(np.ascontiguousarray(x) for x in arrays)
 
     def _build_lookahead(self) -> None:
         """One-edge lookahead for the heuristic: relative to a node's placement, the lattice

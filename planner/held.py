@@ -112,7 +112,7 @@ class CompiledSearch(SearchQuery):
         self.cost_only = False  #: :meth:`run` returns the cost alone (no labelled actions)
         self.lift_rows = np.zeros(0, dtype=np.int64)  #: the lift states given to the kernel (rows)
 
-    def _seeds(self, start: LatticeState) -> tuple:
+    def _seeds(self, start: LatticeState) -> kernels.LiftSeeds:
         """The kernel's lift-state arguments: the tree's settled lift states, or the held start."""
         graph = self.graph
         if self.tree is None:  # held start: one state of cost 0
@@ -123,10 +123,12 @@ class CompiledSearch(SearchQuery):
             else:
                 node, pos = graph.pair_at(present)  # type: ignore[arg-type]
                 tri, park, length = False, parks[0], int(graph.pair_length[node])
-            return (np.zeros(1), np.array([tri]), np.array([node], dtype=np.int64), np.array([pos], dtype=np.int64),
-                    np.array([park], dtype=np.int64), np.zeros(1), np.array([length], dtype=np.int64),
-                    np.zeros(0, dtype=np.int64), np.zeros(0), False, self._theta_h(start.k), start.k,
-                    math.inf, True)
+            return kernels.LiftSeeds(
+                g=np.zeros(1), tri=np.array([tri]), node=np.array([node], dtype=np.int64),
+                pos=np.array([pos], dtype=np.int64), park=np.array([park], dtype=np.int64), one_edge=np.zeros(1),
+                length=np.array([length], dtype=np.int64), order=np.zeros(0, dtype=np.int64), lower=np.zeros(0),
+                use_order=False, theta_h0=self._theta_h(start.k), start_k=start.k, frontier=math.inf,
+                held_start=True)
         tree = self.tree
         if isinstance(tree, RestingLifts) and self.gait is not None:
             return self._lift_seeds(tree, start)
@@ -137,10 +139,12 @@ class CompiledSearch(SearchQuery):
             d = self.goal_index - start.k
             order, lower = seed_orders(tree, self.gait, graph, range(d, d + 1))[d]
             use_order = True
-        return (rows["g"], rows["tri"], rows["node"], rows["pos"], rows["park"], columns["out"], columns["length"],
-                order, lower, use_order, self._theta_h(start.k), start.k, tree.frontier(), False)
+        return kernels.LiftSeeds(
+            g=rows["g"], tri=rows["tri"], node=rows["node"], pos=rows["pos"], park=rows["park"],
+            one_edge=columns["out"], length=columns["length"], order=order, lower=lower, use_order=use_order,
+            theta_h0=self._theta_h(start.k), start_k=start.k, frontier=tree.frontier(), held_start=False)
 
-    def _lift_seeds(self, tree: RestingLifts, start: LatticeState) -> tuple:
+    def _lift_seeds(self, tree: RestingLifts, start: LatticeState) -> kernels.LiftSeeds:
         """The kernel's lift-state arguments from a closed-form resting phase with the gait table:
         the ``self.lift_take`` lift states of least ``f`` bound (the bounds of
         :func:`seed_orders`) in that order, found in one pass over every lift state
@@ -162,8 +166,10 @@ class CompiledSearch(SearchQuery):
         tri = lifts["tri"][chosen]
         node = lifts["node"][chosen]
         out = np.where(tri, rules.detach_cost, graph.pair_out_cost[np.where(tri, 0, node), np.maximum(park, 0)])
-        return (g, tri, node, lifts["pos"][chosen], park, out, lifts["length"][chosen],
-                np.arange(len(chosen), dtype=np.int64), lower, True, theta_h0, start.k, frontier, False)
+        return kernels.LiftSeeds(
+            g=g, tri=tri, node=node, pos=lifts["pos"][chosen], park=park, one_edge=out, length=lifts["length"][chosen],
+            order=np.arange(len(chosen), dtype=np.int64), lower=lower, use_order=True, theta_h0=theta_h0,
+            start_k=start.k, frontier=frontier, held_start=False)
 
     def run(self, start: LatticeState, tree: RestingTree | None = None) -> tuple[list[int], float] | None:
         """Search; the labelled actions and cost of the cheapest plan, or ``None``.
@@ -175,21 +181,25 @@ class CompiledSearch(SearchQuery):
         if start.resting:
             self.use_tree(tree)
         if gait is not None:
-            gait_args = (True, gait.tri, gait.pair, gait.pair_index, gait.offset_lo)
+            table = kernels.GaitTable(use_gait=True, tri=gait.tri, pair=gait.pair, pair_index=gait.pair_index,
+                                      offset_lo=int(gait.offset_lo))
         else:
-            gait_args = (False, np.zeros((1, 1), dtype=np.float32), np.zeros((1, 1), dtype=np.float32),
-                         np.full((1, 1), -1, dtype=np.int64), 0)
+            table = kernels.GaitTable(
+                use_gait=False, tri=np.zeros((1, 1), dtype=np.float32), pair=np.zeros((1, 1), dtype=np.float32),
+                pair_index=np.full((1, 1), -1, dtype=np.int64), offset_lo=0)
         deadline = time.perf_counter() + self.time_budget
         while True:
             self.runs += 1
-            out = kernels.held_search(
-                *graph.kernel_arrays,
-                rules.detach_cost, self.w_rho, self.step_cost, b.theta_goal, b.dtheta, b.k_min, b.k_max,
-                GOAL_EPS, self.goal_index, self.use_heuristic, *gait_args, self.keep_entry, self.bucket,
-                graph.max_length, rules.attach_cost_held.shape[0], *self._seeds(start),
-                self.max_expansions - self.expansions, deadline,
-            )
-            status, cost, moves, seed, expansions, relaxed, nodes, level = out
+            query = kernels.HeldQuery(
+                detach_cost=float(rules.detach_cost), w_rho=float(self.w_rho), step_cost=float(self.step_cost),
+                theta_goal=float(b.theta_goal), dtheta=float(b.dtheta), k_min=int(b.k_min), k_max=int(b.k_max),
+                goal_eps=GOAL_EPS, goal_index=int(self.goal_index), use_heuristic=bool(self.use_heuristic),
+                keep_entry=bool(self.keep_entry), bucket=float(self.bucket), max_len=int(graph.max_length),
+                n_park=int(rules.attach_cost_held.shape[0]), max_expansions=int(self.max_expansions - self.expansions),
+                deadline=deadline)
+            out = kernels.held_search(graph.kernel_arrays, table, query, self._seeds(start))
+            status, cost, moves, seed = out.status, out.cost, out.moves, out.seed
+            expansions, relaxed, nodes, level = out.expansions, out.relaxed, out.nodes, out.stop_level
             self.expansions += int(expansions)
             self.relaxed += int(relaxed)
             self.nodes = int(nodes)
