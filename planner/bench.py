@@ -29,6 +29,7 @@ from micromanip_env.hand import HandModel
 from .graph import StableRotationGraph
 from .grasps import StableGraspPlanner
 from .heuristic import GaitHeuristic
+from .plan import MAX_GOAL
 from .rotations import StableRotationPlanner
 
 __all__ = ["PAPER_TABLE_I", "graph_row", "grasp_graph_counts", "prepare", "time_row"]
@@ -209,13 +210,20 @@ def _query_seconds(plan: Any) -> float:
     return float(plan.stats.get("seconds", 0.0))
 
 
+def multiturn_goal(turns: int, dtheta: float) -> float:
+    """The positive goal of a multi-turn row: ``turns`` turns and a third of a lattice step
+    (off the lattice), less that third where more would leave the accepted range
+    (:data:`~planner.plan.MAX_GOAL`, ten turns)."""
+    goal = 2 * math.pi * turns + dtheta / 3
+    return goal if goal <= MAX_GOAL else 2 * math.pi * turns - dtheta / 3
+
+
 def multiturn_row(planner: StableRotationPlanner, name: str, turns: int) -> dict[str, Any]:
     """Latency of plans from the rest start to ``±turns`` turns (two goals each, a third of a
-    lattice step off the lattice, as the planner table's goals)."""
-    dtheta = planner.rules.dtheta
+    lattice step off the lattice, as the planner table's goals; :func:`multiturn_goal`)."""
     times, costs, budget = [], [], 0
     for sign in (1, -1):
-        goal = sign * (2 * math.pi * turns + dtheta / 3)
+        goal = sign * multiturn_goal(turns, planner.rules.dtheta)
         t0 = time.perf_counter()
         plan = planner.plan(goal)
         times.append(time.perf_counter() - t0)

@@ -146,7 +146,7 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
     """The real-time sections: mid-episode starts, multi-turn goals, oracle and reward throughput."""
     from micromanip_env.hand import HandModel
 
-    from .bench import midepisode_row, multiturn_row, oracle_row, reward_row
+    from .bench import midepisode_row, multiturn_goal, multiturn_row, oracle_row, reward_row
     from .rotations import StableRotationPlanner
 
     out: dict[str, Any] = {"midepisode": [], "multiturn": [], "oracle": [], "reward": []}
@@ -156,7 +156,7 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
         if args.starts:
             out["midepisode"].append(midepisode_row(planner, name, args.starts))
         if args.turns:  # untimed: the rest start's resting tree grown for the widest goals
-            widest = 2 * math.pi * max(args.turns) + model.dtheta / 3
+            widest = multiturn_goal(max(args.turns), model.dtheta)
             planner.prepare(warm_up=(widest, -widest))
         for turns in args.turns:
             out["multiturn"].append(multiturn_row(planner, name, turns))
