@@ -132,28 +132,6 @@ def seed_bound(
 
 
 @njit
-def seed_bounds(
-    g: np.ndarray, pos: np.ndarray, tri: np.ndarray, tri_node: np.ndarray, pair_node: np.ndarray,
-    slot: np.ndarray, one_edge: np.ndarray, length: np.ndarray, start_k: int, k_min: int, k_max: int,
-    dtheta: float, theta_goal: float, goal_eps: float, goal_index: int, offset_lo: int,
-    tri_table: np.ndarray, pair_table: np.ndarray, use_table: bool, rotation_bound: float,
-) -> np.ndarray:
-    """:func:`seed_bound` of lift states, the gait bound being the larger of the one-edge bound
-    and (``use_table``) the gait table's value."""
-    out = np.empty(len(g))
-    for i in range(len(g)):
-        bound = one_edge[i]
-        if use_table:
-            col = goal_index - (start_k - pos[i]) - offset_lo
-            table = tri_table[tri_node[i], col] if tri[i] else pair_table[pair_node[i], slot[i], col]
-            if table > bound:
-                bound = table
-        out[i] = seed_bound(g[i], pos[i], length[i], bound, start_k, k_min, k_max, dtheta, theta_goal, goal_eps,
-                            rotation_bound)
-    return out
-
-
-@njit
 def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray,
                   detach_cost: float) -> np.ndarray:
     """Least cost of every lift state of the resting phase from one resting start, finger by

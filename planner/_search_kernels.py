@@ -1,7 +1,7 @@
 """numba kernel of the stable-rotation planner's held search (private).
 
-:func:`held_search` is one query of :class:`planner.search.LabelFreeSearch` (its plain Python
-reference twin, compared in the tests) compiled whole: the release of the settled lift states
+:func:`held_search` is one query of ``LabelFreeSearch`` (its plain Python reference twin in
+``tests/reference_search.py``, compared in the tests) compiled whole: the release of the settled lift states
 in order of ``f``, the open list ordered by ``(f bucket, −g, counter)``, the 3-finger and
 2-finger expansions, the attach batches of the gait heuristic, the entry dominance test and the
 stop rule. States are integers (see :func:`placement_key`), kept in growable arrays:

@@ -34,7 +34,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
-from .search import PlannerSettings
+from .settings import PlannerSettings
 
 __all__ = ["StableGraspPlanner"]
 

@@ -1,7 +1,7 @@
 """The compiled query of :class:`~planner.rotations.StableRotationPlanner`.
 
-:class:`CompiledSearch` runs the search of :class:`~planner.search.LabelFreeSearch` (the plain
-Python reference, selected with ``engine="python"``) in one numba call
+:class:`CompiledSearch` runs the search of the plain Python reference (``LabelFreeSearch`` in
+``tests/reference_search.py``) in one numba call
 (:func:`planner._search_kernels.held_search`): same states, same heuristic, same open-list
 order, same stop rule, so the same optimal cost. The goal-independent resting phase stays a
 Python Dijkstra tree kept across queries; the kernel reads its settled lift states and asks for
@@ -24,13 +24,32 @@ from . import _search_kernels as kernels
 from .graph import StableRotationGraph
 from .heuristic import GaitHeuristic
 from .plan import GOAL_EPS, QueryBounds, labelled_actions
+from .query import SearchQuery
 from .resting import RestingLifts, RestingTree, lift_grasps, resting_root
-from .search import SearchQuery
-from .seeds import _seed_columns
 
-__all__ = ["CompiledSearch", "gait_offsets", "seed_orders"]
+__all__ = ["CompiledSearch", "gait_offsets", "seed_columns", "seed_orders"]
 
 _MAX_RERUNS = 64  #: resting-tree growth rounds per query (each grows the tree past the need)
+
+
+def seed_columns(tree: RestingTree | None, graph: StableRotationGraph, rules: LatticeRules,
+                  table: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Goal-independent columns of a resting tree's lift-state table, kept on the tree until it
+    grows: chain rows, lengths, park slot of the seed bound and the one-edge bound."""
+    cached = tree.derived if tree is not None else {}
+    if cached.get("n") == len(table["g"]):
+        return cached
+    tri = table["tri"]
+    tri_node, pair_node = np.where(tri, table["node"], 0), np.where(tri, 0, table["node"])
+    park = np.where(tri, 0, table["park"])
+    cached.clear()
+    cached.update(
+        n=len(table["g"]), tri_node=tri_node, pair_node=pair_node,
+        length=np.where(tri, graph.tri_length[tri_node], graph.pair_length[pair_node]),
+        slot=np.where(park >= rules.n_samples, park - rules.n_samples, 3),
+        out=np.where(tri, rules.detach_cost, graph.pair_out_cost[pair_node, park]),
+    )
+    return cached
 
 
 def seed_orders(tree: RestingTree, gait: GaitHeuristic, graph: StableRotationGraph,
@@ -43,7 +62,7 @@ def seed_orders(tree: RestingTree, gait: GaitHeuristic, graph: StableRotationGra
     :returns: ``{D: (lift-state indices, bounds)}``.
     """
     rows = tree.seed_table(graph)
-    columns = _seed_columns(tree, graph, graph.rules, rows)  # first: it resets what is kept when the tree grew
+    columns = seed_columns(tree, graph, graph.rules, rows)  # first: it resets what is kept when the tree grew
     n = len(rows["g"])
     cached = tree.derived.get("orders")
     if cached is None or cached[0] != n or cached[1] is not gait:
@@ -99,7 +118,7 @@ def gait_offsets(gait: GaitHeuristic, start_k: int) -> range:
 
 class CompiledSearch(SearchQuery):
     """One query of the stable-rotation search, compiled (see the module docstring; parameters
-    of :class:`~planner.search.SearchQuery`)."""
+    of :class:`~planner.query.SearchQuery`)."""
 
     def __init__(
         self, rules: LatticeRules, graph: StableRotationGraph, bounds: QueryBounds, *,
@@ -133,7 +152,7 @@ class CompiledSearch(SearchQuery):
         if isinstance(tree, RestingLifts) and self.gait is not None:
             return self._lift_seeds(tree, start)
         rows = tree.seed_table(graph)
-        columns = _seed_columns(tree, graph, self.rules, rows)
+        columns = seed_columns(tree, graph, self.rules, rows)
         order, lower, use_order = np.zeros(0, dtype=np.int64), np.zeros(0), False
         if self.gait is not None:
             d = self.goal_index - start.k

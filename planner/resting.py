@@ -336,7 +336,7 @@ class RestingLifts:
 
     def full_table(self, graph) -> dict[str, np.ndarray]:
         """Every lift state as arrays (rows of :func:`planner._kernels.resting_lifts`), with the
-        columns the search derives from them (:func:`planner.seeds._seed_columns`)."""
+        columns the search derives from them (:func:`planner.held.seed_columns`)."""
         cached = self._full
         if cached is None:
             lifts, rules = self._lifts, self.rules

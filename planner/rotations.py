@@ -16,8 +16,8 @@ goal-relative gait table of :mod:`planner.heuristic` (built once per model, cach
 or, for goals outside its range, the cheapest edge out of the node (one edge ahead). Both are
 admissible; ``heuristic=False`` gives Dijkstra over the same graph.
 
-A query runs as one compiled call (:mod:`planner.held`; ``engine="python"`` runs its plain
-Python reference, :mod:`planner.search`); the resting phase, which does not depend on the goal,
+A query runs as one compiled call (:mod:`planner.held`; the tests keep its plain Python
+reference); the resting phase, which does not depend on the goal,
 is a Dijkstra tree kept across queries, whose lift states are ordered once per goal offset.
 ``stats["seconds"]`` is the whole query: search, labelling and the replay through the lattice
 rules (``stats["search_seconds"]``: the search alone).
@@ -44,11 +44,10 @@ from .plan import (
     plan_from_actions,
 )
 from .resting import RestingLifts, RestingTree, resting_root
-from .search import LabelFreeSearch, PlannerSettings
+from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
 
-_ENGINES = {"numba": CompiledSearch, "python": LabelFreeSearch}
 _WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
 _KEPT_TREES = 32  #: resting trees kept per planner (the rest start and recent resting starts)
 
@@ -61,23 +60,20 @@ class StableRotationPlanner(PlannerSettings):
     :param max_expansions: expansion budget per query.
     :param time_budget: wall-clock budget per query, s.
     :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
-    :param engine: ``"numba"`` (the compiled search, :mod:`planner.held`) or ``"python"`` (its
-        plain Python reference, :class:`~planner.search.LabelFreeSearch`): same costs.
 
     The graph and the gait table are built on first use (or by :meth:`prepare`) and kept on
     the planner (``graph_seconds``, ``gait_seconds`` in the stats, never in ``seconds``).
     """
 
     name = "stable-rotation"
+    #: the query class (:class:`~planner.held.CompiledSearch`; a subclass may run another with its interface)
+    query_type: type = CompiledSearch
 
     def __init__(
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 2_000_000,
-        time_budget: float = 60.0, heuristic: bool = True, engine: str = "numba",
+        time_budget: float = 60.0, heuristic: bool = True,
     ) -> None:
         super().__init__(model, w_rot, max_expansions, time_budget, heuristic)
-        if engine not in _ENGINES:
-            raise ValueError(f"engine must be one of {sorted(_ENGINES)}, got {engine!r}")
-        self.engine = engine
         self._graph: StableRotationGraph | None = None
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
@@ -121,7 +117,7 @@ class StableRotationPlanner(PlannerSettings):
             if found:  # goals near the warm-up ones then find their lift states settled
                 tree.grow(_WARM_UP_MARGIN * max(found))
             tree.seed_table(self.graph)
-            if self.heuristic and self.engine == "numba":
+            if self.heuristic and self.query_type is CompiledSearch:
                 seed_orders(tree, self.gait, self.graph, gait_offsets(self.gait, start.k))
                 if self.graph.resting_detach_useless:  # other resting starts: their lift states' gait values
                     for d in gait_offsets(self.gait, 0):
@@ -187,7 +183,7 @@ class StableRotationPlanner(PlannerSettings):
         if isinstance(query, Plan):
             return float(query.cost)
         start, bounds = query
-        if self.engine != "numba":
+        if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
         search = CompiledSearch(
             self.rules, graph, bounds, use_heuristic=self.heuristic, max_expansions=self.max_expansions,
@@ -217,7 +213,7 @@ class StableRotationPlanner(PlannerSettings):
             return query
         start, bounds = query
         t0 = time.perf_counter()
-        search = _ENGINES[self.engine](
+        search = self.query_type(
             self.rules, graph, bounds, use_heuristic=self.heuristic,
             max_expansions=self.max_expansions, time_budget=self.time_budget,
             gait=gait,

@@ -32,7 +32,7 @@ from micromanip_env.kernel_cache import (
 )
 
 __all__ = [
-    "ALL_GROUPS", "GAIT", "PLANNER_GROUPS", "PLAN_KERNELS", "REFERENCE", "SEARCH", "ObjectWarmUp", "kernel_groups",
+    "ALL_GROUPS", "GAIT", "PLANNER_GROUPS", "PLAN_KERNELS", "SEARCH", "ObjectWarmUp", "kernel_groups",
     "register", "search_summary", "warm_up", "warm_up_object",
 ]
 
@@ -58,26 +58,13 @@ def _exercise_search() -> None:
     StableRotationPlanner(exercise_model()).plan(math.radians(100))
 
 
-def _exercise_reference() -> None:
-    """Kernels of the plain Python search (``engine="python"``, the compiled search's reference)."""
-    from .rotations import StableRotationPlanner
-
-    model = exercise_model()
-    for heuristic in (True, False):  # the second query starts from the lift states the first settled
-        reference = StableRotationPlanner(model, engine="python", heuristic=heuristic)
-        reference.plan(math.radians(100))
-        reference.plan(-math.radians(100))
-
-
 #: The planner's kernel groups.
 GAIT = KernelGroup("gait", ("planner._kernels:backward_gait_dijkstra", "planner._kernels:first_attach_bound"),
                    f"{__name__}:_exercise_gait", 1.0, (TABLES, PATHS))
 SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner._search_kernels:seed_table_values",
                                 "planner._search_kernels:seed_orders"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
-REFERENCE = KernelGroup("reference", ("planner._kernels:pair_lookahead", "planner._kernels:seed_bounds"),
-                        f"{__name__}:_exercise_reference", 1.0, (GAIT,))
-PLANNER_GROUPS = (GAIT, SEARCH, REFERENCE)
+PLANNER_GROUPS = (GAIT, SEARCH)
 #: Every kernel group, in the order they are compiled.
 ALL_GROUPS = ENV_GROUPS + PLANNER_GROUPS
 _BY_NAME = {g.name: g for g in ALL_GROUPS}

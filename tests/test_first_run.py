@@ -118,7 +118,7 @@ import importlib
 kernels = {f"{m}:{k}": v for m in MODULES for k, v in vars(importlib.import_module(m)).items()
            if isinstance(v, CPUDispatcher)}
 before = {k: set(map(str, d.signatures)) for k, d in kernels.items()}
-# real use: another object and sample count, cached tables, both engines, the envs, predicates
+# real use: another object and sample count, cached tables, the envs, predicates
 import gymnasium as gym
 from micromanip_env import HandModel, PlanarObject, HandParams, contact
 from micromanip_env.tables import compute_tables
@@ -130,8 +130,6 @@ model = HandModel("b", progress=False)
 planner = StableRotationPlanner(model)
 planner.prepare(warm_up=(math.radians(229), -math.radians(229)))
 planner.plan(math.radians(229)); planner.plan(3 * math.pi)
-reference = StableRotationPlanner(model, engine="python")
-reference.plan(math.radians(120)); reference.plan(-math.radians(120))
 model.grasp_quality((0, 20, 40)); contact.grasp_quality(model.triangles[[0, 20, 40]])
 contact.resists(model.triangles[[0, 20, 40]], np.zeros(3))
 register_envs()
@@ -153,7 +151,7 @@ print(json.dumps({"unused": unused, "new": {k: v for k, v in new.items() if v}, 
 
 def test_the_exercises_compile_every_signature_of_real_use():
     """After the exercises (a fresh process), real use on object b — other sample counts, both
-    search engines, the env and the batched env — compiles nothing more, and every kernel of
+    planner, the env and the batched env — compiles nothing more, and every kernel of
     every group was called by its exercise."""
     out = subprocess.run([sys.executable, "-c", _SIGNATURES], capture_output=True, text=True, timeout=900,
                          env={**os.environ, "PYTHONPATH": str(REPO)})

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import given, seed, settings
 from hypothesis import strategies as st
+from reference_search import ReferencePlanner
 
 from micromanip_env import HandModel
 from micromanip_env.lattice import DETACH, LIFT, LatticeRules, LatticeState, decode_action
@@ -38,7 +39,7 @@ def small_models() -> list[HandModel]:
 def planners(model: HandModel, w_rot: float):
     return (
         StableRotationPlanner(model, w_rot=w_rot),
-        StableRotationPlanner(model, w_rot=w_rot, engine="python"),
+        ReferencePlanner(model, w_rot=w_rot),
         StableRotationPlanner(model, w_rot=w_rot, heuristic=False),
         StableGraspPlanner(model, w_rot=w_rot),
     )

@@ -1,5 +1,5 @@
-"""The compiled stable-rotation search (``engine="numba"``) against its plain Python reference
-(``engine="python"``, :class:`planner.search.LabelFreeSearch`), and its lift-state kernels
+"""The compiled stable-rotation search against its plain Python reference
+(``tests/reference_search.py``, run by ``ReferencePlanner``), and its lift-state kernels
 against plain Python twins."""
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from reference_search import ReferencePlanner
 
 from micromanip_env import HandModel
 from micromanip_env.lattice import LatticeRules
@@ -33,7 +34,7 @@ def test_same_plans_as_the_python_reference(model, w_rot):
     goals = [*rng.uniform(-3.5 * np.pi, 3.5 * np.pi, 14), 0.0, 2 * model.dtheta, 7.0 * np.pi]
     for heuristic in (True, False):
         fast = StableRotationPlanner(model, w_rot=w_rot, heuristic=heuristic)
-        slow = StableRotationPlanner(model, w_rot=w_rot, heuristic=heuristic, engine="python")
+        slow = ReferencePlanner(model, w_rot=w_rot, heuristic=heuristic)
         for theta_goal in goals:
             a, b = fast.plan(float(theta_goal)), slow.plan(float(theta_goal))
             assert a.found == b.found, (theta_goal, a.reason, b.reason)
@@ -46,7 +47,7 @@ def test_same_plans_as_the_python_reference(model, w_rot):
 def test_held_starts_agree_with_the_python_reference(model):
     """From held starts (no resting phase) the open list runs in the same order: same actions."""
     rng = np.random.default_rng(4)
-    fast, slow = StableRotationPlanner(model), StableRotationPlanner(model, engine="python")
+    fast, slow = StableRotationPlanner(model), ReferencePlanner(model)
     checked = 0
     for _ in range(6):
         plan = fast.plan(float(rng.uniform(np.pi, 2 * np.pi)))
@@ -71,7 +72,7 @@ def test_a_fresh_resting_tree_grows_between_kernel_runs():
     fresh = StableRotationPlanner(model)
     plan = fresh.plan(1.5 * np.pi)
     assert plan.found and plan.stats["kernel_runs"] >= 2 and plan.stats["resting_expansions"] > 0
-    want = StableRotationPlanner(model, engine="python").plan(1.5 * np.pi)
+    want = ReferencePlanner(model).plan(1.5 * np.pi)
     assert math.isclose(plan.cost, want.cost, rel_tol=1e-9)
     warm = StableRotationPlanner(model)
     warm.prepare(warm_up=(2 * np.pi, -2 * np.pi))
@@ -80,12 +81,10 @@ def test_a_fresh_resting_tree_grows_between_kernel_runs():
         assert again.stats["kernel_runs"] == 1 and again.stats["resting_expansions"] == 0
 
 
-def test_budgets_and_bad_engine():
+def test_budgets():
     model = HandModel("b", n_samples=20, cache=False, progress=False)
     plan = StableRotationPlanner(model, max_expansions=1, heuristic=False).plan(1.7 * np.pi)
     assert not plan.found and "budget exhausted: 1 expansions" in plan.reason
-    with pytest.raises(ValueError, match="engine must be one of"):
-        StableRotationPlanner(model, engine="cuda")
 
 
 def test_labelled_actions_track_the_fingers(model):

@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from planner import _kernels
+from reference_search import seed_bounds
 
 
 def _random_case(rng, n=400, chains=30, width=40):
@@ -43,7 +42,7 @@ def test_seed_bounds_match_plain_python(use_table):
     c = _random_case(rng)
     start_k, goal_index, offset_lo, k_min, k_max, dtheta = 0, 20, 0, -30, 30, 0.2
     theta_goal, eps, rot = 3.05, 1e-12, 17.0
-    full = _kernels.seed_bounds(
+    full = seed_bounds(
         c["g"], c["pos"], c["tri"], c["tri_node"], c["pair_node"], c["slot"], c["one_edge"], c["length"],
         start_k, k_min, k_max, dtheta, theta_goal, eps, goal_index, offset_lo, c["tri_table"],
         c["pair_table"], use_table, rot,

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, seed, settings
 from hypothesis import strategies as st
+from reference_search import ReferencePlanner
 
 from micromanip_env.lattice import LatticeRules, LatticeState
 from planner import StableGraspPlanner, StableRotationPlanner
@@ -185,7 +186,7 @@ def test_python_engine_from_random_starts_same_cost():
     model = small_model("b", 20)
     rules = LatticeRules(model, 0.01)
     starts = random_walk_states(rules, np.random.default_rng(23), episodes=10)
-    fast, slow = StableRotationPlanner(model), StableRotationPlanner(model, engine="python")
+    fast, slow = StableRotationPlanner(model), ReferencePlanner(model)
     compared = 0
     for state, goal in starts[:40]:
         a, b = fast.plan(goal, start=state), slow.plan(goal, start=state)

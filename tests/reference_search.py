@@ -1,4 +1,10 @@
-"""The label-free A* behind :class:`~planner.rotations.StableRotationPlanner`, in plain Python:
+"""The plain Python reference of the compiled stable-rotation search: :class:`LabelFreeSearch`,
+run by :class:`ReferencePlanner` (a :class:`~planner.rotations.StableRotationPlanner` whose
+queries run it). Tests compare the compiled search with it (same costs; from held starts the
+same open-list order, so the same actions); plain Dijkstra over lattice states
+(``tests/test_planner_realtime.py``) is the independent check of both.
+
+The label-free A* behind :class:`~planner.rotations.StableRotationPlanner`, in plain Python:
 the reference of the compiled search (:mod:`planner.held`, the default ``engine="numba"``),
 and the planner's ``engine="python"``.
 
@@ -32,143 +38,59 @@ from typing import Any
 
 import numpy as np
 
-from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeRules, LatticeState
+from planner import _kernels
+from planner._search_kernels import MOVE_GOAL, MOVE_HATTACH, MOVE_HDETACH, MOVE_LIFT
+from planner.graph import StableRotationGraph
+from planner.held import seed_columns
+from planner.heuristic import GaitHeuristic
+from planner.plan import GOAL_EPS, QueryBounds, labelled_actions
+from planner.query import SearchQuery
+from planner.resting import RestingTree, resting_root
+from planner.rotations import StableRotationPlanner
 
-from . import _kernels
-from ._search_kernels import MOVE_GOAL, MOVE_HATTACH, MOVE_HDETACH, MOVE_LIFT
-from .graph import StableRotationGraph
-from .heuristic import GaitHeuristic
-from .plan import (
-    Plan,
-    QueryBounds,
-    check_goal,
-    check_start,
-    empty_plan,
-    labelled_actions,
-    no_plan,
-    start_problem,
-    structural_reason,
-)
-from .resting import RestingTree, resting_root
-from .seeds import SettledSeeds, covered_many
-
-__all__ = ["LabelFreeSearch", "PlannerSettings", "SearchQuery", "check_budget"]
+__all__ = ["LabelFreeSearch", "ReferencePlanner", "covered_many", "seed_bounds"]
 
 _GOAL = ("goal",)
 #: the held moves' kinds as the labelling (and the compiled search) number them
 _MOVE_KINDS = {"lift": MOVE_LIFT, "hdetach": MOVE_HDETACH, "hattach": MOVE_HATTACH, "goal": MOVE_GOAL}
 
 
-def check_budget(max_expansions: int, time_budget: float) -> None:
-    """Validate a search budget."""
-    if isinstance(max_expansions, bool) or not isinstance(max_expansions, int) or max_expansions < 1:
-        raise ValueError(f"max_expansions must be an int ≥ 1, got {max_expansions!r}")
-    if not (isinstance(time_budget, int | float) and math.isfinite(time_budget) and time_budget > 0):
-        raise ValueError(f"time_budget must be a finite number of seconds > 0, got {time_budget!r}")
+def covered_many(bounds: QueryBounds, k_lo: np.ndarray, k_hi: np.ndarray) -> np.ndarray:
+    """:meth:`QueryBounds.covered` over arrays of lattice spans."""
+    d, goal = bounds.dtheta, bounds.theta_goal
+    return (k_lo * d - GOAL_EPS <= goal) & (goal <= k_hi * d + GOAL_EPS)
 
 
-class PlannerSettings:
-    """What both planners hold: the lattice rules (costs, legality), the search budgets and
-    whether the heuristic is used (``False``: Dijkstra)."""
-
-    def __init__(
-        self, model: HandModel, w_rot: float, max_expansions: int, time_budget: float, heuristic: bool,
-    ) -> None:
-        self.rules = LatticeRules(model, w_rot)
-        check_budget(max_expansions, time_budget)
-        self.model = model
-        self.w_rot = self.rules.w_rot
-        self.max_expansions = int(max_expansions)
-        self.time_budget = float(time_budget)
-        self.heuristic = bool(heuristic)
-
-    def _open_query(self, theta_goal: float, start: LatticeState | None,
-                    stats: dict[str, Any]) -> Plan | tuple[LatticeState, QueryBounds]:
-        """The checks every query begins with: a real goal (``TypeError`` otherwise) that is
-        finite and within :data:`~planner.plan.MAX_GOAL` (``ValueError``), a valid start
-        (``ValueError``). Returns the finished :class:`Plan` when no search is needed (a start
-        already at the goal, a start or object that cannot begin any plan), else the start and
-        the query's bounds."""
-        check_goal(theta_goal)
-        start = check_start(self.rules, start, float(theta_goal))
-        if self.rules.at_goal(start, float(theta_goal)):
-            return empty_plan(self.rules, start, stats | {"nodes": 0, "edges": 0, "expansions": 0, "seconds": 0.0})
-        reason = start_problem(self.rules, start) or structural_reason(self.rules, start)
-        if reason:
-            return no_plan(reason, stats)
-        return start, QueryBounds.of(self.rules, float(theta_goal), start)
+def seed_bounds(
+    g: np.ndarray, pos: np.ndarray, tri: np.ndarray, tri_node: np.ndarray, pair_node: np.ndarray,
+    slot: np.ndarray, one_edge: np.ndarray, length: np.ndarray, start_k: int, k_min: int, k_max: int,
+    dtheta: float, theta_goal: float, goal_eps: float, goal_index: int, offset_lo: int,
+    tri_table: np.ndarray, pair_table: np.ndarray, use_table: bool, rotation_bound: float,
+) -> np.ndarray:
+    """``f`` lower bounds of lift states (numpy; the kernel's is
+    :func:`planner._kernels.seed_bound`): ``g + rotation_bound``, plus the larger of the one-edge
+    bound and (``use_table``) the gait table's value where the chain's span within ``[k_min,
+    k_max]`` does not hold the goal; lowered by a relative ``1e-9``."""
+    bound = one_edge.astype(np.float64)
+    if use_table and len(g):
+        col = goal_index - (start_k - pos) - offset_lo
+        table = np.where(tri, tri_table[tri_node, col], pair_table[pair_node, slot, col]).astype(np.float64)
+        bound = np.where(table > bound, table, bound)
+    k0 = start_k - pos
+    lo = np.maximum(k0, k_min)
+    hi = np.minimum(k0 + length - 1, k_max)
+    f = g + rotation_bound
+    covered = (lo * dtheta - goal_eps <= theta_goal) & (theta_goal <= hi * dtheta + goal_eps)
+    f = np.where(covered, f, f + bound)
+    finite = np.isfinite(f)
+    f[finite] -= 1e-9 * np.maximum(1.0, np.abs(f[finite]))
+    return f
 
 
-class SearchQuery:
-    """What one stable-rotation query holds whichever engine runs it: the rules, graph and
-    bounds, the goal's floor lattice index, the gait table when it covers the query (off-lattice
-    goals within its range), the budgets, the resting tree of a resting start and the reason of
-    a failure.
-
-    :param rules: lattice rules.
-    :param graph: the stable-rotation graph of ``rules``.
-    :param bounds: goal and search bound.
-    :param use_heuristic: A* (``True``) or Dijkstra (``False``).
-    :param max_expansions: expansion budget.
-    :param time_budget: time budget, s.
-    :param gait: the gait-cost table (used by A* when it covers the query).
-    """
-
-    def __init__(
-        self, rules: LatticeRules, graph: StableRotationGraph, bounds: QueryBounds, *,
-        use_heuristic: bool, max_expansions: int, time_budget: float, gait: GaitHeuristic | None = None,
-    ) -> None:
-        self.rules, self.graph, self.bounds = rules, graph, bounds
-        self.use_heuristic = use_heuristic
-        #: floor of the goal's lattice index; the gait table when it covers this query
-        self.goal_index = math.floor(bounds.theta_goal / bounds.dtheta)
-        on_lattice = bounds.goal_direction(round(bounds.theta_goal / bounds.dtheta)) == 0
-        self.gait = gait if use_heuristic and gait is not None and not on_lattice and gait.covers(
-            self.goal_index, bounds.k_min, bounds.k_max) else None
-        self.max_expansions, self.time_budget = max_expansions, time_budget
-        self.w_rho = rules.w_rot * rules.rho
-        self.step_cost = self.w_rho * rules.dtheta  #: cost of one rotation step
-        #: with ``w_rot > 0`` a node's entry position is part of the state (it fixes later rotation costs)
-        self.keep_entry = rules.w_rot > 0
-        #: open-list bucket: ``f`` rounded down to it, deepest first among near-equal ``f`` (see ``run``)
-        self.bucket = rules.detach_cost / 32 if rules.detach_cost > 0 else 1.0
-        self.tree: RestingTree | None = None
-        self.tree_expansions0 = 0
-        self.expansions = 0
-        self.relaxed = 0
-        self.nodes = 0
-        self.exhausted = ""
-
-    def use_tree(self, tree: RestingTree | None) -> RestingTree:
-        """Search from a resting start: the planner's resting tree rooted at it."""
-        if tree is None:
-            raise ValueError("a resting start needs its resting tree (StableRotationPlanner keeps one per start)")
-        self.tree, self.tree_expansions0 = tree, tree.expansions
-        return tree
-
-    def _theta_h(self, k: int) -> float:
-        if not self.use_heuristic:
-            return 0.0
-        return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta)
-
-    def failure_reason(self) -> str:
-        return self.exhausted or self.bounds.unreachable_reason()
-
-    def stats(self, seconds: float) -> dict[str, Any]:
-        """``nodes``: search states created (the goal included); ``edges``: edges relaxed."""
-        tree = self.tree
-        grown = tree.expansions - self.tree_expansions0 if tree is not None else 0
-        return {
-            "nodes": self.nodes, "edges": self.relaxed, "expansions": self.expansions,
-            "resting_expansions": grown, "resting_tree_size": tree.size if tree else 0,
-            "seconds": seconds,
-        }
-
-
-class LabelFreeSearch(SearchQuery, SettledSeeds):
+class LabelFreeSearch(SearchQuery):
     """One A* query over the stable-rotation graph, in plain Python (parameters of
-    :class:`SearchQuery`)."""
+    :class:`~planner.query.SearchQuery`)."""
 
     def __init__(
         self, rules: LatticeRules, graph: StableRotationGraph, bounds: QueryBounds, *,
@@ -198,6 +120,75 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         self.heap: list[tuple[float, float, int, tuple, float]] = []
         self.counter = 0
         self.start_k = 0
+
+    # -- lift states settled before the query, released in order of f --------------------------------
+    def _order_settled_seeds(self) -> None:
+        """Prepare the release of the lift states the resting tree has already settled, in
+        order of their ``f``. They are settled in order of cost ``g`` and ``f ≥ g + w_rot·ρ·
+        |θ_goal − θ_start|``, so they are scored (numpy) in blocks of increasing ``g`` only as
+        far as the search reaches; among the scored ones, chunks of the cheapest are selected
+        (``argpartition``) and sorted as needed."""
+        tree = self.tree
+        assert tree is not None
+        self.seed_rows = tree.seed_table(self.graph)
+        self.seed_index = self.seed_settled = len(self.seed_rows["g"])
+        self.seed_f = np.full(self.seed_settled, np.inf)
+        self.seed_fixed = seed_columns(tree, self.graph, self.rules, self.seed_rows) if self.use_heuristic else {}
+        self.theta_h0 = self._theta_h(self.start_k)
+
+    def _seed_f(self, lo: int, hi: int) -> np.ndarray:
+        """``f`` lower bounds of the settled lift states ``lo … hi − 1`` (``inf``: no plan)."""
+        rows = self.seed_rows
+        if not self.use_heuristic:
+            return rows["g"][lo:hi].copy()
+        fixed, b, gait = self.seed_fixed, self.bounds, self.gait
+        span = slice(lo, hi)
+        empty3 = np.zeros((1, 1, 1), dtype=np.float32)
+        return seed_bounds(
+            rows["g"][span], rows["pos"][span], rows["tri"][span], fixed["tri_node"][span],
+            fixed["pair_node"][span], fixed["slot"][span], fixed["out"][span], fixed["length"][span],
+            self.start_k, b.k_min, b.k_max, b.dtheta, b.theta_goal, GOAL_EPS, self.goal_index,
+            gait.offset_lo if gait is not None else 0, gait.tri if gait is not None else empty3[0],
+            gait.pair_seed if gait is not None else empty3, gait is not None, self.theta_h0,
+        )
+
+    def _next_settled_f(self) -> float:
+        """``f`` of the next settled lift state to release (``inf`` when none is left)."""
+        if self.tree is None:
+            return math.inf
+        g = self.seed_rows["g"]
+        while True:
+            start = self.seed_block
+            lower = (g[start] + self.theta_h0) * (1 - 1e-9) - 1e-9 if start < self.seed_settled else math.inf
+            pooled = self.seed_cursor < len(self.seed_pool)
+            if pooled and self.seed_f[self.seed_pool[self.seed_cursor]] <= lower:
+                return float(self.seed_f[self.seed_pool[self.seed_cursor]])
+            if pooled or not len(self.seed_rest):
+                if start >= self.seed_settled:
+                    return math.inf
+                stop = min(self.seed_settled, start + max(64, start))
+                self.seed_f[start:stop] = self._seed_f(start, stop)
+                block = start + np.flatnonzero(np.isfinite(self.seed_f[start:stop]))
+                pooled_rest = np.asarray(self.seed_pool[self.seed_cursor:], dtype=np.int64)
+                self.seed_rest = np.concatenate([self.seed_rest, pooled_rest, block])
+                self.seed_pool, self.seed_cursor, self.seed_block = [], 0, stop
+                continue
+            rest = self.seed_rest
+            take = min(len(rest), 32)
+            if take < len(rest):
+                part = np.argpartition(self.seed_f[rest], take - 1)
+                chosen, self.seed_rest = rest[part[:take]], rest[part[take:]]
+            else:
+                chosen, self.seed_rest = rest, rest[:0]
+            self.seed_pool = chosen[np.lexsort((chosen, self.seed_f[chosen]))].tolist()
+            self.seed_cursor = 0
+
+    def _release_settled_seed(self) -> None:
+        assert self.tree is not None
+        index = self.seed_pool[self.seed_cursor]
+        self.seed_cursor += 1
+        g, (present, parks) = self.tree.seeds[index]
+        self._enter_held(present, parks, self.start_k, g, ("r", present, parks), ("lift",))
 
     # -- bookkeeping -----------------------------------------------------------------------------
     def _push(self, key: tuple, g: float, h: float, parent: tuple | None, move: tuple) -> None:
@@ -506,3 +497,10 @@ class LabelFreeSearch(SearchQuery, SettledSeeds):
         """Labelled actions of the found plan from ``start``."""
         resting, held = self.moves()
         return labelled_actions(self.rules, start, resting, held, self.bounds)
+
+
+class ReferencePlanner(StableRotationPlanner):
+    """:class:`~planner.rotations.StableRotationPlanner` whose queries run :class:`LabelFreeSearch`
+    (its oracle too, through :meth:`plan`)."""
+
+    query_type = LabelFreeSearch
