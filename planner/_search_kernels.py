@@ -28,7 +28,6 @@ from numba import types
 from numba.typed import Dict
 
 from ._kernels import JIT, pair_lookahead, seed_bound
-from ._kernels import resting_lifts as _kernels_resting_lifts
 
 #: the package's kernel policy; without ``nogil``, which the clock read (object mode) cannot keep
 njit = numba.njit(**{**JIT, "nogil": False})
@@ -719,35 +718,84 @@ def lift_select(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """The ``take`` lift states of least ``f`` bound from one resting start, in one pass:
     :func:`planner._kernels.resting_lifts` (the costs ``g``) and the bounds of
-    :func:`seed_orders` for goal offset ``d`` a 2-finger row reading ``by_slot`` at its park's slot and its one-edge
-    bound from ``pair_out_cost``) fused, the smallest kept in a bounded heap.
+    :func:`seed_orders` for goal offset ``d`` (a 2-finger row reading ``by_slot`` at its park's
+    slot and its one-edge bound from ``pair_out_cost``) fused, the smallest kept in a bounded
+    heap. Once the heap is full, a 3-finger row whose bound cannot enter it — its gait part plus
+    the least finger cost of each of its samples, a lower bound of its ``g`` — is passed over
+    without its ``g``.
 
     :returns: ``(rows, g, bound, park)`` of the chosen lift states in order of ``(bound, row)``,
         and the next bound (the least over the others; ``inf`` when none is left).
     """
-    g = _kernels_resting_lifts(lift3, lift2, rows, contact, rest, detach_cost)
-    n3 = lift3.shape[0]
+    n3, n2 = lift3.shape[0], lift2.shape[0]
+    l = rest.shape[1]
+    to = np.empty((3, l))  # to[f, t]: finger f to sample t (as in resting_lifts)
+    for f in range(3):
+        extra = detach_cost if contact[f] else 0.0
+        for t in range(l):
+            to[f, t] = 0.0 if (contact[f] and rows[f] == t) else rest[rows[f], t] + extra
+    low = np.empty(l)  # the least finger cost per sample, a little under (a lower bound of each term)
+    for t in range(l):
+        m = min(to[0, t], to[1, t], to[2, t])
+        low[t] = m - 1e-9 * max(1.0, abs(m))  # under by far more than the rounding of a sum of three
     heap = [(0.0, np.int64(0))]
     heap.pop()
-    for i in range(len(g)):
-        if not np.isfinite(g[i]):
+    for i in range(n3):  # 3-finger rows: the bound first where the heap is full (most rows stop there)
+        t = np.float64(values[i])
+        covered = -pos[i] - 1 <= d <= length[i] - 1 - pos[i]
+        extra = 0.0 if covered else (t if t > detach_cost else detach_cost)
+        s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
+        if len(heap) > take and (low[s0] + low[s1] + low[s2]) + extra > -heap[0][0]:
+            continue  # g ≥ the sum of the least terms: the bound exceeds the heap's largest
+        a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
+        b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
+        c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
+        g = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
+        if not np.isfinite(g):
             continue
-        if i < n3:
-            park, t, one = -1, np.float64(values[i]), detach_cost
-        else:
-            park = rows[(i - n3) % 3]
-            slot = park - n_samples if park >= n_samples else 3
-            t = np.float64(by_slot[slot, i - n3])
-            one = pair_out_cost[node[i], park]
-        b = g[i]
-        if not (-pos[i] - 1 <= d <= length[i] - 1 - pos[i]):
-            b += t if t > one else one
-        if not np.isfinite(b):
+        bnd = g
+        if not covered:
+            bnd += extra
+        if not np.isfinite(bnd):
             continue
         if len(heap) <= take:
-            heapq.heappush(heap, (-b, -np.int64(i)))
-        elif b < -heap[0][0] or (b == -heap[0][0] and i < -heap[0][1]):
-            heapq.heapreplace(heap, (-b, -np.int64(i)))
+            heapq.heappush(heap, (-bnd, -np.int64(i)))
+        elif bnd < -heap[0][0] or (bnd == -heap[0][0] and i < -heap[0][1]):
+            heapq.heapreplace(heap, (-bnd, -np.int64(i)))
+    cost = np.empty(3)
+    g2 = np.empty(3 * n2)
+    for p in range(n2):  # 2-finger rows, one per finger left free (resting_lifts' rule)
+        s0, s1 = lift2[p, 0], lift2[p, 1]
+        for free in range(3):
+            x = 1 if free == 0 else 0
+            y = 1 if free == 2 else 2
+            base = detach_cost if contact[free] else 0.0
+            cost[free] = base + min(to[x, s0] + to[y, s1], to[y, s0] + to[x, s1])
+        for free in range(3):
+            kept = True
+            for other in range(3):
+                if other != free and rows[other] == rows[free] and (
+                        cost[other] < cost[free] or (cost[other] == cost[free] and other < free)):
+                    kept = False
+            g2[3 * p + free] = cost[free] if kept else np.inf
+    for r in range(3 * n2):
+        i = n3 + r
+        g = g2[r]
+        if not np.isfinite(g):
+            continue
+        park = rows[r % 3]
+        slot = park - n_samples if park >= n_samples else 3
+        t = np.float64(by_slot[slot, r])
+        one = pair_out_cost[node[i], park]
+        bnd = g
+        if not (-pos[i] - 1 <= d <= length[i] - 1 - pos[i]):
+            bnd += t if t > one else one
+        if not np.isfinite(bnd):
+            continue
+        if len(heap) <= take:
+            heapq.heappush(heap, (-bnd, -np.int64(i)))
+        elif bnd < -heap[0][0] or (bnd == -heap[0][0] and i < -heap[0][1]):
+            heapq.heapreplace(heap, (-bnd, -np.int64(i)))
     m = len(heap)
     out_rows = np.empty(m, dtype=np.int64)
     out_b = np.empty(m)
@@ -763,6 +811,13 @@ def lift_select(
     out_park = np.empty(m, dtype=np.int64)
     for j in range(m):
         i = rows_k[j]
-        out_g[j] = g[i]
+        if i < n3:
+            s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
+            a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
+            b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
+            c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
+            out_g[j] = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
+        else:
+            out_g[j] = g2[i - n3]
         out_park[j] = -1 if i < n3 else rows[(i - n3) % 3]
     return rows_k, out_g, out_b[:m], out_park, nxt

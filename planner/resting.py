@@ -291,8 +291,9 @@ class RestingLifts:
 
     @property
     def size(self) -> int:
-        """Lift states of the resting phase (all known from the start)."""
-        return len(self.g)
+        """Lift states of the resting phase (all known from the start; their costs are not
+        computed for this)."""
+        return len(self._lifts["tri"])
 
     def key_of(self, row: int) -> RestingKey:
         """The label-free key ``(contacts, park rows)`` of lift state ``row``."""
