@@ -38,6 +38,7 @@ FOUND, NO_PLAN, NEED_RESTING, OUT_OF_EXPANSIONS, OUT_OF_TIME = 0, 1, 2, 3, 4
 MOVE_START, MOVE_LIFT, MOVE_HDETACH, MOVE_HATTACH, MOVE_GOAL = 0, 1, 2, 3, 4
 _POOL = 32  #: lift states selected per release round (as the twin's ``argpartition`` chunks)
 _FRONT = 8  #: attach-batch edges put in order at a time (most batches release only their first few)
+_FIRST_RUNS = 16  #: runs of lift states of least bound that :func:`lift_select` visits first
 
 
 class HeldGraph(NamedTuple):
@@ -710,11 +711,18 @@ def seed_orders(
     return start, out_idx, out_bound
 
 
+def lift_covered(pos: np.ndarray, length: np.ndarray, d: int) -> np.ndarray:
+    """Whether a lift state's chain can hold a goal at offset ``d`` (the test of
+    :func:`seed_orders` and :func:`lift_select`), over arrays."""
+    return (-pos - 1 <= d) & (d <= length - 1 - pos)
+
+
 @njit
 def lift_select(
     lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray, detach_cost: float,
     values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
-    pair_out_cost: np.ndarray, n_samples: int, d: int, take: int,
+    pair_out_cost: np.ndarray, n_samples: int, d: int, take: int, group_start: np.ndarray, group_s0: np.ndarray,
+    group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """The ``take`` lift states of least ``f`` bound from one resting start, in one pass:
     :func:`planner._kernels.resting_lifts` (the costs ``g``) and the bounds of
@@ -722,7 +730,10 @@ def lift_select(
     slot and its one-edge bound from ``pair_out_cost``) fused, the smallest kept in a bounded
     heap. Once the heap is full, a 3-finger row whose bound cannot enter it — its gait part plus
     the least finger cost of each of its samples, a lower bound of its ``g`` — is passed over
-    without its ``g``.
+    without its ``g``, and so is a whole run of rows of one ``(s0, s1)``
+    (:func:`planner.held.lift_groups`: ``group_*``, with the least gait part of the run
+    ``group_extra``) by the same bound over the run; the runs of least bound go first (they
+    fill the heap with good rows), which changes nothing in what is chosen.
 
     :returns: ``(rows, g, bound, park)`` of the chosen lift states in order of ``(bound, row)``,
         and the next bound (the least over the others; ``inf`` when none is left).
@@ -737,31 +748,53 @@ def lift_select(
     low = np.empty(l)  # the least finger cost per sample, a little under (a lower bound of each term)
     for t in range(l):
         m = min(to[0, t], to[1, t], to[2, t])
-        low[t] = m - 1e-9 * max(1.0, abs(m))  # under by far more than the rounding of a sum of three
+        low[t] = m - 1e-9 * max(1.0, abs(m)) if m < np.inf else m  # under by far more than a sum's rounding
+    suffix = np.empty(l + 1)  # suffix[t]: the least of low[t:]
+    suffix[l] = np.inf
+    for t in range(l - 1, -1, -1):
+        suffix[t] = low[t] if low[t] < suffix[t + 1] else suffix[t + 1]
+    n_groups = len(group_s0)
+    group_low = np.empty(n_groups)
+    for k in range(n_groups):
+        group_low[k] = (low[group_s0[k]] + low[group_s1[k]]) + suffix[group_s2_min[k]]
+        group_low[k] += group_extra[k]
+    first = seed_select(group_low, np.arange(n_groups), n_groups, _FIRST_RUNS)  # the runs of least bound
+    visit = np.empty(n_groups, dtype=np.int64)
+    visit[:len(first)] = first
+    done = np.zeros(n_groups, dtype=np.bool_)
+    done[first] = True
+    n_visit = len(first)
+    for k in range(n_groups):
+        if not done[k]:
+            visit[n_visit] = k
+            n_visit += 1
     heap = [(0.0, np.int64(0))]
     heap.pop()
-    for i in range(n3):  # 3-finger rows: the bound first where the heap is full (most rows stop there)
-        t = np.float64(values[i])
-        covered = -pos[i] - 1 <= d <= length[i] - 1 - pos[i]
-        extra = 0.0 if covered else (t if t > detach_cost else detach_cost)
-        s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
-        if len(heap) > take and (low[s0] + low[s1] + low[s2]) + extra > -heap[0][0]:
-            continue  # g ≥ the sum of the least terms: the bound exceeds the heap's largest
-        a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
-        b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
-        c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
-        g = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
-        if not np.isfinite(g):
-            continue
-        bnd = g
-        if not covered:
-            bnd += extra
-        if not np.isfinite(bnd):
-            continue
-        if len(heap) <= take:
-            heapq.heappush(heap, (-bnd, -np.int64(i)))
-        elif bnd < -heap[0][0] or (bnd == -heap[0][0] and i < -heap[0][1]):
-            heapq.heapreplace(heap, (-bnd, -np.int64(i)))
+    for k in visit:  # 3-finger rows by runs: the cheapest few first (they fill the heap), then in order
+        if len(heap) > take and group_low[k] > -heap[0][0]:
+            continue  # no row of the run can enter the heap
+        for i in range(group_start[k], group_start[k + 1]):
+            t = np.float64(values[i])
+            covered = -pos[i] - 1 <= d <= length[i] - 1 - pos[i]
+            extra = 0.0 if covered else (t if t > detach_cost else detach_cost)
+            s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
+            if len(heap) > take and ((low[s0] + low[s1]) + low[s2]) + extra > -heap[0][0]:
+                continue  # g ≥ the sum of the least terms: the bound exceeds the heap's largest
+            a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
+            b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
+            c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
+            g = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
+            if not np.isfinite(g):
+                continue
+            bnd = g
+            if not covered:
+                bnd += extra
+            if not np.isfinite(bnd):
+                continue
+            if len(heap) <= take:
+                heapq.heappush(heap, (-bnd, -np.int64(i)))
+            elif bnd < -heap[0][0] or (bnd == -heap[0][0] and i < -heap[0][1]):
+                heapq.heapreplace(heap, (-bnd, -np.int64(i)))
     cost = np.empty(3)
     g2 = np.empty(3 * n2)
     for p in range(n2):  # 2-finger rows, one per finger left free (resting_lifts' rule)

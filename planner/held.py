@@ -82,11 +82,16 @@ def seed_orders(tree: RestingTree, gait: GaitHeuristic, graph: StableRotationGra
     return orders
 
 
-def lift_gait_row(graph: StableRotationGraph, gait: GaitHeuristic, d: int) -> np.ndarray:
+def lift_gait_row(graph: StableRotationGraph, gait: GaitHeuristic, d: int) -> tuple[np.ndarray, ...]:
     """Gait-table values of every lift state row of :func:`planner.resting.lift_grasps` for goal
     offset ``D = d`` (:func:`planner._search_kernels.seed_table_values`; a 2-finger row reads
     the slot of the park its finger left free would have: its home, or the least over rows), kept
-    on the graph per ``D`` (a query from any resting start reads one contiguous row)."""
+    on the graph per ``D`` (a query from any resting start reads one contiguous row).
+
+    :returns: ``(values, by_slot, group_extra)``: every row's value, the 2-finger rows' values
+        per slot ``(4, n2)`` and per run of :func:`lift_groups` the least gait part of a
+        3-finger row's bound (0 where its chain holds the goal, else its value or ``C``).
+    """
     lifts = lift_grasps(graph)
     cached = lifts.get("gait_rows")
     if cached is None or cached[0] is not gait:
@@ -106,8 +111,29 @@ def lift_gait_row(graph: StableRotationGraph, gait: GaitHeuristic, d: int) -> np
         by_slot = np.stack([kernels.seed_table_values(
             gait.tri, gait.pair_seed, tri[pair], np.zeros(len(pair), dtype=np.int64), node[pair],
             np.full(len(pair), k, dtype=np.int64), lifts["pos"][pair], d, 1, gait.offset_lo)[0] for k in range(4)])
-        row = rows[d] = (values, by_slot)
+        groups = lift_groups(graph)
+        extra = np.where(kernels.lift_covered(lifts["pos"][:n3], lifts["length"][:n3], d), 0.0,
+                         np.maximum(values[:n3].astype(np.float64), graph.rules.detach_cost))
+        group_extra = np.minimum.reduceat(extra, groups["start"][:-1]) if len(extra) else np.zeros(0)
+        row = rows[d] = (values, by_slot, group_extra)
     return row
+
+
+def lift_groups(graph: StableRotationGraph) -> dict[str, np.ndarray]:
+    """The 3-finger lift states in runs of one ``(s0, s1)`` (their first two samples; the rows
+    of :func:`planner.resting.lift_grasps` are in lexicographic order): ``start`` (CSR, ``n + 1``),
+    ``s0``, ``s1`` and ``s2_min`` (the least third sample of the run), kept on the graph."""
+    lifts = lift_grasps(graph)
+    out = lifts.get("groups")
+    if out is None:
+        tri3 = lifts["tri3"]
+        head = np.flatnonzero(np.any(tri3[1:, :2] != tri3[:-1, :2], axis=1)) + 1 if len(tri3) else np.zeros(0, int)
+        start = np.concatenate([[0], head, [len(tri3)]]).astype(np.int64) if len(tri3) else np.zeros(1, np.int64)
+        first = start[:-1]
+        s2_min = np.minimum.reduceat(tri3[:, 2], first) if len(tri3) else np.zeros(0, np.int64)
+        out = lifts["groups"] = {"start": start, "s0": np.ascontiguousarray(tri3[first, 0]),
+                                 "s1": np.ascontiguousarray(tri3[first, 1]), "s2_min": s2_min.astype(np.int64)}
+    return out
 
 
 def gait_offsets(gait: GaitHeuristic, start_k: int) -> range:
@@ -171,12 +197,12 @@ class CompiledSearch(SearchQuery):
         (the kernel asks for more past it)."""
         graph, gait, rules = self.graph, self.gait, self.rules
         d = self.goal_index - start.k
-        values, by_slot = lift_gait_row(graph, gait, d)
-        lifts = tree.lifts
+        values, by_slot, group_extra = lift_gait_row(graph, gait, d)
+        lifts, groups = tree.lifts, lift_groups(graph)
         chosen, g, lower, park, nxt = kernels.lift_select(
             lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, rules.attach_cost_resting, rules.detach_cost,
             values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples, d,
-            self.lift_take)
+            self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra)
         self.lift_rows = chosen
         theta_h0 = self._theta_h(start.k)
         frontier = nxt + theta_h0

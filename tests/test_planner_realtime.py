@@ -216,10 +216,11 @@ def test_oracle_matches_plan_costs():
 
 
 def test_lift_select_kernel_matches_seed_orders(model):
-    """:func:`lift_select` (one pass, the least bounds) against :func:`seed_orders` (all lift
-    states sorted by bound) and the closed-form costs."""
+    """:func:`lift_select` (one pass, the least bounds; rows and runs of rows passed over by a
+    lower bound of their bound) against :func:`seed_orders` (all lift states sorted by bound)
+    and the closed-form costs."""
     from planner import _search_kernels as kernels
-    from planner.held import lift_gait_row
+    from planner.held import lift_gait_row, lift_groups
 
     planner = StableRotationPlanner(model)
     graph, gait, rules = planner.graph, planner.gait, planner.rules
@@ -228,16 +229,18 @@ def test_lift_select_kernel_matches_seed_orders(model):
     for d in (-5, -1, 0, 2, 7):
         lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, rng)))
         full = lifts.full_table(graph)
-        values, by_slot = lift_gait_row(graph, gait, d)
+        values, by_slot, group_extra = lift_gait_row(graph, gait, d)
+        groups = lift_groups(graph)
         pair_node = np.where(full["tri"], 0, full["node"])
         table = kernels.seed_table_values(gait.tri, gait.pair_seed, full["tri"], np.where(full["tri"], full["node"], 0),
                                           pair_node, full["slot"], full["pos"], d, 1, gait.offset_lo)
         _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
-        for take in (1, 10, len(full["g"])):
+        for take in (1, 10, 64, len(full["g"])):
             rows, g, lower, park, nxt = kernels.lift_select(
                 lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, rules.attach_cost_resting,
                 rules.detach_cost, values, by_slot, lifts.lifts["node"], lifts.lifts["pos"], lifts.lifts["length"],
-                graph.pair_out_cost, rules.n_samples, d, take)
+                graph.pair_out_cost, rules.n_samples, d, take, groups["start"], groups["s0"], groups["s1"],
+                groups["s2_min"], group_extra)
             assert rows.tolist() == idx[:take].tolist()
             np.testing.assert_array_equal(lower, bound[:take])
             np.testing.assert_array_equal(g, full["g"][rows])
@@ -245,3 +248,23 @@ def test_lift_select_kernel_matches_seed_orders(model):
             assert nxt == (bound[take] if take < len(bound) else math.inf)
             compared += len(rows)
     assert compared > 0
+
+
+def test_lift_groups_are_runs_of_one_first_pair(model):
+    """:func:`planner.held.lift_groups` splits the 3-finger lift states into maximal runs of one
+    ``(s0, s1)``, each with its least third sample, covering every row once."""
+    from planner.held import lift_groups
+    from planner.resting import lift_grasps
+
+    graph = StableRotationPlanner(model).graph
+    tri3 = lift_grasps(graph)["tri3"]
+    groups = lift_groups(graph)
+    start = groups["start"]
+    assert start[0] == 0 and start[-1] == len(tri3) and np.all(np.diff(start) > 0)
+    for k in range(len(start) - 1):
+        run = tri3[start[k]:start[k + 1]]
+        assert np.all(run[:, 0] == groups["s0"][k]) and np.all(run[:, 1] == groups["s1"][k])
+        assert run[:, 2].min() == groups["s2_min"][k]
+        if k:
+            assert tuple(tri3[start[k] - 1, :2]) != tuple(run[0, :2])
+    assert len(start) - 1 > 0
