@@ -52,17 +52,23 @@ def _exercise_gait() -> None:
 
 
 def _exercise_search() -> None:
-    """The compiled search: a query from the rest start (lift states ordered by the gait table)."""
+    """The compiled search: a query from the rest start (lift states ordered by the gait table),
+    then from the first resting state of its plan after the rest start (lift states in closed
+    form, :func:`planner._search_kernels.lift_select`)."""
     from .rotations import StableRotationPlanner
 
-    StableRotationPlanner(exercise_model()).plan(math.radians(100))
+    planner = StableRotationPlanner(exercise_model())
+    plan = planner.plan(math.radians(100))
+    later = [s for s in plan.states[1:] if s.resting]
+    if later:
+        planner.plan(-math.radians(100), start=later[0])
 
 
 #: The planner's kernel groups.
 GAIT = KernelGroup("gait", ("planner._kernels:backward_gait_dijkstra", "planner._kernels:first_attach_bound"),
                    f"{__name__}:_exercise_gait", 1.0, (TABLES, PATHS))
 SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner._search_kernels:seed_table_values",
-                                "planner._search_kernels:seed_orders"),
+                                "planner._search_kernels:seed_orders", "planner._search_kernels:lift_select"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
 PLANNER_GROUPS = (GAIT, SEARCH)
 #: Every kernel group, in the order they are compiled.
