@@ -77,6 +77,7 @@ class StableRotationPlanner(PlannerSettings):
         self._graph: StableRotationGraph | None = None
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
+        self._rest_lifts: RestingLifts | None = None  #: the oracle's closed-form resting phase of the rest start
         #: answers of :meth:`cost_to_go` kept, and its counters
         self.oracle_cache_size = 200_000
         self._oracle_cache: dict[tuple[LatticeState, float], float] = {}
@@ -140,6 +141,20 @@ class StableRotationPlanner(PlannerSettings):
             self._trees.pop(next(k for k in self._trees if k != rest))
         return tree
 
+    def _oracle_tree(self, start: LatticeState) -> RestingTree:
+        """The resting phase of an oracle query from a resting start: the rest start's lift
+        states in closed form too where that is exact (the plans keep the rest start's
+        Dijkstra tree, which :meth:`prepare` grows ahead and whose order of equal-cost lift
+        states they follow; the oracle needs the costs alone), else :meth:`_tree`."""
+        graph = self.graph
+        root = resting_root(self.rules, start)
+        if not (graph.resting_detach_useless and self.heuristic) or \
+                root != resting_root(self.rules, self.rules.initial_state()):
+            return self._tree(start)
+        if self._rest_lifts is None:
+            self._rest_lifts = RestingLifts(self.rules, graph, root)
+        return self._rest_lifts
+
     def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
         """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm
         (``inf`` where there is no plan; also where a query ran out of its budget, counted in
@@ -190,7 +205,7 @@ class StableRotationPlanner(PlannerSettings):
             time_budget=self.time_budget, gait=gait,
         )
         search.cost_only = True
-        result = search.run(start, self._tree(start) if start.resting else None)
+        result = search.run(start, self._oracle_tree(start) if start.resting else None)
         if result is None:
             if search.exhausted:
                 self.oracle_stats["budget_exhausted"] += 1

@@ -268,3 +268,19 @@ def test_lift_groups_are_runs_of_one_first_pair(model):
         if k:
             assert tuple(tri3[start[k] - 1, :2]) != tuple(run[0, :2])
     assert len(start) - 1 > 0
+
+
+def test_oracle_from_the_rest_start_matches_plans(model):
+    """From the rest start the oracle's closed-form resting phase gives the plans' costs (which
+    keep the rest start's Dijkstra tree), to rounding, for goals of either sign and several
+    turns; a second query is memoised."""
+    planner = StableRotationPlanner(model)
+    rest = planner.rules.initial_state()
+    goals = [0.7, -1.9, 3.3, -2 * np.pi - 0.4, 4 * np.pi + 0.2]
+    costs = planner.cost_to_go([rest] * len(goals), goals)
+    want = np.array([planner.plan(g).cost for g in goals])
+    assert np.array_equal(np.isfinite(costs), np.isfinite(want))
+    found = np.isfinite(want)
+    np.testing.assert_allclose(costs[found], want[found], rtol=1e-12)
+    assert found.sum() >= 3
+    assert planner.graph.resting_detach_useless == (planner._rest_lifts is not None)
