@@ -1,10 +1,18 @@
-"""numba kernels for finger paths around the surrounding polygon (private).
+"""numba kernels for exact finger paths around the part's true outline (private).
 
-The surrounding polygon ``H`` is convex and counter-clockwise, given as an ``(m, 2)`` array.
-A free finger travels from ``A`` to ``B`` along the shortest path that does not enter ``H``:
-the straight segment when it misses ``H``'s interior, else the shorter of the two chains of
-``hull(H ∪ {A, B})`` between ``A`` and ``B`` (or, while the object rests, the chain that stays
-above the substrate line).
+A moving finger's centre keeps a distance ``≥ r`` from the part (its true, possibly concave
+outline) and, while the part rests, a height ``≥ r`` above the substrate line ``y = floor``
+(DESIGN §3). The free space is bounded by offset segments and circular arcs of radius ``r``
+around the part's convex vertices. Each arc is replaced by the vertices of a circumscribed
+polyline (chords tangent to the arc, so no chord cuts into it); those vertices are the *nodes* of
+a visibility graph whose edges are the segments that keep the distance rule. The shortest path
+is then Dijkstra over that graph, from the start to the end point; its length exceeds the exact
+one by at most the relative excess of the circumscribed polyline (``tan(δ/2)/(δ/2) − 1``,
+``δ`` the node angle step).
+
+Inputs: ``edges`` is an ``(m, 4)`` array of the part's edges ``[x0, y0, x1, y1]`` (object
+frame, µm); ``nodes`` an ``(n, 2)`` array; ``radius`` the finger radius; ``floor`` the substrate
+line and ``use_floor`` whether the part rests. A distance within ``TOL`` of ``r`` counts as ``r``.
 """
 
 from __future__ import annotations
@@ -12,171 +20,205 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import prange
 
-from ._kernels import njit
+from ._kernels import njit, njit_parallel
 
-_EPS = 1e-9
-
-
-@njit
-def _cross(ox, oy, ax, ay, bx, by):
-    return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+#: A distance within this much of the rule (µm) keeps it (rounding of tangent chords).
+TOL = 1e-7
 
 
 @njit
-def inside_convex(poly, x, y):
-    """``(x, y)`` lies strictly inside the convex CCW polygon."""
-    m = poly.shape[0]
-    for i in range(m):
-        j = (i + 1) % m
-        if _cross(poly[i, 0], poly[i, 1], poly[j, 0], poly[j, 1], x, y) <= _EPS:
+def _point_segment_d2(px, py, ax, ay, bx, by):
+    dx, dy = bx - ax, by - ay
+    den = dx * dx + dy * dy
+    t = 0.0
+    if den > 0.0:
+        t = ((px - ax) * dx + (py - ay) * dy) / den
+        t = min(1.0, max(0.0, t))
+    ex, ey = ax + t * dx - px, ay + t * dy - py
+    return ex * ex + ey * ey
+
+
+@njit
+def _orient(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@njit
+def segment_segment_distance(ax, ay, bx, by, cx, cy, dx, dy):
+    """Distance between the closed segments ``AB`` and ``CD``."""
+    o1 = _orient(ax, ay, bx, by, cx, cy)
+    o2 = _orient(ax, ay, bx, by, dx, dy)
+    o3 = _orient(cx, cy, dx, dy, ax, ay)
+    o4 = _orient(cx, cy, dx, dy, bx, by)
+    if ((o1 > 0 and o2 < 0) or (o1 < 0 and o2 > 0)) and ((o3 > 0 and o4 < 0) or (o3 < 0 and o4 > 0)):
+        return 0.0
+    d2 = min(
+        min(_point_segment_d2(ax, ay, cx, cy, dx, dy), _point_segment_d2(bx, by, cx, cy, dx, dy)),
+        min(_point_segment_d2(cx, cy, ax, ay, bx, by), _point_segment_d2(dx, dy, ax, ay, bx, by)),
+    )
+    return math.sqrt(d2)
+
+
+@njit
+def inside_part(edges, x, y):
+    """``(x, y)`` lies inside the part (crossing number over its edges)."""
+    inside = False
+    for e in range(edges.shape[0]):
+        x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+        if (y0 > y) != (y1 > y):
+            xc = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+            if xc > x:
+                inside = not inside
+    return inside
+
+
+@njit
+def point_clearance(edges, x, y):
+    """Signed distance from ``(x, y)`` to the part's outline: negative inside the part, µm."""
+    best = np.inf
+    for e in range(edges.shape[0]):
+        best = min(best, _point_segment_d2(x, y, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]))
+    d = math.sqrt(best)
+    return -d if inside_part(edges, x, y) else d
+
+
+@njit
+def point_free(edges, radius, floor, use_floor, x, y):
+    """The finger centre ``(x, y)`` keeps the rule: ``≥ r`` from the part (outside it) and, with
+    ``use_floor``, ``≥ r`` above the substrate line."""
+    if use_floor and y < floor + radius - TOL:
+        return False
+    return point_clearance(edges, x, y) >= radius - TOL
+
+
+@njit
+def segment_free(edges, radius, floor, use_floor, ax, ay, bx, by):
+    """The whole segment ``AB`` keeps the rule (both ends do, and it stays ``≥ r`` from every
+    edge; above the floor line a segment between two points above it stays above)."""
+    if not point_free(edges, radius, floor, use_floor, ax, ay):
+        return False
+    if not point_free(edges, radius, floor, use_floor, bx, by):
+        return False
+    limit = radius - TOL
+    for e in range(edges.shape[0]):
+        if segment_segment_distance(ax, ay, bx, by, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]) < limit:
             return False
     return True
 
 
 @njit
-def nearest_on_boundary(poly, x, y):
-    """Nearest point of the polygon's boundary to ``(x, y)``."""
-    m = poly.shape[0]
-    best = np.inf
-    bx, by = x, y
-    for i in range(m):
-        j = (i + 1) % m
-        dx, dy = poly[j, 0] - poly[i, 0], poly[j, 1] - poly[i, 1]
-        t = ((x - poly[i, 0]) * dx + (y - poly[i, 1]) * dy) / (dx * dx + dy * dy)
-        t = min(1.0, max(0.0, t))
-        px, py = poly[i, 0] + t * dx, poly[i, 1] + t * dy
-        d = (px - x) ** 2 + (py - y) ** 2
-        if d < best:
-            best, bx, by = d, px, py
-    return bx, by
-
-
-@njit
-def segment_crosses(poly, ax, ay, bx, by):
-    """The open segment ``AB`` passes through the polygon's interior (Cyrus–Beck clipping)."""
-    m = poly.shape[0]
-    t0, t1 = 0.0, 1.0
-    dx, dy = bx - ax, by - ay
-    for i in range(m):
-        j = (i + 1) % m
-        ex, ey = poly[j, 0] - poly[i, 0], poly[j, 1] - poly[i, 1]
-        # inside: cross(e, p - p_i) > 0
-        num = ex * (ay - poly[i, 1]) - ey * (ax - poly[i, 0])
-        den = ex * dy - ey * dx
-        if abs(den) < 1e-15:
-            if num <= _EPS:
-                return False
-            continue
-        t = -num / den
-        if den > 0:
-            t0 = max(t0, t)
-        else:
-            t1 = min(t1, t)
-        if t1 - t0 <= _EPS:
-            return False
-    return t1 - t0 > _EPS
-
-
-@njit
-def _hull_with(poly, ax, ay, bx, by):
-    """Jarvis march over ``poly ∪ {A, B}``: CCW hull as indices (``m`` = A, ``m+1`` = B)."""
-    m = poly.shape[0]
-    n = m + 2
-    px = np.empty(n)
-    py = np.empty(n)
-    px[:m] = poly[:, 0]
-    py[:m] = poly[:, 1]
-    px[m], py[m], px[m + 1], py[m + 1] = ax, ay, bx, by
-    start = 0
+def visibility_weights(edges, nodes, radius, floor, use_floor):
+    """``(n, n)`` node-to-node segment lengths, ``inf`` where the segment breaks the rule."""
+    n = nodes.shape[0]
+    out = np.full((n, n), np.inf)
+    ok = np.empty(n, np.bool_)
     for i in range(n):
-        if px[i] < px[start] or (px[i] == px[start] and py[i] < py[start]):
-            start = i
-    hull = np.empty(n, np.int64)
-    h = 0
-    cur = start
-    while True:
-        hull[h] = cur
-        h += 1
-        cand = (cur + 1) % n
-        for i in range(n):
-            if i == cur:
-                continue
-            c = _cross(px[cur], py[cur], px[cand], py[cand], px[i], py[i])
-            if c < 0 or (
-                c == 0
-                and (px[i] - px[cur]) ** 2 + (py[i] - py[cur]) ** 2
-                > (px[cand] - px[cur]) ** 2 + (py[cand] - py[cur]) ** 2
-            ):
-                cand = i
-        cur = cand
-        if cur == start or h >= n:
-            break
-    return hull[:h], px, py
-
-
-@njit
-def _push_out(poly, x, y):
-    """Project a point inside ``H`` to its boundary, nudged outward by 1e-7 µm so it is a strict
-    hull vertex; returns the point and its distance from the input."""
-    if not inside_convex(poly, x, y):
-        return x, y, 0.0
-    bx, by = nearest_on_boundary(poly, x, y)
-    d = math.hypot(bx - x, by - y)
-    cx, cy = 0.0, 0.0
-    m = poly.shape[0]
-    for i in range(m):
-        cx += poly[i, 0] / m
-        cy += poly[i, 1] / m
-    ox, oy = bx - cx, by - cy
-    on = math.hypot(ox, oy)
-    return bx + 1e-7 * ox / on, by + 1e-7 * oy / on, d
-
-
-@njit
-def path_length(poly, ax, ay, bx, by, use_above):
-    """Length of the finger path from ``A`` to ``B`` around ``poly`` (the attach cost, µm).
-
-    End points inside ``poly`` first go straight to their nearest boundary point. With
-    ``use_above`` the path takes the way round whose lowest point is highest: the one above the
-    substrate line while the object rests on it.
-    """
-    ax2, ay2, da = _push_out(poly, ax, ay)
-    bx2, by2, db = _push_out(poly, bx, by)
-    extra = da + db
-    if not segment_crosses(poly, ax2, ay2, bx2, by2):
-        return extra + math.hypot(bx2 - ax2, by2 - ay2)
-    hull, px, py = _hull_with(poly, ax2, ay2, bx2, by2)
-    h = hull.shape[0]
-    m = poly.shape[0]
-    ia, ib = -1, -1
-    for i in range(h):
-        if hull[i] == m:
-            ia = i
-        elif hull[i] == m + 1:
-            ib = i
-    if ia < 0 or ib < 0:  # an end point on the hull boundary but not a vertex: go straight
-        return extra + math.hypot(bx2 - ax2, by2 - ay2)
-    lengths = np.zeros(2)
-    lows = np.full(2, np.inf)
-    for way in range(2):
-        step = 1 if way == 0 else -1
-        i = ia
-        while i != ib:
-            j = (i + step) % h
-            lengths[way] += math.hypot(px[hull[j]] - px[hull[i]], py[hull[j]] - py[hull[i]])
-            lows[way] = min(lows[way], py[hull[j]])
-            i = j
-    if use_above:
-        return extra + (lengths[0] if lows[0] >= lows[1] else lengths[1])
-    return extra + min(lengths[0], lengths[1])
-
-
-@njit
-def path_table(poly, starts, ends, use_above):
-    """``(len(starts), len(ends))`` path lengths."""
-    out = np.empty((starts.shape[0], ends.shape[0]))
-    for i in range(starts.shape[0]):
-        for j in range(ends.shape[0]):
-            out[i, j] = path_length(poly, starts[i, 0], starts[i, 1], ends[j, 0], ends[j, 1], use_above)
+        ok[i] = point_free(edges, radius, floor, use_floor, nodes[i, 0], nodes[i, 1])
+    for i in range(n):
+        out[i, i] = 0.0
+        if not ok[i]:
+            continue
+        for j in range(i + 1, n):
+            if ok[j] and segment_free(edges, radius, floor, use_floor, nodes[i, 0], nodes[i, 1],
+                                      nodes[j, 0], nodes[j, 1]):
+                d = math.hypot(nodes[j, 0] - nodes[i, 0], nodes[j, 1] - nodes[i, 1])
+                out[i, j] = d
+                out[j, i] = d
     return out
+
+
+@njit
+def _point_to_nodes(edges, nodes, radius, floor, use_floor, x, y):
+    """Lengths from ``(x, y)`` to every node, ``inf`` where not visible (all ``inf`` when the
+    point itself breaks the rule)."""
+    n = nodes.shape[0]
+    out = np.full(n, np.inf)
+    if not point_free(edges, radius, floor, use_floor, x, y):
+        return out
+    for i in range(n):
+        if segment_free(edges, radius, floor, use_floor, x, y, nodes[i, 0], nodes[i, 1]):
+            out[i] = math.hypot(nodes[i, 0] - x, nodes[i, 1] - y)
+    return out
+
+
+@njit
+def _dijkstra(weights, first):
+    """Dense Dijkstra from a virtual source with edge lengths ``first`` to the nodes: the
+    distances and the predecessors (``-1``: straight from the source)."""
+    n = weights.shape[0]
+    dist = first.copy()
+    pred = np.full(n, -1, np.int64)
+    done = np.zeros(n, np.bool_)
+    for _ in range(n):
+        u = -1
+        best = np.inf
+        for i in range(n):
+            if not done[i] and dist[i] < best:
+                best = dist[i]
+                u = i
+        if u < 0:
+            break
+        done[u] = True
+        for v in range(n):
+            w = weights[u, v]
+            if not done[v] and w < np.inf and best + w < dist[v]:
+                dist[v] = best + w
+                pred[v] = u
+    return dist, pred
+
+
+@njit
+def _finish(edges, nodes, radius, floor, use_floor, dist, ax, ay, bx, by, to_end):
+    """Length of the best path that reaches ``B`` straight from ``A`` or from a node, and the
+    last node (``-1``: straight from ``A``; ``-2``: no path)."""
+    if not point_free(edges, radius, floor, use_floor, ax, ay):
+        return np.inf, -2
+    if segment_free(edges, radius, floor, use_floor, ax, ay, bx, by):
+        return math.hypot(bx - ax, by - ay), -1
+    best = np.inf
+    last = -2
+    for i in range(nodes.shape[0]):
+        c = dist[i] + to_end[i]
+        if c < best:
+            best = c
+            last = i
+    return best, last
+
+
+@njit_parallel
+def path_table(edges, nodes, weights, starts, ends, radius, floor, use_floor):
+    """``(len(starts), len(ends))`` shortest path lengths (µm), ``inf`` where no path exists."""
+    n_start, n_end, n = starts.shape[0], ends.shape[0], nodes.shape[0]
+    to_end = np.empty((n_end, n))
+    for j in prange(n_end):
+        to_end[j] = _point_to_nodes(edges, nodes, radius, floor, use_floor, ends[j, 0], ends[j, 1])
+    out = np.empty((n_start, n_end))
+    for i in prange(n_start):
+        ax, ay = starts[i, 0], starts[i, 1]
+        first = _point_to_nodes(edges, nodes, radius, floor, use_floor, ax, ay)
+        dist, _ = _dijkstra(weights, first)
+        for j in range(n_end):
+            out[i, j] = _finish(edges, nodes, radius, floor, use_floor, dist, ax, ay, ends[j, 0], ends[j, 1],
+                                to_end[j])[0]
+    return out
+
+
+@njit
+def shortest_path(edges, nodes, weights, radius, floor, use_floor, ax, ay, bx, by):
+    """The node indices of the shortest path from ``A`` to ``B`` (empty: straight) and its
+    length; length ``inf`` when there is none."""
+    first = _point_to_nodes(edges, nodes, radius, floor, use_floor, ax, ay)
+    dist, pred = _dijkstra(weights, first)
+    to_end = _point_to_nodes(edges, nodes, radius, floor, use_floor, bx, by)
+    length, last = _finish(edges, nodes, radius, floor, use_floor, dist, ax, ay, bx, by, to_end)
+    chain = np.empty(nodes.shape[0], np.int64)
+    h = 0
+    if length < np.inf:
+        node = last
+        while node >= 0 and h < nodes.shape[0]:
+            chain[h] = node
+            h += 1
+            node = pred[node]
+    return chain[:h][::-1].copy(), length

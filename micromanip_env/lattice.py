@@ -14,7 +14,8 @@ action                meaning
 ====================  ==========================================================
 
 Costs (µm): detach ``C``; attach = length of the finger's path from its park point to the
-contact's finger centre around the surrounding polygon; rotation ``w_rot·ρ·|Δθ|``.
+contact's finger centre that keeps ``≥ r`` from the part's true outline (and, while it rests,
+``≥ r`` above the substrate line), ``inf`` (illegal) where none exists; rotation ``w_rot·ρ·|Δθ|``.
 """
 
 from __future__ import annotations
@@ -25,11 +26,8 @@ from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
-import shapely
-from shapely.geometry import Polygon
-from shapely.geometry.polygon import orient
 
-from . import _path_kernels
+from .finger_paths import FingerPaths
 from .hand import N_FINGERS, Grasp, HandModel
 
 __all__ = [
@@ -176,13 +174,22 @@ class LatticeRules:
         self.park_points = np.vstack([smp.points + (p.finger_radius + p.detach_distance) * smp.normals, self.home])
         #: where a finger can be: rows 0..l-1 the contact centres, then the rows of ``park_points``
         self._places = np.vstack([model.centres, self.park_points])
-        hull = orient(Polygon(model.obj.vertices).convex_hull.buffer(p.finger_radius + p.clearance), 1.0)
-        self.surround = np.ascontiguousarray(np.asarray(hull.exterior.coords)[:-1])
-        self.surround_polygon = hull
+        #: exact part-only finger paths (DESIGN §3): ``≥ r`` from the true outline, and ``≥ r``
+        #: above the substrate line while the object rests
+        self.paths = FingerPaths(model.obj, p.finger_radius)
         centres = np.ascontiguousarray(model.centres)
         starts = np.ascontiguousarray(self.park_points)
-        self.attach_cost_held = _path_kernels.path_table(self.surround, starts, centres, False)
-        self.attach_cost_resting = _path_kernels.path_table(self.surround, starts, centres, True)
+        #: ``[park row, j]`` attach costs (µm); ``inf`` where no path exists (an illegal attach)
+        self.attach_cost_held = self.paths.table(starts, centres, resting=False)
+        self.attach_cost_resting = self.paths.table(starts, centres, resting=True)
+        #: per sample: the straight back-off of a detach keeps the path rule (held / resting)
+        self.detach_clear_held = self._detach_clear(resting=False)
+        self.detach_clear_resting = self._detach_clear(resting=True)
+        #: ``detach3[a, b, x]``: the stability tables' detach test of leaving ``x`` from
+        #: ``{a, b, x}``, and its back-off clear (what planners and the env read)
+        self.detach3 = model.tables.detach3
+        if not self.detach_clear_held.all():
+            self.detach3 = model.tables.detach3 & self.detach_clear_held[None, None, :]
         min_sep = 2 * p.finger_radius + p.clearance
         gap = np.linalg.norm(model.centres[:, None] - model.centres[None], axis=2)
         self.separated = gap >= min_sep  # (l, l); False on the diagonal
@@ -292,7 +299,7 @@ class LatticeRules:
             j = c[finger]
             if j is None:
                 raise IllegalActionError(f"finger {finger} is not in contact")
-            if not state.resting and not self.model.can_detach(c, finger):
+            if not self.can_detach(state, finger):
                 raise IllegalActionError(f"finger {finger} may not detach from {c}")
             contacts = tuple(None if f == finger else x for f, x in enumerate(c))
             parks = tuple(j if f == finger else p for f, p in enumerate(state.parks))
@@ -316,11 +323,13 @@ class LatticeRules:
         if state.contacts[finger] is not None:
             return np.zeros(self.n_samples, dtype=bool)
         present = [j for j in state.contacts if j is not None]
+        code = state.parks[finger]
+        row = self.park_row(finger, HOME if code is None else code)
         if state.resting:
-            return self.resting_attach_mask(present)
+            return self.resting_attach_mask(present) & np.isfinite(self.attach_cost_resting[row])
         if len(present) != 2 or not t.stable2[present[0], present[1]]:
             return np.zeros(self.n_samples, dtype=bool)
-        return t.stable3[present[0], present[1]].copy()
+        return t.stable3[present[0], present[1]] & np.isfinite(self.attach_cost_held[row])
 
     def resting_attach_mask(self, present: Sequence[int]) -> np.ndarray:
         """Samples where a free finger may attach to the resting object touched at the samples
@@ -342,7 +351,7 @@ class LatticeRules:
             mask[ROTATE_TO_GOAL] = self.rotate_toward(state, theta_goal) is not None
         for f in range(N_FINGERS):
             if c[f] is not None:
-                mask[DETACH + f] = state.resting or self.model.can_detach(c, f)
+                mask[DETACH + f] = self.can_detach(state, f)
             else:
                 start = ATTACH + f * self.n_samples
                 mask[start : start + self.n_samples] = self.attach_mask(state, f)
@@ -355,5 +364,31 @@ class LatticeRules:
             not state.resting and self._stable(present) and abs(state.theta - theta_goal) <= tolerance
         )
 
-    def surround_length(self) -> float:
-        return float(shapely.length(self.surround_polygon.exterior))
+    def can_detach(self, state: LatticeState, finger: int) -> bool:
+        """Finger ``finger`` (in contact) may detach: its straight back-off keeps the path rule,
+        and, while held, :meth:`HandModel.can_detach` allows it."""
+        j = state.contacts[finger]
+        if j is None:
+            return False
+        if state.resting:
+            return bool(self.detach_clear_resting[j])
+        return bool(self.detach_clear_held[j]) and self.model.can_detach(state.contacts, finger)
+
+    def _detach_clear(self, resting: bool) -> np.ndarray:
+        l = self.n_samples
+        return np.array([self.paths.segment_is_free(self.model.centres[j], self.park_points[j], resting)
+                         for j in range(l)], dtype=bool)
+
+    def attach_path(self, state: LatticeState, finger: int, sample: int) -> np.ndarray:
+        """The object-frame polyline (µm) finger ``finger`` travels from its park point to the
+        contact centre of ``sample`` (its length is the attach cost); empty if none exists."""
+        code = state.parks[finger]
+        if code is None:
+            raise ValueError(f"finger {finger} is in contact, it has no attach path")
+        start = self.park_points[self.park_row(finger, code)]
+        return self.paths.path(start, self.model.centres[sample], state.resting)[0]
+
+    def detach_path(self, sample: int) -> np.ndarray:
+        """The straight back-off (µm, object frame) from sample ``sample``'s contact centre to its
+        park point, ``(2, 2)``."""
+        return np.vstack([self.model.centres[sample], self.park_points[sample]])

@@ -108,7 +108,7 @@ class StableRotationGraph:
         self.pair_lookup = np.full((n, n), -1, dtype=np.int64)
         self.pair_lookup[pair[:, 0], pair[:, 1]] = np.arange(len(pair))
         self.pair_lookup[pair[:, 1], pair[:, 0]] = np.arange(len(pair))
-        self._build_detach_edges(tables.detach3)
+        self._build_detach_edges(rules.detach3)
         self._build_attach_edges(tables.stable3)
         held = rules.attach_cost_held
         #: ``(2-finger node, park row)``: cheapest edge out of that node (heuristic bound)

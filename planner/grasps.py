@@ -143,7 +143,7 @@ class _GraspSearch:
         if rules.model._can_pick_up(present):
             self.push((k, contacts, parks, False), g, key, LIFT)
         for f in range(3):
-            if contacts[f] is not None:
+            if contacts[f] is not None and rules.detach_clear_resting[contacts[f]]:
                 self.push((k, _put(contacts, f, None), _put(parks, f, contacts[f]), True),
                           g + rules.detach_cost, key, DETACH + f)
         free = [f for f in range(3) if contacts[f] is None]
@@ -172,7 +172,7 @@ class _GraspSearch:
         if len(present) == 3:
             for f in range(3):
                 rest = tuple(j for i, j in enumerate(contacts) if i != f)
-                if tables.detach3[rest[0], rest[1], contacts[f]]:
+                if rules.detach3[rest[0], rest[1], contacts[f]]:
                     self.push((k, _put(contacts, f, None), _put(parks, f, contacts[f]), False),
                               g + rules.detach_cost, key, DETACH + f)
             return

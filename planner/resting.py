@@ -121,6 +121,8 @@ class RestingTree:
         if rules.model._can_pick_up(present):
             self.seeds.append((g, key))
         for j in present if self.detaches else ():
+            if not rules.detach_clear_resting[j]:
+                continue
             new = (tuple(x for x in present if x != j), tuple(sorted((*parks, j))))
             self._push(new, g + rules.detach_cost, key, ("detach", j))
         if not parks:

@@ -1,90 +1,247 @@
-"""Finger paths around the surrounding polygon: the numba kernel against a visibility graph."""
+"""Exact finger paths around the part's true outline: the numba kernels against an independent
+shapely visibility graph (scipy Dijkstra), on the built-ins, a hook and random concave polygons."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 import shapely
-import shapely.ops
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import LineString, Point, Polygon, box
 
-from micromanip_env import HandParams, PlanarObject, _path_kernels
+from micromanip_env import HandParams, PlanarObject
+from micromanip_env.finger_paths import FingerPaths, arc_nodes, path_clearance_to_fingers, polyline_length
 from micromanip_env.lattice import LatticeRules
 
 from strategies import star_polygons
 
-
-def _snap(poly: Polygon, xy):
-    """An end point inside the polygon goes to its nearest boundary point first."""
-    p = Point(xy)
-    if poly.buffer(-1e-9).contains(p):
-        q = shapely.ops.nearest_points(poly.exterior, p)[0]
-        return np.array(q.coords[0]), p.distance(q)
-    return np.asarray(xy, float), 0.0
+R = 35.0
+QUAD_SEGS = 32
+#: a C-shaped hook whose mouth (to the right) opens low, just above the lower bar
+HOOK = [(0, 0), (300, 0), (300, 70), (100, 70), (100, 180), (300, 180), (300, 250), (0, 250)]
 
 
-def ref_path(poly: Polygon, a, b, floor: float | None = None) -> float:
-    """Shortest path from a to b that does not enter ``poly`` (nor, with ``floor``, go below
-    ``y = floor``), by Dijkstra over the visibility graph."""
-    a2, da = _snap(poly, a)
-    b2, db = _snap(poly, b)
-    obstacle = poly
-    if floor is not None:
-        minx, miny, maxx, maxy = poly.bounds
-        obstacle = poly.union(box(minx - 1e4, miny - 1e4, maxx + 1e4, floor))
-        poly_nodes = np.asarray(poly.intersection(box(minx - 1, floor, maxx + 1, maxy + 1)).exterior.coords)[:-1]
-    else:
-        poly_nodes = np.asarray(poly.exterior.coords)[:-1]
-    nodes = np.vstack([[a2, b2], poly_nodes])
-    inner = obstacle.buffer(-1e-6)
-    n = len(nodes)
-    w = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            seg = LineString([nodes[i], nodes[j]])
-            if seg.length == 0 or not seg.intersects(inner):
-                w[i, j] = w[j, i] = max(seg.length, 1e-12)
-    return float(dijkstra(w, indices=0)[1]) + da + db
+class Twin:
+    """Shortest paths of a disc centre ``≥ r`` from ``part`` (and, resting, ``≥ r`` above
+    ``floor``): Dijkstra over the vertices of shapely's buffer (points on the arcs), visibility
+    tested against a slightly thinner buffer so the buffer's own chords stay visible."""
+
+    def __init__(self, vertices, radius: float, floor: float) -> None:
+        self.part = Polygon(vertices)
+        self.radius, self.floor = radius, floor
+        sag = radius * (1 - math.cos(math.pi / (4 * QUAD_SEGS)))
+        outer = self.part.buffer(radius, quad_segs=QUAD_SEGS)
+        inner = self.part.buffer(radius - 2 * sag - 1e-6, quad_segs=QUAD_SEGS)
+        rings = [outer.exterior, *outer.interiors]
+        self.base = np.unique(np.vstack([np.asarray(r.coords)[:-1] for r in rings]), axis=0)
+        minx, miny, maxx, maxy = self.part.bounds
+        self.obstacle = {False: inner,
+                         True: inner.union(box(minx - 1e4, floor - 1e4, maxx + 1e4, floor + radius - 1e-6))}
+        for o in self.obstacle.values():
+            shapely.prepare(o)
+
+    def valid(self, xy, resting: bool) -> bool:
+        p = Point(xy)
+        if resting and xy[1] < self.floor + self.radius - 1e-6:
+            return False
+        return not self.part.contains(p) and self.part.distance(p) >= self.radius - 1e-6
+
+    def lengths(self, a, ends, resting: bool) -> np.ndarray:
+        """Shortest lengths from ``a`` to each of ``ends`` (``inf``: none)."""
+        nodes = self.base if not resting else self.base[self.base[:, 1] >= self.floor + self.radius - 1e-9]
+        pts = np.vstack([[a], ends, nodes])
+        ok = np.array([self.valid(p, resting) for p in pts[: 1 + len(ends)]] + [True] * len(nodes))
+        n = len(pts)
+        i, j = np.triu_indices(n, 1)
+        keep = ok[i] & ok[j] & ~((i >= 1) & (i <= len(ends)) & (j >= 1) & (j <= len(ends)))
+        i, j = i[keep], j[keep]
+        lines = shapely.linestrings(np.stack([pts[i], pts[j]], axis=1))
+        free = ~shapely.intersects(lines, self.obstacle[resting])
+        w = np.zeros((n, n))
+        d = np.maximum(np.linalg.norm(pts[i] - pts[j], axis=1), 1e-12)
+        w[i[free], j[free]] = d[free]
+        w[j[free], i[free]] = d[free]
+        out = dijkstra(w, directed=False, indices=0)[1 : 1 + len(ends)]
+        out[~ok[1 : 1 + len(ends)]] = np.inf
+        if not ok[0]:
+            out[:] = np.inf
+        return out
+
+
+def _compare(got: np.ndarray, want: np.ndarray) -> int:
+    """Both infinite, or equal within the arcs' polyline approximations; returns the count of
+    finite pairs compared."""
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    fin = np.isfinite(want)
+    assert np.all(got[fin] >= want[fin] - 1e-6)  # the kernel's polylines lie outside the arcs
+    np.testing.assert_allclose(got[fin], want[fin], rtol=1e-3, atol=1e-3)
+    return int(fin.sum())
 
 
 @pytest.mark.parametrize("name", ["square120", "a", "b", "c"])
-def test_attach_costs_match_visibility_graph(models, name):
-    rules = LatticeRules(models[name])
-    poly = rules.surround_polygon
+def test_attach_costs_match_shapely_twin(models, name):
+    model = models[name]
+    rules = LatticeRules(model)
+    twin = Twin(model.obj.vertices, model.params.finger_radius, model.obj.rest_line())
     rng = np.random.default_rng(1)
-    starts = rng.choice(len(rules.park_points), 8, replace=False)
-    ends = rng.choice(rules.n_samples, 8, replace=False)
-    floor = models[name].obj.rest_line()
-    for i in starts:
-        for j in ends:
-            a, b = rules.park_points[i], models[name].centres[j]
-            assert rules.attach_cost_held[i, j] == pytest.approx(ref_path(poly, a, b), rel=1e-6, abs=1e-5)
-            if a[1] > floor + 1 and b[1] > floor + 1 and models[name].tables.accessible[j]:
-                want = ref_path(poly, a, b, floor=floor)
-                assert rules.attach_cost_resting[i, j] == pytest.approx(want, rel=1e-6, abs=1e-5)
+    rows = np.r_[rng.choice(model.n_samples, 10, replace=False), model.n_samples + np.arange(3)]
+    compared = 0
+    for row in rows:
+        a = rules.park_points[row]
+        for resting, table in ((False, rules.attach_cost_held), (True, rules.attach_cost_resting)):
+            compared += _compare(table[row], twin.lengths(a, model.centres, resting))
+    assert compared > 8 * model.n_samples  # of 26 rows (held and resting), many have paths
 
 
-@given(star_polygons(), st.integers(0, 2**32 - 1))
-def test_paths_around_random_convex_polygons(vertices, seed):
+@settings(max_examples=25, deadline=None)
+@given(star_polygons(min_vertices=4, max_vertices=9), st.integers(0, 2**32 - 1))
+def test_paths_around_random_concave_polygons(vertices, seed):
     obj = PlanarObject.from_vertices(vertices)
-    hull = shapely.geometry.polygon.orient(Polygon(obj.vertices).convex_hull.buffer(37.0), 1.0)
-    coords = np.ascontiguousarray(np.asarray(hull.exterior.coords)[:-1])
+    paths = FingerPaths(obj, R)
+    twin = Twin(obj.vertices, R, obj.rest_line())
     rng = np.random.default_rng(seed)
-    for _ in range(5):
-        a, b = rng.uniform(-400, 400, (2, 2))
-        got = _path_kernels.path_length(coords, a[0], a[1], b[0], b[1], False)
-        assert got == pytest.approx(ref_path(hull, a, b), rel=1e-6, abs=1e-5)
-        assert got >= np.linalg.norm(a - b) - 1e-9
+    v = obj.vertices
+    edge = rng.integers(0, len(v), 6)
+    t = rng.uniform(0.05, 0.95, (6, 1))
+    tangent = np.roll(v, -1, axis=0)[edge] - v[edge]
+    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.linalg.norm(tangent, axis=1)[:, None]
+    contacts = v[edge] + t * tangent + R * normal  # finger centres touching an edge
+    ends = np.vstack([contacts, rng.uniform(-450, 450, (6, 2))])
+    starts = rng.uniform(-450, 450, (3, 2))
+    compared = 0
+    for resting in (False, True):
+        table = paths.table(starts, ends, resting)
+        for a, row in zip(starts, table, strict=True):
+            compared += _compare(row, twin.lengths(a, ends, resting)) + 1
+    assert compared >= 6
 
 
-def test_path_is_straight_when_it_misses_the_polygon():
+@pytest.mark.parametrize("name", ["a", "c"])
+def test_path_polylines_keep_the_rule_and_have_the_tabulated_length(models, name):
+    model = models[name]
+    rules = LatticeRules(model)
+    part = Polygon(model.obj.vertices)
+    floor = model.obj.rest_line()
+    rng = np.random.default_rng(2)
+    checked = 0
+    for row in rng.choice(len(rules.park_points), 12, replace=False):
+        for j in rng.choice(model.n_samples, 12, replace=False):
+            for resting, table in ((False, rules.attach_cost_held), (True, rules.attach_cost_resting)):
+                path, length = rules.paths.path(rules.park_points[row], model.centres[j], resting)
+                assert length == pytest.approx(table[row, j], rel=1e-12) or (math.isinf(length)
+                                                                              and math.isinf(table[row, j]))
+                if not math.isfinite(length):
+                    continue
+                assert polyline_length(path) == pytest.approx(length, rel=1e-9)
+                np.testing.assert_allclose(path[0], rules.park_points[row])
+                np.testing.assert_allclose(path[-1], model.centres[j])
+                line = LineString(path) if len(path) > 1 else Point(path[0])
+                assert part.distance(line) >= model.params.finger_radius - 1e-6
+                if resting:
+                    assert path[:, 1].min() >= floor + model.params.finger_radius - 1e-6
+                checked += 1
+    assert checked > 100
+
+
+def test_concave_parts_reach_into_corners_the_short_way():
+    """Into the L's inner corner the path goes straight, not around the convex hull."""
+    obj = PlanarObject.builtin("a")
+    paths = FingerPaths(obj, R)
+    v = obj.vertices  # the inner corner is vertex 3 (140, 120) before centring
+    corner = v[3]
+    a = corner + np.array([150.0, 150.0])
+    b = corner + np.array([60.0, R])  # on the inner horizontal face's offset line
+    path, length = paths.path(a, b, resting=False)
+    assert length == pytest.approx(np.linalg.norm(a - b))
+    assert len(path) == 2
+
+
+def test_hook_mouth_opening_low_is_entered_above_the_substrate():
+    obj = PlanarObject.from_vertices(HOOK)
+    paths = FingerPaths(obj, R)
+    twin = Twin(obj.vertices, R, obj.rest_line())
+    inner_top_of_lower_bar = np.array([200.0, 70.0 + R]) - np.asarray(Polygon(HOOK).centroid.coords[0])
+    home = np.array([0.0, 2 * obj.characteristic_length])
+    got = paths.table(home[None], inner_top_of_lower_bar[None], True)[0]
+    want = twin.lengths(home, inner_top_of_lower_bar[None], True)
+    assert _compare(got, want) == 1
+    path, _ = paths.path(home, inner_top_of_lower_bar, True)
+    assert path[:, 1].min() >= obj.rest_line() + R - 1e-6
+
+
+def test_a_start_breaking_the_rule_has_no_path():
+    obj = PlanarObject.builtin("square120")
+    paths = FingerPaths(obj, R)
+    inside, near = np.zeros(2), np.array([60.0 + R / 2, 0.0])
+    far = np.array([200.0, 0.0])
+    assert np.isinf(paths.table(np.array([inside, near]), far[None], False)).all()
+    assert paths.path(near, far, False)[1] == math.inf
+    below = np.array([200.0, obj.rest_line() + R / 2])
+    assert math.isinf(paths.table(below[None], far[None] + [0, 100], True)[0, 0])
+    assert math.isfinite(paths.table(below[None], far[None] + [0, 100], False)[0, 0])
+
+
+def test_arc_nodes_circumscribe_the_arcs():
     sq = np.array([[0, 0], [10, 0], [10, 10], [0, 10]], float)
-    assert _path_kernels.path_length(sq, -5, -5, 20, -5, False) == pytest.approx(25)
-    # straight through is forbidden: around the nearer side
-    assert _path_kernels.path_length(sq, -5, 5, 15, 5, False) == pytest.approx(2 * np.hypot(5, 5) + 10)
+    nodes = arc_nodes(sq, 5.0, math.radians(10))
+    assert len(nodes) == 4 * 9
+    ring = LineString(np.vstack([nodes, nodes[:1]]))
+    assert Polygon(sq).distance(ring) == pytest.approx(5.0, abs=1e-9)  # chords tangent to the arcs
+
+
+def test_straight_when_the_segment_keeps_clear_and_around_otherwise():
+    sq = PlanarObject.from_vertices([[0, 0], [100, 0], [100, 100], [0, 100]])
+    paths = FingerPaths(sq, 10.0)
+    a, b = np.array([-60.0, -65.0]), np.array([60.0, -65.0])
+    assert paths.path(a, b, False)[1] == pytest.approx(120.0)
+    # straight through is forbidden: around a quarter arc of radius 10 on the nearer side
+    a, b = np.array([-80.0, 0.0]), np.array([80.0, 0.0])
+    length = paths.path(a, b, False)[1]
+    exact = _around_square(80.0, 50.0, 10.0)
+    assert length == pytest.approx(exact, rel=2e-4)
+    assert length >= exact - 1e-9
+
+
+def _around_square(x: float, half: float, r: float) -> float:
+    """Exact shortest path from (−x, 0) to (x, 0) around the centred square of half-side ``half``
+    buffered by ``r``: a tangent to the top-left corner's arc, the arc up to the offset top
+    edge, that edge, and the mirror image."""
+    cx, cy = x - half, half  # from the start to the corner
+    d = math.hypot(cx, cy)
+    turn = math.atan2(cy, cx) + math.asin(r / d)  # direction of the tangent line, turned on the arc
+    return 2 * math.sqrt(d * d - r * r) + 2 * r * turn + 2 * half
+
+
+def test_detach_back_off_legality_matches_shapely(models):
+    compared = 0
+    for name in ("a", "c"):
+        model = models[name]
+        rules = LatticeRules(model)
+        part = Polygon(model.obj.vertices)
+        r = model.params.finger_radius
+        floor = model.obj.rest_line()
+        for j in range(model.n_samples):
+            seg = LineString([model.centres[j], rules.park_points[j]])
+            clear = part.distance(seg) >= r - 1e-6
+            assert rules.detach_clear_held[j] == clear
+            assert rules.detach_clear_resting[j] == (clear and rules.park_points[j, 1] >= floor + r - 1e-6
+                                                    and model.centres[j, 1] >= floor + r - 1e-6)
+            compared += 1
+    blocked = ~rules.detach_clear_held & model.tables.admissible
+    assert blocked.sum() == 2  # the comb's notch: backing off from either face meets the other
+    for j in np.flatnonzero(blocked):
+        assert not rules.detach3[:, :, j].any()
+    assert compared == models["a"].n_samples + models["c"].n_samples
+
+
+def test_path_clearance_to_fingers():
+    path = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]])
+    assert path_clearance_to_fingers(path, np.array([[50.0, 30.0], [130.0, 50.0]])) == pytest.approx(30.0)
+    assert path_clearance_to_fingers(path, np.zeros((0, 2))) == math.inf
 
 
 def test_home_positions_and_park_points(models):
@@ -97,3 +254,15 @@ def test_home_positions_and_park_points(models):
         rules.park_points[:m.n_samples],
         m.samples.points + (p.finger_radius + p.detach_distance) * m.samples.normals,
     )
+
+
+def test_finger_paths_reject_bad_input():
+    obj = PlanarObject.builtin("b")
+    with pytest.raises(ValueError, match="radius"):
+        FingerPaths(obj, -1.0)
+    with pytest.raises(ValueError, match="step"):
+        FingerPaths(obj, R, step=1.0)
+    with pytest.raises(TypeError, match="PlanarObject"):
+        FingerPaths("b", R)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="finite"):
+        FingerPaths(obj, R).path([np.nan, 0], [0, 300], False)

@@ -14,7 +14,7 @@ State arrays:
 
 Model arrays: ``flags3[a, b, c]`` (bits ``STABLE``, ``DETACH``, ``PICKUP`` of the 3-finger
 tables), ``flags2[a, b]`` (``STABLE``, ``PICKUP``, ``SEPARATED``), ``per_sample[j] =
-[accessible, edge]``, ``attach_cost[resting, park row, j]`` (µm), the quality tables,
+[accessible, edge, resting detach clear]``, ``attach_cost[resting, park row, j]`` (µm), the quality tables,
 ``features[row] = [flag, cos, sin, x/ρ, y/ρ]`` (rows: ``j`` in contact at ``j``, ``l + j``
 parked after ``j``, ``2l + f`` finger ``f`` at home) and ``scalars`` (see ``SC_*``).
 """
@@ -153,8 +153,8 @@ def refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask,
     for f in range(3):
         j = st[C0 + f]
         if j >= 0:
-            ok = resting
-            if not ok and three_stable:
+            ok = resting and per_sample[j, 2] != 0
+            if not resting and three_stable:
                 r0, r1 = -1, -1
                 for g in range(3):
                     if g != f:

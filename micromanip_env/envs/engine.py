@@ -61,7 +61,7 @@ class LatticeEngine:
         self.rho = model.rho
         self.dtheta = model.dtheta
         flags3 = t.stable3.astype(np.uint8) * kern.STABLE
-        flags3 |= t.detach3.astype(np.uint8) * kern.DETACH_OK
+        flags3 |= rules.detach3.astype(np.uint8) * kern.DETACH_OK
         flags3 |= t.pickup3.astype(np.uint8) * kern.PICKUP
         flags2 = t.stable2.astype(np.uint8) * kern.STABLE
         flags2 |= t.pickup2.astype(np.uint8) * kern.PICKUP
@@ -69,7 +69,8 @@ class LatticeEngine:
         self.flags3 = np.ascontiguousarray(flags3)
         self.flags2 = np.ascontiguousarray(flags2)
         self.per_sample = np.ascontiguousarray(
-            np.column_stack([t.accessible.astype(np.int64), model.samples.edges.astype(np.int64)])
+            np.column_stack([t.accessible.astype(np.int64), model.samples.edges.astype(np.int64),
+                             rules.detach_clear_resting.astype(np.int64)])
         )
         self.attach_cost = np.ascontiguousarray(
             np.stack([rules.attach_cost_held, rules.attach_cost_resting]).astype(np.float64)
