@@ -1,4 +1,4 @@
-"""``micromanip plan`` and ``micromanip bench planners``."""
+"""``micromanip plan``, ``micromanip verify`` and ``micromanip bench planners``."""
 
 from __future__ import annotations
 
@@ -29,7 +29,20 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
                    help="rotation weight w_rot ≥ 0 (default: the --config's, else 0.01)")
     p.add_argument("--time-budget", type=float, default=120.0, help="search budget, s")
     p.add_argument("--out", default=None, help="storyboard PNG")
+    p.add_argument("--export", default=None, metavar="FILE",
+                   help="write the plan as a world-frame trajectory (microhand-trajectory/1 JSON)")
+    p.add_argument("--max-step", type=float, default=1.0,
+                   help="trajectory: largest finger move between samples, µm (default 1)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="trajectory: finger speed of the time law, µm/s (default 100)")
     p.set_defaults(handler=_plan)
+
+    v = commands.add_parser("verify", help="replay an exported trajectory geometrically and report its checks")
+    v.add_argument("file", help="a microhand-trajectory/1 JSON file (micromanip plan --export)")
+    v.add_argument("--tol", type=float, default=1e-3, help="geometric tolerance, µm (default 1e-3)")
+    v.add_argument("--rel-travel", type=float, default=0.01,
+                   help="largest relative gap of an attach/detach travel to its cost (default 0.01)")
+    v.set_defaults(handler=_verify)
 
     b = bench.add_parser("planners", help="graph sizes and planning times of both planners")
     b.add_argument("--objects", nargs="+", default=["a", "b", "c"])
@@ -90,7 +103,34 @@ def _plan(args: argparse.Namespace) -> int:
                               f"object {model.obj.name}: {args.rotate:g}° rotation, cost {plan.cost:.1f} µm",
                               theta_goal=goal)
         print(f"storyboard written to {out}")
+    if args.export:
+        from .trajectory import save_trajectory
+
+        trajectory = plan.trajectory(max_step=args.max_step, speed=args.speed)
+        out = save_trajectory(trajectory, args.export)
+        print(f"trajectory written to {out} ({len(trajectory['samples'])} samples, "
+              f"{trajectory['samples'][-1]['t']:.2f} s at {trajectory['speed']:g} µm/s)")
     return 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from .verify import TrajectoryFormatError, format_report, load_trajectory, verify_trajectory
+
+    for name, value in (("--tol", args.tol), ("--rel-travel", args.rel_travel)):
+        if not (math.isfinite(value) and value >= 0):
+            print(f"error: {name} must be a finite number ≥ 0, got {value}")
+            return 2
+    try:
+        data = load_trajectory(args.file)
+    except TrajectoryFormatError as exc:
+        print(f"error: {exc}")
+        return 2
+    checks = verify_trajectory(data, tol=args.tol, rel_travel=args.rel_travel)
+    print(f"{args.file}: object {data['object'].get('name', '?')}, {len(data['samples'])} samples, "
+          f"{len(data['plan']['actions'])} actions, r = {data['finger_radius']:g} µm")
+    for line in format_report(checks):
+        print(line)
+    return 0 if all(c.passed for c in checks) else 1
 
 
 def _bench(args: argparse.Namespace) -> int:

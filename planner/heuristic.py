@@ -32,6 +32,7 @@ tables when those are cached.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -228,6 +229,7 @@ class GaitHeuristic:
             "version": HEURISTIC_VERSION, "key": g.rules.model.key, "offsets": f"{self.offset_lo}+{self.n_offsets}",
             "tri": int(self.n_tri), "pair": len(g.pair_length),
             "detach_edges": len(g.detach_edges["q"]), "attach_edges": len(g.attach_edges["q"]),
+            "attach_costs": hashlib.sha256(g.rules.attach_cost_held.tobytes()).hexdigest()[:20],
         }
 
     def _load(self, path: Path) -> tuple[np.ndarray, ...] | None:

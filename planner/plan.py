@@ -54,6 +54,8 @@ class Plan:
     :param fingers: ``(len(states), 3, 2)`` finger centres in the object frame, µm.
     :param stats: ``nodes`` (search states created), ``edges`` (edges relaxed),
         ``expansions``, ``seconds`` (query time) and the planner's graph sizes.
+    :param theta_goal: the goal of the query, rad (``nan`` when not found).
+    :param rules: the lattice rules the plan was made with (``None`` when not found).
     """
 
     found: bool
@@ -64,9 +66,29 @@ class Plan:
     thetas: list[float] = field(default_factory=list)
     fingers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 2)))
     stats: dict[str, Any] = field(default_factory=dict)
+    theta_goal: float = math.nan
+    rules: LatticeRules | None = field(default=None, repr=False, compare=False)
 
     def __bool__(self) -> bool:
         return self.found
+
+    def trajectory(self, max_step: float = 1.0, speed: float | None = None,
+                   lift_height: float | None = None) -> dict[str, Any]:
+        """The plan as an executable world-frame trajectory, format ``microhand-trajectory/1``
+        (:mod:`planner.trajectory`; a JSON-ready ``dict``).
+
+        :param max_step: largest finger displacement between consecutive samples, µm (> 0).
+        :param speed: finger speed of the time law, µm/s (> 0; default
+            :data:`planner.trajectory.DEFAULT_SPEED`).
+        :param lift_height: world height of the centroid once lifted, µm (default: high enough
+            that nothing reaches the substrate in any orientation).
+        """
+        from .trajectory import DEFAULT_SPEED, build_trajectory
+
+        if not self.found or self.rules is None:
+            raise ValueError(f"no trajectory: the plan was not found ({self.reason or 'no rules recorded'})")
+        return build_trajectory(self.rules, self, self.theta_goal, max_step,
+                                DEFAULT_SPEED if speed is None else speed, lift_height)
 
 
 def no_plan(reason: str, stats: dict[str, Any] | None = None) -> Plan:
@@ -210,7 +232,8 @@ def start_problem(rules: LatticeRules, start: LatticeState) -> str:
 
 def empty_plan(rules: LatticeRules, start: LatticeState, stats: dict[str, Any]) -> Plan:
     """The plan of a start already at the goal: no action, cost 0."""
-    return Plan(True, "", 0.0, [], [start], [start.theta], rules.finger_positions(start)[None], stats)
+    return Plan(True, "", 0.0, [], [start], [start.theta], rules.finger_positions(start)[None], stats,
+                start.theta, rules)
 
 
 def plan_from_actions(
@@ -233,7 +256,8 @@ def plan_from_actions(
     if not rules.at_goal(states[-1], theta_goal):  # pragma: no cover
         raise RuntimeError(f"plan ends at θ = {states[-1].theta}, not at the goal {theta_goal}")
     fingers = rules.finger_positions_of(states)
-    return Plan(True, "", cost, list(actions), states, [s.theta for s in states], fingers, stats)
+    return Plan(True, "", cost, list(actions), states, [s.theta for s in states], fingers, stats,
+                float(theta_goal), rules)
 
 
 def final_action(bounds: QueryBounds, k: int) -> list[int]:

@@ -1,0 +1,212 @@
+"""Exported trajectories (``microhand-trajectory/1``) and their independent verifier."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+
+from micromanip_env import PlanarObject
+from planner import StableRotationPlanner
+from planner.trajectory import FORMAT, save_trajectory
+from planner.verify import TrajectoryFormatError, check_record, load_trajectory, verify_trajectory
+
+from strategies import random_planar_object, small_model
+
+#: (object, samples): small lattices, quick to plan
+SMALL = [("b", 20), ("square120", 16), ("a", 24), ("c", 28)]
+#: concave parts no planner was tuned for: a hook opening low and a T
+HOOK = [(0, 0), (300, 0), (300, 70), (100, 70), (100, 180), (300, 180), (300, 250), (0, 250)]
+TEE = [(100, 0), (200, 0), (200, 200), (300, 200), (300, 280), (0, 280), (0, 200), (100, 200)]
+#: the finger-overlap check is reported but not asserted: rolling next to a parked finger and
+#: other fingers as obstacles of a moving one are not part of the lattice rules yet
+GEOMETRIC = ("penetration", "contact error", "substrate", "jumps", "travel vs cost", "goal")
+
+
+def _models():
+    rng = np.random.default_rng(20261215)
+    out = [small_model(name, l) for name, l in SMALL]
+    out += [small_model(PlanarObject.from_vertices(HOOK, name="hook"), 30),
+            small_model(PlanarObject.from_vertices(TEE, name="tee"), 32)]
+    out += [small_model(random_planar_object(rng), int(rng.integers(16, 24))) for _ in range(3)]
+    return out
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """Trajectories of plans on every small model at two goals (one needing gaits), written to
+    disk and read back."""
+    folder = tmp_path_factory.mktemp("traj")
+    out = []
+    for model in _models():
+        planner = StableRotationPlanner(model)
+        for degrees in (150.0, -400.0):
+            plan = planner.plan(math.radians(degrees))
+            if not plan.found:
+                continue
+            path = save_trajectory(plan.trajectory(max_step=2.0, speed=50.0),
+                                   folder / f"{model.obj.name}_{degrees:g}.json")
+            out.append((model, plan, load_trajectory(path)))
+    return out
+
+
+def test_exported_plans_pass_the_verifier(exported):
+    names = set()
+    overlaps = []
+    for model, plan, data in exported:
+        checks = {c.name: c for c in verify_trajectory(data)}
+        assert set(checks) == {*GEOMETRIC, "finger overlap"}
+        for name in GEOMETRIC:
+            assert checks[name].passed, (model.obj.name, name, checks[name])
+        assert checks["contact error"].value <= 1e-6
+        assert checks["penetration"].value <= 1e-9
+        assert checks["travel vs cost"].value <= 1e-9  # the samples follow the charged path exactly
+        overlaps.append(checks["finger overlap"].value)
+        names.add(model.obj.name)
+    assert len(exported) >= 12
+    assert {"a", "b", "c", "square120", "hook", "tee"} <= names
+    assert len(overlaps) == len(exported)
+
+
+def test_trajectory_fields_and_world_frame(exported):
+    model, plan, data = exported[0]
+    assert data["format"] == FORMAT
+    assert data["substrate_y"] == 0.0
+    assert data["finger_radius"] == model.params.finger_radius
+    assert data["plan"]["actions"] == plan.actions
+    assert math.isclose(sum(data["plan"]["step_costs"]), plan.cost, rel_tol=1e-12)
+    np.testing.assert_allclose(data["object"]["vertices"], model.obj.vertices)
+    first, last = data["samples"][0], data["samples"][-1]
+    assert first["resting"] and first["object"][2] == 0.0
+    lowest = (np.asarray(data["object"]["vertices"])[:, 1] + first["object"][1]).min()
+    assert lowest == pytest.approx(0.0, abs=1e-9)  # the resting part sits on y = 0
+    assert last["object"][2] == pytest.approx(plan.thetas[-1], abs=1e-12)
+    steps = [s["step"] for s in data["samples"]]
+    assert steps == sorted(steps) and set(steps[1:]) == set(range(len(plan.actions)))
+    times = np.array([s["t"] for s in data["samples"]])
+    assert np.all(np.diff(times) > 0)
+    moves = np.diff(np.array([s["fingers"] for s in data["samples"]]), axis=0)
+    top = np.linalg.norm(moves, axis=2).max(axis=1)
+    np.testing.assert_allclose(np.diff(times), top / 50.0, rtol=1e-9)  # the time law at 50 µm/s
+
+
+def test_rolling_keeps_contacts_on_the_contour_between_lattice_points(exported):
+    """Mid-step samples of rolling (not on lattice orientations) are checked too."""
+    rolled = 0
+    for model, _, data in exported:
+        dtheta = model.dtheta
+        for s in data["samples"]:
+            k = s["object"][2] / dtheta
+            if not s["resting"] and abs(k - round(k)) > 0.1 and sum(s["contact"]) >= 2:
+                rolled += 1
+        assert verify_trajectory(data)[1].passed
+    assert rolled > 100
+
+
+def _tampered(data, change):
+    bad = copy.deepcopy(data)
+    change(bad)
+    return {c.name: c for c in verify_trajectory(bad)}
+
+
+def test_verifier_catches_violations(exported):
+    _, plan, data = next(e for e in exported if any(a >= 7 for a in e[1].actions[3:]))
+    n = len(data["samples"])
+
+    def into_part(d):
+        s = d["samples"][n // 2]
+        s["fingers"][[i for i, c in enumerate(s["contact"]) if not c][0]] = s["object"][:2]
+
+    assert not _tampered(data, into_part)["penetration"].passed
+
+    def off_contour(d):
+        s = d["samples"][n - 1]
+        f = s["contact"].index(True)
+        s["fingers"][f][0] += 0.01
+
+    checks = _tampered(data, off_contour)
+    assert not checks["contact error"].passed and checks["contact error"].value == pytest.approx(0.01, rel=0.1)
+
+    def overlap(d):
+        s = d["samples"][n - 1]
+        s["fingers"][1] = [s["fingers"][0][0] + 10.0, s["fingers"][0][1]]
+
+    assert not _tampered(data, overlap)["finger overlap"].passed
+
+    def below(d):
+        for s in d["samples"]:
+            s["object"][1] -= 5.0
+            s["fingers"] = [[x, y - 5.0] for x, y in s["fingers"]]
+
+    assert not _tampered(data, below)["substrate"].passed
+
+    def skip(d):
+        del d["samples"][n // 2: n // 2 + 5]
+
+    assert not _tampered(data, skip)["jumps"].passed
+
+    def cheaper(d):
+        i = next(i for i, a in enumerate(d["plan"]["actions"]) if a >= 4)
+        d["plan"]["step_costs"][i] *= 0.9
+
+    checks = _tampered(data, cheaper)
+    assert not checks["travel vs cost"].passed and checks["travel vs cost"].value == pytest.approx(1 / 0.9 - 1, rel=1e-3)
+
+    def elsewhere(d):
+        d["plan"]["theta_goal"] += 1e-6
+
+    assert not _tampered(data, elsewhere)["goal"].passed
+    assert all(c.passed for name, c in _tampered(data, lambda d: None).items() if name in GEOMETRIC)
+
+
+def test_malformed_files_are_rejected_with_the_field(exported, tmp_path):
+    _, _, data = exported[0]
+    for field, match in (("samples", "samples"), ("finger_radius", "finger_radius"), ("plan", "plan")):
+        bad = copy.deepcopy(data)
+        del bad[field]
+        with pytest.raises(TrajectoryFormatError, match=match):
+            check_record(bad)
+    bad = copy.deepcopy(data)
+    bad["format"] = "microhand-trajectory/0"
+    with pytest.raises(TrajectoryFormatError, match="microhand-trajectory/1"):
+        check_record(bad)
+    bad = copy.deepcopy(data)
+    del bad["samples"][3]["fingers"]
+    with pytest.raises(TrajectoryFormatError, match=r"samples\[3\].*fingers"):
+        check_record(bad)
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    with pytest.raises(TrajectoryFormatError, match="not JSON"):
+        load_trajectory(broken)
+    with pytest.raises(TrajectoryFormatError, match="no such file"):
+        load_trajectory(tmp_path / "missing.json")
+
+
+def test_trajectory_rejects_bad_parameters(exported):
+    _, plan, _ = exported[0]
+    for kwargs, name in (({"max_step": 0.0}, "max_step"), ({"speed": -1.0}, "speed"),
+                         ({"max_step": math.nan}, "max_step"), ({"lift_height": -5.0}, "lift_height")):
+        with pytest.raises(ValueError, match=name):
+            plan.trajectory(**kwargs)
+
+
+def test_plan_export_and_verify_commands(tmp_path):
+    from agents.cli import main
+
+    out = tmp_path / "b.json"
+    assert main(["plan", "--object", "b", "--samples", "20", "--rotate", "120", "--export", str(out),
+                 "--max-step", "3"]) == 0
+    data = json.loads(out.read_text())
+    assert data["max_step"] == 3.0
+    code = main(["verify", str(out)])
+    checks = {c.name: c.passed for c in verify_trajectory(data)}
+    assert code == (0 if all(checks.values()) else 1)
+    data["samples"][-1]["fingers"][0] = data["samples"][-1]["object"][:2]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    assert main(["verify", str(bad)]) == 1
+    bad.write_text(json.dumps({"format": FORMAT}))
+    assert main(["verify", str(bad)]) == 2
