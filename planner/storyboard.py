@@ -5,7 +5,10 @@ after each attach, detach or lift, and the end. A panel's caption lists the step
 rotation steps since the previous panel, summed into one turn, and the step that ends them. All
 panels share one scale (a µm scale bar in each), the fingers keep one colour and number each
 (one legend for the figure), each contact shows its force triangle (DESIGN §2.3) at a scale the
-legend states, and the last panel carries the goal outline.
+legend states, the exact path of each attach or detach a panel covers is drawn in its finger's
+colour (``gid="finger-path"``; the path that keeps ``r`` from the true outline and, while the
+part rests, above the substrate: its length is the charged cost), and the last panel carries
+the goal outline.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from micromanip_env.lattice import ROTATE_CCW, ROTATE_CW, ROTATE_TO_GOAL, Lattic
 
 from .plan import Plan
 
-__all__ = ["FINGER_COLOURS", "build_storyboard", "describe_plan", "key_frames", "save_storyboard"]
+__all__ = ["FINGER_COLOURS", "build_storyboard", "describe_plan", "finger_path", "key_frames", "save_storyboard"]
 
 #: colour of finger 0, 1, 2 in every panel and in the legend
 FINGER_COLOURS = ("tab:red", "tab:green", "tab:blue")
@@ -229,6 +232,7 @@ def build_storyboard(rules: LatticeRules, plan: Plan, title: str = "", theta_goa
         top = header + row * row_h + _TITLE_H
         ax = fig.add_axes((left / width, 1 - (top + _PANEL) / height, _PANEL / width, _PANEL / height))
         _draw_panel(ax, rules, plan, panel.state, extent, force_scale)
+        _draw_paths(ax, rules, plan, panels[p - 1].state + 1 if p else 0, panel.state)
         ax.set_title(panel.title, fontsize=_FONT_TITLE, pad=4)
         ax.text(0.0, -_CAPTION_PAD / _PANEL, "\n".join(panel.steps), transform=ax.transAxes, ha="left",
                 va="top", fontsize=_FONT_STEPS, linespacing=1.25, gid="steps")
@@ -269,7 +273,8 @@ def _caption(n_panels: int, n_steps: int, bar: float, force_scale: float, goal: 
         f"(bar: {bar:g} µm). Filled disc: finger in contact; dashed circle: free finger. Triangle at a "
         "contact: the force the finger can apply (friction cone with adhesion: push up to f_max, pull up to "
         f"f_po), 1 µN drawn as {force_scale:g} µm. Brown: the substrate while the part rests. Last panel: "
-        f"the goal outline at θ_goal = {math.degrees(goal):.1f}°, dashed."
+        f"the goal outline at θ_goal = {math.degrees(goal):.1f}°, dashed. Lines: the path each attach or "
+        "detach makes its finger travel (its length is the step's cost)."
     )
 
 
@@ -286,12 +291,14 @@ def _legend_items(force_scale: float, goal: float):
         Patch(fc="0.6", ec="k", lw=0.6, alpha=0.7),
         Patch(fc=SUBSTRATE_FILL, ec=SUBSTRATE_EDGE, lw=1.5),
         Line2D([], [], color=GOAL_COLOUR, lw=1.8, ls=(0, (4, 3))),
+        Line2D([], [], color="0.3", lw=1.3),
     ]
     labels += [
         "free finger (dashed circle)",
         f"force triangle, 1 µN = {force_scale:g} µm",
         "substrate",
         f"goal outline, θ = {math.degrees(goal):.1f}°",
+        "path of a moving finger (attach, detach)",
     ]
     return handles, labels
 
@@ -363,6 +370,35 @@ def _draw_panel(ax, rules: LatticeRules, plan: Plan, index: int, extent: float, 
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+def finger_path(rules: LatticeRules, plan: Plan, step: int) -> tuple[int, np.ndarray] | None:
+    """The finger and object-frame polyline (µm) that step ``step`` of ``plan`` moves, for an
+    attach or a detach (``None`` for other actions)."""
+    info = decode_action(plan.actions[step], rules.n_samples)
+    before = plan.states[step]
+    if info.kind == "attach":
+        assert info.finger is not None and info.sample is not None
+        return info.finger, rules.attach_path(before, info.finger, info.sample)
+    if info.kind == "detach":
+        assert info.finger is not None
+        j = before.contacts[info.finger]
+        assert j is not None
+        return info.finger, rules.detach_path(j)
+    return None
+
+
+def _draw_paths(ax, rules: LatticeRules, plan: Plan, first: int, last: int) -> None:
+    """The paths of the attaches and detaches among steps ``first … last`` (1-based state
+    indices: step ``i`` leads to state ``i``), turned by each step's θ."""
+    for state in range(max(first, 1), last + 1):
+        moved = finger_path(rules, plan, state - 1)
+        if moved is None:
+            continue
+        finger, path = moved
+        xy = path @ rotation_matrix(plan.states[state - 1].theta).T
+        ax.plot(xy[:, 0], xy[:, 1], color=FINGER_COLOURS[finger], lw=1.3, alpha=0.9, zorder=2.5,
+                solid_capstyle="round", gid="finger-path")
 
 
 def _scale_bar(ax, length: float) -> None:

@@ -15,16 +15,19 @@ import numpy as np
 __all__ = ["plan_frames", "register", "save_animation"]
 
 
-def plan_frames(env: Any, actions: list[int], size: int = 600) -> tuple[list[np.ndarray], dict[str, Any]]:
+def plan_frames(env: Any, actions: list[int], size: int = 600,
+                path_frames: int = 6) -> tuple[list[np.ndarray], dict[str, Any]]:
     """Execute ``actions`` in ``env`` (freshly reset) and draw every configuration on the
-    way, each lattice step of a rotation included.
+    way, each lattice step of a rotation included, and ``path_frames`` frames of each attach or
+    detach with its finger moving along its exact path (the path drawn).
 
     :param env: a ``MicroHand`` env (wrapped or not) after ``reset``.
     :param actions: the plan's actions.
     :param size: picture side, px.
     :return: the frames and the last step's ``info``.
     """
-    from ..lattice import ROTATE_CCW, ROTATE_CW, ROTATE_TO_GOAL
+    from ..finger_paths import polyline_length
+    from ..lattice import ROTATE_CCW, ROTATE_CW, ROTATE_TO_GOAL, decode_action
     from .rendering import Renderer
 
     u = env.unwrapped
@@ -46,7 +49,21 @@ def plan_frames(env: Any, actions: list[int], size: int = 600) -> tuple[list[np.
                 cur, _ = u.rules.apply(cur, ROTATE_CCW if direction > 0 else ROTATE_CW, goal)
                 if cur.k != after.k or cur.theta != after.theta:
                     frames.append(renderer.draw(cur, goal, cost_before, step))
-        frames.append(renderer.draw(u.state, goal, info["cost_so_far"], step))
+        path = None
+        kind = decode_action(int(action), u.rules.n_samples)
+        if kind.kind in ("attach", "detach") and path_frames > 0:
+            finger = kind.finger
+            assert finger is not None
+            j = before.contacts[finger]
+            path = (u.rules.attach_path(before, finger, kind.sample) if kind.kind == "attach"
+                    else u.rules.detach_path(j))
+            total = polyline_length(path)
+            along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+            for i in range(1, path_frames):
+                at = total * i / path_frames
+                point = np.array([np.interp(at, along, path[:, 0]), np.interp(at, along, path[:, 1])])
+                frames.append(renderer.draw(before, goal, cost_before, step, path=path, moving=(finger, point)))
+        frames.append(renderer.draw(u.state, goal, info["cost_so_far"], step, path=path))
         if terminated or truncated:
             break
     return frames, info

@@ -29,6 +29,7 @@ OBJECT_EDGE = (40, 52, 80)
 GOAL_EDGE = (60, 170, 90)
 FINGER_CONTACT = (200, 70, 50)
 FINGER_FREE = (120, 120, 120)
+PATH = (214, 39, 40)  #: the path of a moving finger
 CONE_FILL = (240, 170, 40, 110)
 CONE_EDGE = (170, 110, 20)
 TEXT = (30, 30, 30)
@@ -93,13 +94,18 @@ class Renderer:
         return rotation_matrix(state.theta), np.array([0.0, self.lift_height])
 
     # -- drawing -----------------------------------------------------------------------------
-    def draw(self, state: LatticeState, theta_goal: float, cost: float = 0.0, steps: int = 0) -> np.ndarray | None:
+    def draw(self, state: LatticeState, theta_goal: float, cost: float = 0.0, steps: int = 0,
+             path: np.ndarray | None = None, moving: tuple[int, np.ndarray] | None = None) -> np.ndarray | None:
         """Draw a configuration: pixels ``(size, size, 3)`` in ``rgb_array`` mode, else ``None``.
 
         :param state: the configuration.
         :param theta_goal: the goal orientation, rad (drawn as an outline).
         :param cost: the cost so far, µm.
         :param steps: the step count shown.
+        :param path: an object-frame polyline ``(k, 2)`` (µm) drawn as the path of a moving
+            finger (:meth:`LatticeRules.attach_path`, :meth:`LatticeRules.detach_path`).
+        :param moving: ``(finger, object-frame centre)``: that finger drawn free at that centre,
+            on its way along ``path``.
         """
         pg = self.pygame
         surface = pg.Surface((self.size, self.size))
@@ -116,7 +122,9 @@ class Renderer:
         pg.draw.polygon(surface, OBJECT_EDGE, body, width=2)
         self._draw_dial(surface, centre, state.theta, theta_goal)
         self._draw_cones(surface, state, rot, centre)
-        self._draw_fingers(surface, state, rot, centre)
+        if path is not None and len(path) > 1:
+            pg.draw.lines(surface, PATH, False, self._pixels(np.asarray(path) @ rot.T + centre), width=2)
+        self._draw_fingers(surface, state, rot, centre, moving)
         self._draw_text(surface, state, theta_goal, cost, steps)
         if self.mode == "human":
             self._show(surface)
@@ -148,11 +156,17 @@ class Renderer:
             pg.draw.polygon(overlay, CONE_EDGE, pixels, width=1)
         surface.blit(overlay, (0, 0))
 
-    def _draw_fingers(self, surface: Any, state: LatticeState, rot: np.ndarray, centre: np.ndarray) -> None:
+    def _draw_fingers(self, surface: Any, state: LatticeState, rot: np.ndarray, centre: np.ndarray,
+                      moving: tuple[int, np.ndarray] | None = None) -> None:
         pg = self.pygame
         radius = max(2, round(self.model.params.finger_radius * self.scale))
-        world = self.rules.finger_positions(state) @ rot.T + centre
-        for f, (xy, j) in enumerate(zip(self._pixels(world), state.contacts, strict=True)):
+        local = self.rules.finger_positions(state)
+        contacts = list(state.contacts)
+        if moving is not None:
+            local[moving[0]] = moving[1]
+            contacts[moving[0]] = None
+        world = local @ rot.T + centre
+        for f, (xy, j) in enumerate(zip(self._pixels(world), contacts, strict=True)):
             if j is None:
                 pg.draw.circle(surface, FINGER_FREE, xy, radius, width=2)
             else:
