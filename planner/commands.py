@@ -42,6 +42,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     v.add_argument("--tol", type=float, default=1e-3, help="geometric tolerance, µm (default 1e-3)")
     v.add_argument("--rel-travel", type=float, default=0.01,
                    help="largest relative gap of an attach/detach travel to its cost (default 0.01)")
+    v.add_argument("--plot", default=None, metavar="PNG", help="also draw the trajectory in the world frame")
     v.set_defaults(handler=_verify)
 
     b = bench.add_parser("planners", help="graph sizes and planning times of both planners")
@@ -130,6 +131,10 @@ def _verify(args: argparse.Namespace) -> int:
           f"{len(data['plan']['actions'])} actions, r = {data['finger_radius']:g} µm")
     for line in format_report(checks):
         print(line)
+    if args.plot:
+        from .verify import draw_trajectory
+
+        print(f"drawing written to {draw_trajectory(data, args.plot)}")
     return 0 if all(c.passed for c in checks) else 1
 
 

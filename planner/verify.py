@@ -31,7 +31,8 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-__all__ = ["Check", "TrajectoryFormatError", "load_trajectory", "verify_trajectory", "format_report"]
+__all__ = ["Check", "TrajectoryFormatError", "check_record", "draw_trajectory", "format_report", "load_trajectory",
+           "verify_trajectory"]
 
 FORMAT = "microhand-trajectory/1"
 _TOP = ("format", "finger_radius", "clearance", "substrate_y", "max_step", "object", "plan", "samples")
@@ -223,3 +224,65 @@ def format_report(checks: list[Check]) -> list[str]:
         c.name for c in checks if not c.passed)
     lines.append(verdict)
     return lines
+
+
+def draw_trajectory(data: dict[str, Any], path: str | Path, every: int | None = None) -> Path:
+    """Draw a trajectory record in the world frame and save it (PNG by the suffix): the
+    substrate ``y = 0``, the part's outline at the start of each step, the final outline filled,
+    each finger's centre trace in its colour (solid in contact, thin while moving free).
+
+    :param every: also outline the part every ``every`` samples (default: only at step starts).
+    """
+    check_record(data)
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:  # pragma: no cover - depends on the install
+        raise ImportError("figures need matplotlib: pip install 'microhand[plot]'") from None
+    from matplotlib.patches import Circle
+    from matplotlib.patches import Polygon as PolygonPatch
+
+    colours = ("tab:red", "tab:green", "tab:blue")
+    r = float(data["finger_radius"])
+    vertices = np.asarray(data["object"]["vertices"], dtype=float)
+    samples = data["samples"]
+    poses = np.array([s["object"] for s in samples], dtype=float)
+    fingers = np.array([s["fingers"] for s in samples], dtype=float)
+    contact = np.array([s["contact"] for s in samples], dtype=bool)
+    steps = np.array([int(s["step"]) for s in samples])
+    fig = Figure(figsize=(7.0, 6.0))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    starts = sorted({int(np.flatnonzero(steps == k)[0]) for k in np.unique(steps)})
+    if every:
+        starts = sorted(set(starts) | set(range(0, len(samples), every)))
+    for i in starts:
+        ax.add_patch(PolygonPatch(_part_at(vertices, poses[i]), fill=False, ec="0.6", lw=0.6))
+    ax.add_patch(PolygonPatch(_part_at(vertices, poses[-1]), fc="0.85", ec="k", lw=1.0))
+    for f in range(3):
+        xy = fingers[:, f]
+        free = np.where(contact[:, f], np.nan, 1.0)[:, None]
+        held = np.where(contact[:, f], 1.0, np.nan)[:, None]
+        ax.plot(*(xy * free).T, color=colours[f], lw=0.9, label=f"finger {f} (free)")
+        ax.plot(*(xy * held).T, color=colours[f], lw=2.2, alpha=0.6, label=f"finger {f} (in contact)")
+        ax.add_patch(Circle(xy[-1], r, fc=colours[f] if contact[-1, f] else "white", ec=colours[f], alpha=0.8))
+    lo = min(fingers[:, :, 0].min(), poses[:, 0].min()) - 2 * r
+    hi = max(fingers[:, :, 0].max(), poses[:, 0].max()) + 2 * r
+    top = max(fingers[:, :, 1].max(), poses[:, 1].max()) + 2 * r
+    floor = float(data["substrate_y"])
+    ax.axhspan(floor - 0.08 * (top - floor), floor, color="#e9dcc9")
+    ax.axhline(floor, color="saddlebrown", lw=2)
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(floor - 0.08 * (top - floor), top)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (µm)")
+    ax.set_ylabel("y (µm), substrate y = 0")
+    goal = data["plan"].get("theta_goal")
+    name = data["object"].get("name", "part")
+    ax.set_title(f"{name}: {len(samples)} samples, {len(data['plan']['actions'])} actions"
+                 + (f", θ_goal = {math.degrees(goal):.1f}°" if goal is not None else ""), fontsize=10)
+    ax.legend(fontsize=7, loc="upper right", ncol=3)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path

@@ -210,3 +210,34 @@ def test_plan_export_and_verify_commands(tmp_path):
     assert main(["verify", str(bad)]) == 1
     bad.write_text(json.dumps({"format": FORMAT}))
     assert main(["verify", str(bad)]) == 2
+
+
+def test_storyboard_draws_each_attach_and_detach_path(exported):
+    from planner.storyboard import build_storyboard
+
+    model, plan, data = next(e for e in exported if sum(a >= 4 for a in e[1].actions) >= 3)
+    fig = build_storyboard(plan.rules, plan)
+    lines = [ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid() == "finger-path"]
+    moves = [(a, c) for a, c in zip(plan.actions, data["plan"]["step_costs"], strict=True) if a >= 4]
+    assert len(lines) == len(moves)
+    for line, (_, cost) in zip(lines, moves, strict=True):
+        xy = np.column_stack(line.get_data())
+        assert np.linalg.norm(np.diff(xy, axis=0), axis=1).sum() == pytest.approx(cost, rel=1e-9)
+
+
+def test_frames_follow_the_finger_along_its_path(headless):
+    import gymnasium as gym
+
+    import micromanip_env  # noqa: F401
+    from micromanip_env.envs.commands import plan_frames
+
+    env = gym.make("MicroHand-v0", object="b", n_samples=20)
+    env.reset(seed=0)
+    u = env.unwrapped
+    plan = StableRotationPlanner(u.rules.model).plan(u.theta_goal)
+    moves = sum(a >= 4 for a in plan.actions)
+    frames, _ = plan_frames(env, plan.actions, size=120, path_frames=4)
+    env.reset(seed=0)
+    plain, _ = plan_frames(env, plan.actions, size=120, path_frames=0)
+    assert moves >= 2 and len(frames) == len(plain) + 3 * moves
+    env.close()
