@@ -17,6 +17,7 @@ that finger: ``≥ 2r`` from its centre).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -71,7 +72,7 @@ def path_clearance_to_fingers(path: np.ndarray, centres: np.ndarray) -> float:
         if len(p) == 1:
             best = min(best, math.hypot(p[0, 0] - x, p[0, 1] - y))
             continue
-        for a, b in zip(p[:-1], p[1:], strict=True):
+        for a, b in itertools.pairwise(p):
             best = min(best, math.sqrt(_path_kernels._point_segment_d2(x, y, a[0], a[1], b[0], b[1])))
     return best
 

@@ -324,7 +324,7 @@ TABLES = KernelGroup("tables", _kernels_of("micromanip_env._kernels", "wrench_tr
 GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_ids", "grasp_quality", "contains",
                                            "batch_quality"),
                      f"{__name__}:_exercise_grasps", 5.0, (TABLES,))
-PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "path_table"),
+PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "visibility_weights", "path_table"),
                     f"{__name__}:_exercise_paths", 4.0, (TABLES,))
 ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh", "step"),
                   f"{__name__}:_exercise_env", 3.0, (TABLES, PATHS))

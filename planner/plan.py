@@ -66,7 +66,7 @@ class Plan:
     thetas: list[float] = field(default_factory=list)
     fingers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 2)))
     stats: dict[str, Any] = field(default_factory=dict)
-    theta_goal: float = math.nan
+    theta_goal: float = field(default=math.nan, compare=False)
     rules: LatticeRules | None = field(default=None, repr=False, compare=False)
 
     def __bool__(self) -> bool:

@@ -23,6 +23,7 @@ largest finger displacement divided by ``speed`` (µm/s).
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -51,7 +52,7 @@ def _resample(path: np.ndarray, max_step: float) -> np.ndarray:
     """Points along the polyline ``path`` (first excluded, last included), no two consecutive
     ones (nor the first point and the next) farther apart than ``max_step``."""
     out = []
-    for a, b in zip(path[:-1], path[1:], strict=True):
+    for a, b in itertools.pairwise(path):
         n = max(1, math.ceil(float(np.linalg.norm(b - a)) / max_step - 1e-12))
         u = np.arange(1, n + 1)[:, None] / n
         out.append(a + u * (b - a))
@@ -131,7 +132,7 @@ def build_trajectory(rules: LatticeRules, plan: Plan, theta_goal: float, max_ste
             rise = float(held_centre[1] - centre[1])
             n = max(1, math.ceil(abs(rise) / max_step - 1e-12))
             for u in range(1, n + 1):
-                writer.add(i, centre + [0.0, rise * u / n], before.theta, local, contact, False)
+                writer.add(i, centre + np.array([0.0, rise * u / n]), before.theta, local, contact, False)
             centre = held_centre
         elif info.kind.startswith("rotate"):
             _roll(writer, rules, i, centre, before, after, max_step)

@@ -38,7 +38,7 @@ class Twin:
         inner = self.part.buffer(radius - 2 * sag - 1e-6, quad_segs=QUAD_SEGS)
         rings = [outer.exterior, *outer.interiors]
         self.base = np.unique(np.vstack([np.asarray(r.coords)[:-1] for r in rings]), axis=0)
-        minx, miny, maxx, maxy = self.part.bounds
+        minx, _, maxx, _ = self.part.bounds
         self.obstacle = {False: inner,
                          True: inner.union(box(minx - 1e4, floor - 1e4, maxx + 1e4, floor + radius - 1e-6))}
         for o in self.obstacle.values():

@@ -56,7 +56,7 @@ def exported(tmp_path_factory):
 def test_exported_plans_pass_the_verifier(exported):
     names = set()
     overlaps = []
-    for model, plan, data in exported:
+    for model, _, data in exported:
         checks = {c.name: c for c in verify_trajectory(data)}
         assert set(checks) == {*GEOMETRIC, "finger overlap"}
         for name in GEOMETRIC:
@@ -113,12 +113,12 @@ def _tampered(data, change):
 
 
 def test_verifier_catches_violations(exported):
-    _, plan, data = next(e for e in exported if any(a >= 7 for a in e[1].actions[3:]))
+    _, _, data = next(e for e in exported if any(a >= 7 for a in e[1].actions[3:]))
     n = len(data["samples"])
 
     def into_part(d):
         s = d["samples"][n // 2]
-        s["fingers"][[i for i, c in enumerate(s["contact"]) if not c][0]] = s["object"][:2]
+        s["fingers"][next(i for i, c in enumerate(s["contact"]) if not c)] = s["object"][:2]
 
     assert not _tampered(data, into_part)["penetration"].passed
 
@@ -153,7 +153,8 @@ def test_verifier_catches_violations(exported):
         d["plan"]["step_costs"][i] *= 0.9
 
     checks = _tampered(data, cheaper)
-    assert not checks["travel vs cost"].passed and checks["travel vs cost"].value == pytest.approx(1 / 0.9 - 1, rel=1e-3)
+    assert not checks["travel vs cost"].passed
+    assert checks["travel vs cost"].value == pytest.approx(1 / 0.9 - 1, rel=1e-3)
 
     def elsewhere(d):
         d["plan"]["theta_goal"] += 1e-6
@@ -215,7 +216,7 @@ def test_plan_export_and_verify_commands(tmp_path):
 def test_storyboard_draws_each_attach_and_detach_path(exported):
     from planner.storyboard import build_storyboard
 
-    model, plan, data = next(e for e in exported if sum(a >= 4 for a in e[1].actions) >= 3)
+    _, plan, data = next(e for e in exported if sum(a >= 4 for a in e[1].actions) >= 3)
     fig = build_storyboard(plan.rules, plan)
     lines = [ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid() == "finger-path"]
     moves = [(a, c) for a, c in zip(plan.actions, data["plan"]["step_costs"], strict=True) if a >= 4]
