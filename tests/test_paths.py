@@ -266,3 +266,39 @@ def test_finger_paths_reject_bad_input():
         FingerPaths("b", R)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="finite"):
         FingerPaths(obj, R).path([np.nan, 0], [0, 300], False)
+
+
+def test_a_blocked_resting_detach_is_illegal_everywhere(models):
+    """From a resting start touching a notch face of the comb, neither planner detaches it, and
+    the env's step kernel masks the detach like the rules."""
+    from micromanip_env.envs import _step_kernels as kern
+    from micromanip_env.envs.engine import OBS_SIZE, LatticeEngine
+    from micromanip_env.lattice import DETACH, LatticeState
+    from planner import StableGraspPlanner, StableRotationPlanner
+
+    model = models["c"]
+    rules = LatticeRules(model)
+    engine = LatticeEngine(rules)
+    blocked = np.flatnonzero(~rules.detach_clear_resting & model.tables.accessible)
+    clear = np.flatnonzero(rules.detach_clear_resting & model.tables.accessible)
+    assert len(blocked) == 2 and len(clear) > 50
+    checked = 0
+    for j in [*blocked, clear[0]]:
+        start = LatticeState(0, (int(j), None, None), (None, -1, -1), True, 0.0)
+        want = rules.action_mask(start, 1.0)
+        assert want[DETACH] == (j in clear)
+        st, fs = engine.initial_arrays(1.0)
+        st[kern.C0], st[kern.P0] = j, kern.IN_CONTACT
+        mask = np.zeros(engine.n_actions, dtype=np.int8)
+        obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
+        kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, engine.quality2, engine.quality3,
+                     engine.features, engine.scalars(4 * math.pi), mask, obs)
+        np.testing.assert_array_equal(mask, want)
+        if j in blocked:
+            goal = math.radians(90)
+            plans = [StableRotationPlanner(model, heuristic=False).plan(goal, start=start),
+                     StableGraspPlanner(model, time_budget=300).plan(goal, start=start)]
+            assert plans[0].found == plans[1].found and plans[0].cost == pytest.approx(plans[1].cost)
+            assert all(DETACH not in plan.actions for plan in plans)
+        checked += 1
+    assert checked == 3
