@@ -273,8 +273,7 @@ def _caption(n_panels: int, n_steps: int, bar: float, force_scale: float, goal: 
         f"(bar: {bar:g} µm). Filled disc: finger in contact; dashed circle: free finger. Triangle at a "
         "contact: the force the finger can apply (friction cone with adhesion: push up to f_max, pull up to "
         f"f_po), 1 µN drawn as {force_scale:g} µm. Brown: the substrate while the part rests. Last panel: "
-        f"the goal outline at θ_goal = {math.degrees(goal):.1f}°, dashed. Lines: the path each attach or "
-        "detach makes its finger travel (its length is the step's cost)."
+        f"the goal outline at θ_goal = {math.degrees(goal):.1f}°, dashed."
     )
 
 
@@ -298,7 +297,7 @@ def _legend_items(force_scale: float, goal: float):
         f"force triangle, 1 µN = {force_scale:g} µm",
         "substrate",
         f"goal outline, θ = {math.degrees(goal):.1f}°",
-        "path of a moving finger (attach, detach)",
+        "attach/detach path",
     ]
     return handles, labels
 

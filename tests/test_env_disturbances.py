@@ -58,11 +58,13 @@ def test_defaults_are_off() -> None:
 
 
 def test_disturbances_off_reproduce_the_rollout_of_the_code_before_them() -> None:
-    """The digest was recorded with the environment as it was before disturbances existed."""
+    """The digest was recorded with the environment as it was before disturbances existed, and
+    again when attach costs became the exact finger paths (only the costs and the rewards that
+    count them changed: actions, masks and observations are those of the first recording)."""
     env = gym.make("MicroHand-v0", object="b")
     digest, events = _fingerprint(env, 11, 400)
     assert events > 400
-    assert digest == "d983d19ec68d398a78e5ad17371e21b6a330fc3daba2e6a0448a48a0934f9dcb"
+    assert digest == "280e2749163de87b54e2cc9d3586904267cf4c13ffbf5ca49d342bdcf919f215"
     info = env.reset(seed=0)[1]
     assert "disturbance" not in info and "disturbance" not in env.step(int(np.flatnonzero(info["action_mask"])[0]))[4]
 
