@@ -40,10 +40,12 @@ def _assert_same(x, y) -> None:
 
 # -- registry and checkers ---------------------------------------------------------------------
 def test_ids_registered_with_string_entry_points() -> None:
-    assert set(ENV_IDS) == {"MicroHand-v0", "MicroHandSparse-v0"}
-    for env_id in ENV_IDS:
+    assert set(ENV_IDS) >= {"MicroHand-v0", "MicroHandSparse-v0", "MicroHandGait-v0"}
+    for env_id in ("MicroHand-v0", "MicroHandSparse-v0"):
         spec = gym.spec(env_id)
         assert spec.entry_point == "micromanip_env.envs.micro_hand:MicroHandEnv"
+    for env_id in ENV_IDS:
+        assert isinstance(gym.spec(env_id).entry_point, str) and ":" in gym.spec(env_id).entry_point
     assert gym.make("MicroHand-v0").unwrapped.config.reward_mode == "dense"
     assert gym.make("MicroHandSparse-v0").unwrapped.config.reward_mode == "sparse"
     assert gym.make("MicroHand-v0", reward_mode="planner").unwrapped.config.reward_mode == "planner"

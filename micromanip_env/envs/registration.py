@@ -9,14 +9,17 @@ id                    reward       notes
 ====================  ===========  ===========================================
 ``MicroHand-v0``      dense        ``reward_mode="sparse"|"planner"`` switches
 ``MicroHandSparse-v0``  sparse     goal-conditioned, for HER
+``MicroHandGait-v0``  dense        goals in ±4π: plans need finger gaits
 ====================  ===========  ===========================================
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 
-__all__ = ["ENTRY_POINT", "ENV_IDS", "VECTOR_ENTRY_POINT", "register_envs"]
+__all__ = ["ENTRY_POINT", "ENTRY_POINTS", "ENV_IDS", "VECTOR_ENTRY_POINT", "register_envs"]
 
 ENTRY_POINT = "micromanip_env.envs.micro_hand:MicroHandEnv"
 #: ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``: N environments
@@ -24,9 +27,17 @@ ENTRY_POINT = "micromanip_env.envs.micro_hand:MicroHandEnv"
 VECTOR_ENTRY_POINT = "micromanip_env.envs.vector:MicroHandVectorEnv"
 
 #: id -> keyword arguments fixed by the id (overridable in ``gym.make``)
-ENV_IDS: dict[str, dict[str, str]] = {
+ENV_IDS: dict[str, dict[str, Any]] = {
     "MicroHand-v0": {},
     "MicroHandSparse-v0": {"reward_mode": "sparse"},
+    "MicroHandGait-v0": {},
+}
+
+#: id -> (entry point, vector entry point) of the ids with classes of their own (the others
+#: use :data:`ENTRY_POINT` and :data:`VECTOR_ENTRY_POINT`)
+ENTRY_POINTS: dict[str, tuple[str, str]] = {
+    "MicroHandGait-v0": ("micromanip_env.envs.gait:MicroHandGaitEnv",
+                         "micromanip_env.envs.gait:MicroHandGaitVectorEnv"),
 }
 
 
@@ -35,8 +46,8 @@ def register_envs() -> None:
     environment itself (its ``max_episode_steps`` field), so no ``TimeLimit`` is added."""
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
-                         kwargs=dict(kwargs))
+            entry, vector_entry = ENTRY_POINTS.get(env_id, (ENTRY_POINT, VECTOR_ENTRY_POINT))
+            gym.register(id=env_id, entry_point=entry, vector_entry_point=vector_entry, kwargs=dict(kwargs))
 
 
 register_envs()
