@@ -10,6 +10,7 @@ id                    reward       notes
 ``MicroHand-v0``      dense        ``reward_mode="sparse"|"planner"`` switches
 ``MicroHandSparse-v0``  sparse     goal-conditioned, for HER
 ``MicroHandGait-v0``  dense        goals in ±4π: plans need finger gaits
+``MicroHandParts-v0``  dense       a new procedural (or user) part per reset
 ====================  ===========  ===========================================
 """
 
@@ -31,6 +32,7 @@ ENV_IDS: dict[str, dict[str, Any]] = {
     "MicroHand-v0": {},
     "MicroHandSparse-v0": {"reward_mode": "sparse"},
     "MicroHandGait-v0": {},
+    "MicroHandParts-v0": {},
 }
 
 #: id -> (entry point, vector entry point) of the ids with classes of their own (the others
@@ -38,6 +40,8 @@ ENV_IDS: dict[str, dict[str, Any]] = {
 ENTRY_POINTS: dict[str, tuple[str, str]] = {
     "MicroHandGait-v0": ("micromanip_env.envs.gait:MicroHandGaitEnv",
                          "micromanip_env.envs.gait:MicroHandGaitVectorEnv"),
+    "MicroHandParts-v0": ("micromanip_env.envs.parts_env:MicroHandPartsEnv",
+                          "micromanip_env.envs.parts_env:MicroHandPartsVectorEnv"),
 }
 
 
