@@ -188,8 +188,8 @@ _BUILDERS = {"L": _l_shape, "T": _t_shape, "U": _u_shape, "comb": _comb, "cross"
 
 def family_vertices(family: str, rng: np.random.Generator, extent: float) -> np.ndarray:
     """The vertices (µm, counter-clockwise) of one part of ``family`` with the given extent,
-    resting on an edge of its convex hull drawn by ``rng`` (vertex 0 to vertex 1, along +x at
-    ``y = 0``)."""
+    resting on an edge of its convex hull drawn by ``rng`` (along +x at ``y = 0``, from vertex
+    0; a hull edge may span a concavity, e.g. between two tips of a star)."""
     if family not in _BUILDERS:
         raise ValueError(f"family must be one of {list(FAMILIES)}, got {family!r}")
     raw = np.asarray(_BUILDERS[family](rng), dtype=float)
