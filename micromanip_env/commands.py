@@ -219,3 +219,7 @@ def register(commands, bench) -> None:
     from .envs.commands import register as register_env_commands
 
     register_env_commands(commands, bench)
+
+    from .parts_commands import register as register_parts_commands
+
+    register_parts_commands(commands, bench)
