@@ -21,6 +21,7 @@ from micromanip_env.extras import missing_extra, missing_extra_message
 
 _COMMAND_MODULES = (
     "micromanip_env.commands", "planner.commands", "planner.warmup", "agents.commands", "agents.ray_commands",
+    "agents.tasks",
 )
 
 _PLANNING = ("tables", "paths", "env", "gait", "search")

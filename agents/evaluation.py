@@ -40,6 +40,8 @@ __all__ = [
 
 #: environment settings of every evaluation (on top of the agent's training ``env_kwargs``)
 EVAL_OVERRIDES: dict[str, Any] = {"infeasible_action": "terminate", "max_episode_steps": 32}
+#: ids evaluated with their own episode length (their optimal plans run past 32 steps)
+LONG_EPISODE_IDS = ("MicroHandGait-v0",)
 #: training-only settings dropped for evaluation (they change rewards, not the task)
 _REWARD_KEYS = ("reward_mode", "travel_weight", "progress_weight", "success_bonus", "drop_penalty",
                 "infeasible_penalty", "gamma", "no_plan_potential")
@@ -54,6 +56,8 @@ def make_eval_env(env_id: str = "MicroHand-v0", env_kwargs: Mapping[str, Any] | 
 
     kwargs = {k: v for k, v in dict(env_kwargs or {}).items() if k not in _REWARD_KEYS}
     kwargs.update(EVAL_OVERRIDES)
+    if env_id in LONG_EPISODE_IDS:  # plans of up to ~75 actions: the task's own episode length
+        kwargs.pop("max_episode_steps")
     return gym.make(env_id, **kwargs)
 
 

@@ -31,3 +31,31 @@ MicroHand-v0:
   eval_freq: 10000
   eval_episodes: 50
   checkpoint_freq: 50000
+
+# MicroHandGait-v0, object b: `micromanip tasks demos --task gait-b` first, then `--env MicroHandGait-v0`.
+MicroHandGait-v0:
+  n_timesteps: !!float 2e6
+  policy: MultiInputPolicy
+  n_envs: 8
+  env_kwargs:
+    object: b
+  bc_pretrain:
+    dataset: micromanip/gait-b/astar-expert-v0
+    epochs: 60
+    batch_size: 256
+    learning_rate: !!float 1e-3
+    value_coef: 0.5
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: !!float 1e-4
+  ent_coef: 0.0
+  clip_range: 0.1
+  policy_kwargs:
+    net_arch: [256, 256]
+    features_extractor_class: bounds_scaled
+  eval_freq: 20000
+  eval_episodes: 50
+  checkpoint_freq: 100000

@@ -25,3 +25,27 @@ MicroHand-v0:
   eval_freq: 10000
   eval_episodes: 50
   checkpoint_freq: 50000
+
+# MicroHandGait-v0 (goals in ±4π, 240-step episodes), object b: `--env MicroHandGait-v0`. Dense reward;
+# `--timesteps` sets the budget (the benchmark's target is 2 M steps).
+MicroHandGait-v0:
+  n_timesteps: !!float 2e6
+  policy: MultiInputPolicy
+  n_envs: 8
+  env_kwargs:
+    object: b
+    reward_mode: dense
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.02
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [256, 256]
+    features_extractor_class: bounds_scaled
+  eval_freq: 20000
+  eval_episodes: 50
+  checkpoint_freq: 100000
