@@ -10,7 +10,7 @@
 - :func:`stratified_bootstrap`: the mean over training seeds of a per-episode figure with a
   95 % interval (episodes resampled within each seed, as rliable's stratified bootstrap).
 
-``micromanip tasks demos|bc|evaluate`` run them (``docs/agents.md``, "Gaiting benchmarks").
+``micromanip tasks demos|bc|evaluate|plot`` run them (``docs/agents.md``, "Gaiting benchmarks").
 """
 
 from __future__ import annotations
@@ -285,7 +285,8 @@ def _bc(args: argparse.Namespace) -> int:
     per_seed, curves = [], {}
     for seed in args.seeds:
         t0 = time.perf_counter()
-        config = BCConfig(hidden_sizes=tuple(args.hidden), epochs=args.epochs, seed=seed)
+        config = BCConfig(hidden_sizes=tuple(args.hidden), epochs=args.epochs, batch_size=args.batch_size,
+                          learning_rate=args.lr, seed=seed)
         policy, history = train_bc(demos, config, observation_space=space, progress=False)
         seconds = time.perf_counter() - t0
         policy.save(out / f"bc_seed{seed}.pt")
@@ -300,7 +301,8 @@ def _bc(args: argparse.Namespace) -> int:
               f"{np.mean([r.success for r in results]):.3f}, score {np.mean([r.score for r in results]):.3f}",
               flush=True)
     summary = {"task": args.task, "agent": "bc", "demo_episodes": int(demos.episodes.max()) + 1,
-               "demo_steps": len(demos), "epochs": args.epochs, **_summary(per_seed), "curves": curves}
+               "demo_steps": len(demos), "epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr,
+               **_summary(per_seed), "curves": curves}
     (out / "bc.json").write_text(json.dumps(summary, indent=2))
     _print_summary(summary)
     return 0
@@ -308,9 +310,20 @@ def _bc(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     env, episodes = evaluation_episodes(args.task, args.eval_episodes)
-    expert = _expert_for(env)
-    results = run_episodes(lambda obs, mask: expert(obs), env, episodes)
-    summary = {"task": args.task, "agent": "planner (closed loop)", **_summary([results])}
+    if not args.runs:
+        expert = _expert_for(env)
+        results = run_episodes(lambda obs, mask: expert(obs), env, episodes)
+        _print_summary({"task": args.task, "agent": "planner (closed loop)", **_summary([results])})
+        return 0
+    from .runs import load_agent, policy_of
+
+    per_seed = []
+    for run in args.runs:
+        agent = load_agent(run)
+        per_seed.append(run_episodes(policy_of(agent.model, agent.algo), env, episodes))
+    summary = {"task": args.task, "agent": agent.algo, "runs": [str(r) for r in args.runs], **_summary(per_seed)}
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2))
     _print_summary(summary)
     return 0
 
@@ -322,6 +335,44 @@ def _print_summary(summary: Mapping[str, Any]) -> None:
 
     print(f"{summary['task']} {summary['agent']}: {summary['seeds']} seed(s) × {summary['episodes_per_seed']} "
           f"episodes: success {fmt('success')}, score {fmt('score')}, length {fmt('length')} (95 % bootstrap)")
+
+
+def plot_curves(bc_files: Sequence[str | Path], rl_curves: Sequence[str | Path], out: str | Path) -> Path:
+    """Learning curves: BC's validation accuracy per epoch (each task and seed) and the RL runs'
+    greedy success rate and normalised score against environment steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for path in bc_files:
+        summary = json.loads(Path(path).read_text())
+        for seed, history in summary["curves"].items():
+            axes[0].plot(range(1, len(history["val_accuracy"]) + 1), history["val_accuracy"],
+                         label=f"{summary['task']} seed {seed}")
+    axes[0].set(xlabel="BC epoch", ylabel="validation accuracy (expert's action)", title="behaviour cloning")
+    for path in rl_curves:
+        curve = json.loads(Path(path).read_text())
+        label = Path(path).parent.name
+        axes[1].plot(curve["timesteps"], curve["success_rate"], marker=".", label=label)
+        axes[2].plot(curve["timesteps"], curve["score"], marker=".", label=label)
+    axes[1].set(xlabel="environment steps", ylabel="greedy success rate", title="MaskablePPO")
+    axes[2].set(xlabel="environment steps", ylabel="normalised score", title="MaskablePPO")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _plot(args: argparse.Namespace) -> int:
+    print(f"wrote {plot_curves(args.bc, args.rl, args.out)}")
+    return 0
 
 
 def register(commands: Any, bench: Any) -> None:
@@ -341,8 +392,18 @@ def register(commands: Any, bench: Any) -> None:
     b.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default: 0 1 2)")
     b.add_argument("--epochs", type=int, default=100, help="BC epochs (default: 100)")
     b.add_argument("--hidden", type=int, nargs="+", default=[256, 256], help="hidden layers (default: 256 256)")
+    b.add_argument("--batch-size", type=int, default=256, help="transitions per gradient step (default: 256)")
+    b.add_argument("--lr", type=float, default=1e-3, help="Adam step size (default: 1e-3)")
     b.add_argument("--out", default="runs/tasks", help="output folder (default: runs/tasks)")
     for q in (b, e):
         q.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes (default: 100)")
     b.set_defaults(handler=_bc)
+    e.add_argument("--runs", nargs="*", default=[],
+                   help="micromanip train run folders (one per seed) to evaluate instead of the planner")
+    e.add_argument("--json", default=None, help="also write the summary to this JSON file")
     e.set_defaults(handler=_evaluate)
+    c = sub.add_parser("plot", help="learning curves of BC runs (bc.json) and RL runs (curve JSON files)")
+    c.add_argument("--bc", nargs="*", default=[], help="bc.json files of micromanip tasks bc")
+    c.add_argument("--rl", nargs="*", default=[], help="learning-curve JSON files of micromanip train runs")
+    c.add_argument("--out", default="task_curves.png", help="PNG to write (default: task_curves.png)")
+    c.set_defaults(handler=_plot)

@@ -38,6 +38,10 @@ def _assert_same(x, y) -> None:
         assert x == y or (x != x and y != y)
 
 
+#: the ids made with one ``object`` (``MicroHandParts-v0`` draws its parts: tests/test_env_parts.py)
+OBJECT_IDS = sorted(set(ENV_IDS) - {"MicroHandParts-v0"})
+
+
 # -- registry and checkers ---------------------------------------------------------------------
 def test_ids_registered_with_string_entry_points() -> None:
     assert set(ENV_IDS) >= {"MicroHand-v0", "MicroHandSparse-v0", "MicroHandGait-v0"}
@@ -64,7 +68,7 @@ def test_make_with_module_prefix_in_a_fresh_process() -> None:
     assert out.stdout.split()[-2:] == ["223", str(int(info["action_mask"].sum()))]
 
 
-@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+@pytest.mark.parametrize("env_id", OBJECT_IDS)
 @pytest.mark.parametrize("name", OBJECTS)
 def test_gymnasium_check_env(env_id: str, name: str, headless) -> None:
     """Every render mode included (``check_env`` remakes the env from its spec for each)."""
@@ -75,7 +79,7 @@ def test_gymnasium_check_env(env_id: str, name: str, headless) -> None:
     env.close()
 
 
-@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+@pytest.mark.parametrize("env_id", OBJECT_IDS)
 @pytest.mark.parametrize("name", OBJECTS)
 def test_sb3_check_env(env_id: str, name: str, capsys) -> None:
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -118,7 +122,7 @@ def test_spaces() -> None:
 
 
 # -- determinism, pickling, vector envs ---------------------------------------------------------
-@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+@pytest.mark.parametrize("env_id", OBJECT_IDS)
 def test_same_seed_same_rollout(env_id: str) -> None:
     one = masked_rollout(gym.make(env_id, object="b"), seed=42, n_steps=300)
     two = masked_rollout(gym.make(env_id, object="b"), seed=42, n_steps=300)

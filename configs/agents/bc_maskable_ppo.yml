@@ -41,7 +41,7 @@ MicroHandGait-v0:
     object: b
   bc_pretrain:
     dataset: micromanip/gait-b/astar-expert-v0
-    epochs: 60
+    epochs: 20
     batch_size: 256
     learning_rate: !!float 1e-3
     value_coef: 0.5

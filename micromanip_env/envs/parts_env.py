@@ -120,6 +120,9 @@ class MicroHandPartsEnv(gym.Env[ObsType, np.int64]):
             raise ValueError(f"cache_size must be an integer ≥ 1, got {cache_size!r}")
         self.render_mode = render_mode
         self.config = gait_config(config, overrides, {"n_samples": PART_SAMPLES})
+        if self.config.n_samples is None:
+            raise ValueError("n_samples must be an integer ≥ 8 for MicroHandParts-v0 (one action space for every "
+                             f"part), got None; the default is {PART_SAMPLES}")
         self.shape_points = int(shape_points)
         self._cache: OrderedDict[str, tuple[MicroHandEnv, np.ndarray]] = OrderedDict()
         self._cache_size = int(cache_size)
