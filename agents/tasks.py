@@ -37,12 +37,12 @@ TASKS: dict[str, tuple[str, dict[str, Any]]] = {
     "gait-b": ("MicroHandGait-v0", {"object": "b"}),
     "gait-a": ("MicroHandGait-v0", {"object": "a"}),
     "gait-c": ("MicroHandGait-v0", {"object": "c"}),
-    "parts": ("MicroHandParts-v0", {"split": "train", "num_parts": 100}),
+    "parts": ("MicroHandParts-v0", {"split": "train", "num_parts": 100, "cache_size": 128}),
 }
 #: task name -> Minari dataset id of its expert demonstrations
 TASK_DATASETS = {name: f"micromanip/{name}/astar-expert-v0" for name in TASKS}
 #: evaluation environment of each env id (the test split for the parts task)
-_EVAL_KWARGS = {"MicroHandGait-v0": {}, "MicroHandParts-v0": {"split": "test"}}
+_EVAL_KWARGS = {"MicroHandGait-v0": {}, "MicroHandParts-v0": {"split": "test", "cache_size": 128}}
 
 
 def _task(name: str) -> tuple[str, dict[str, Any]]:
@@ -72,7 +72,7 @@ class PartsExpert:
     :param cache_size: parts whose planners are kept.
     """
 
-    def __init__(self, env: gym.Env, cache_size: int = 16) -> None:
+    def __init__(self, env: gym.Env, cache_size: int = 128) -> None:
         from micromanip_env.envs.parts_env import MicroHandPartsEnv
 
         base = getattr(env, "unwrapped", env)
