@@ -174,3 +174,17 @@ def test_shape_encoding() -> None:
     assert not np.allclose(enc, other)
     with pytest.raises(ValueError, match="points must be"):
         shape_encoding(part, 0.25, points=2)
+
+
+def test_parts_command_lists_and_exports(tmp_path, capsys) -> None:
+    from agents.cli import main
+
+    assert main(["parts", "--split", "train", "--count", "3", "--no-check", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    files = sorted(tmp_path.glob("*.yaml"))
+    assert len(files) == 3 and "wrote 3 part files" in out
+    gen = PartGenerator("train", 0, check=False)
+    for i, path in enumerate(files):
+        loaded = PlanarObject.from_file(path)
+        assert loaded.name == gen.part(i).name
+        np.testing.assert_allclose(loaded.vertices, gen.part(i).vertices, atol=1e-5)
