@@ -377,7 +377,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Add ``tasks demos|bc|evaluate`` to the ``micromanip`` parser."""
-    p = commands.add_parser("tasks", help="gaiting benchmarks: expert datasets, BC, evaluation with 95 % intervals")
+    p = commands.add_parser("tasks", help="gaiting benchmarks: expert datasets, BC, evaluation with 95%% intervals")
     sub = p.add_subparsers(dest="tasks_command", required=True)
     d = sub.add_parser("demos", help="record a task's expert dataset (Minari)")
     b = sub.add_parser("bc", help="train BC on a task's dataset for some seeds and evaluate it")
