@@ -280,20 +280,23 @@ def _exercise_paths() -> None:
 
 
 def _exercise_env() -> None:
-    """Env step kernels: reset, a few masked steps."""
+    """Env step kernels: reset, a few masked steps, a success left undecided, compute_reward."""
     import numpy as np
 
+    from .envs import _env_kernels
     from .envs.micro_hand import MicroHandEnv
 
     env = MicroHandEnv(object=EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES)
-    _, info = env.reset(seed=0)
+    obs, info = env.reset(seed=0)
     for _ in range(4):
         feasible = np.flatnonzero(info["action_mask"])
         if not len(feasible):
             break
-        _, _, terminated, truncated, info = env.step(int(feasible[0]))
+        obs, _, terminated, truncated, info = env.step(int(feasible[0]))
         if terminated or truncated:
-            _, info = env.reset(seed=1)
+            obs, info = env.reset(seed=1)
+    env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+    _env_kernels.settle(env._rules, env._step, False, env._outcome, env._fs)
     env.close()
 
 
@@ -326,7 +329,9 @@ GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_i
                      f"{__name__}:_exercise_grasps", 5.0, (TABLES,))
 PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "path_table"),
                     f"{__name__}:_exercise_paths", 4.0, (TABLES,))
-ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh", "step"),
+ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh")
+                  + _kernels_of("micromanip_env.envs._env_kernels", "step_quiet", "restart", "settle")
+                  + _kernels_of("micromanip_env.envs._rules", "rewards"),
                   f"{__name__}:_exercise_env", 3.0, (TABLES, PATHS))
 VECTOR = KernelGroup("vector", _kernels_of("micromanip_env.envs._vector_kernels", "step_batch", "reset_rows",
                                            "finish_rows", "sample_masked"),

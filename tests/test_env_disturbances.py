@@ -20,6 +20,7 @@ from micromanip_env.envs import _disturb_kernels as dkern
 from micromanip_env.envs.micro_hand import disturbance_generator
 from micromanip_env.lattice import LatticeState
 
+from env_arrays import kernel_arrays
 from rollouts import masked_rollout, random_masked_events
 
 ALL_ON = {"slip_probability": 0.2, "loss_probability": 0.05, "theta_noise": 0.05, "contact_noise": 4.0}
@@ -191,7 +192,7 @@ def test_disturb_kernel_matches_its_reference_twin() -> None:
         for _ in range(4):
             u = rng.random(dkern.N_UNIFORMS)
             p_slip, p_loss = rng.choice([0.0, 0.5, 1.0]), rng.choice([0.0, 0.5, 1.0])
-            st, fs = e.from_state(state, 0.0)
+            st, fs = kernel_arrays(state, 0.0)
             dparams = np.array([p_slip, p_loss, 0.0, 0.0])
             changed = dkern.disturb(st, u, dparams, e.admissible, e.per_sample, e.flags2, e.flags3, outcome)
             expected, (slip_finger, shift, lost, dropped) = _reference_disturb(rules, state, u, p_slip, p_loss)

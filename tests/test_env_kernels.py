@@ -16,6 +16,8 @@ from micromanip_env.envs import MicroHandEnv
 from micromanip_env.envs.engine import LatticeEngine
 from micromanip_env.lattice import ROTATE_TO_GOAL, IllegalActionError
 
+from env_arrays import kernel_arrays
+
 OBJECTS = ("square120", "a", "b", "c")
 
 
@@ -90,7 +92,7 @@ def test_state_round_trip() -> None:
     rng = np.random.default_rng(1)
     for _ in range(30):
         state = env.state
-        st, fs = LatticeEngine.from_state(state, env.theta_goal)
+        st, fs = kernel_arrays(state, env.theta_goal)
         assert LatticeEngine.to_state(st, fs) == state
         np.testing.assert_array_equal(st[:8], env._st[:8])
         legal = np.flatnonzero(env.action_masks())

@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode
 
 import micromanip_env  # noqa: F401 - registers the ids
 from micromanip_env.envs import MicroHandVectorEnv, sample_masked_actions
-from micromanip_env.envs._vector_kernels import P_SURE_FAILURE, P_SURE_SUCCESS, sample_masked
+from micromanip_env.envs._vector_kernels import sample_masked
 
 
 def _pair(env_id: str, n: int, **kwargs):
@@ -50,13 +50,23 @@ def _actions(infos: dict, rng: np.random.Generator, n_actions: int, wild: float)
 
 
 def _compare(env_id: str, n: int, n_steps: int, seed: int, wild: float = 0.0, all_pending: bool = False,
-             **kwargs) -> int:
+             counts: dict | None = None, **kwargs) -> int:
     """Step both vector envs with the same actions; returns the number of episode ends.
-    ``all_pending``: the batched env decides every success on the float32 goals."""
+    ``all_pending``: the batched env decides every success on the float32 goals; ``counts``
+    receives the rows so decided (``decided``) and the successes (``successes``)."""
     batched, sync = _pair(env_id, n, **kwargs)
+    counts = {} if counts is None else counts
+    counts.update(decided=0, successes=0)
     if all_pending:
-        params = batched.unwrapped._params
-        params[P_SURE_SUCCESS], params[P_SURE_FAILURE] = -1.0, np.inf
+        rules = batched.unwrapped._rules
+        rules["sure_success"], rules["sure_failure"] = -1.0, np.inf
+        finish = batched.unwrapped._finish_pending
+
+        def counting(rows: np.ndarray) -> None:
+            counts["decided"] += len(rows)
+            finish(rows)
+
+        batched.unwrapped._finish_pending = counting
     rng = np.random.default_rng(seed)
     obs_b, infos_b = batched.reset(seed=seed)
     obs_s, infos_s = sync.reset(seed=seed)
@@ -76,6 +86,7 @@ def _compare(env_id: str, n: int, n_steps: int, seed: int, wild: float = 0.0, al
         np.testing.assert_array_equal(trunc_b, trunc_s)
         _assert_same_infos(infos_b, infos_s)
         ends += int(np.sum(term_b | trunc_b))
+        counts["successes"] += int(np.sum(infos_b["is_success"]))
     batched.close()
     sync.close()
     return ends
@@ -102,8 +113,13 @@ def test_same_trajectories_with_time_limit_and_loose_tolerance() -> None:
 
 @pytest.mark.parametrize("tolerance", [1e-6, 0.05])
 def test_success_on_the_float32_goals_matches(tolerance: float) -> None:
-    _compare("MicroHand-v0", 5, 150, seed=8, all_pending=True, object="b", goal_tolerance=tolerance,
-             config={"max_episode_steps": 40})
+    """Every held step's success decided on the float32 goals, successes among them (short
+    goals, so that random masked steps reach them)."""
+    counts: dict = {}
+    _compare("MicroHand-v0", 5, 150, seed=8, all_pending=True, counts=counts, object="b",
+             goal_tolerance=tolerance, goal_range=(-0.2, 0.2), config={"max_episode_steps": 40})
+    assert counts["decided"] >= 100
+    assert counts["successes"] >= 3
 
 
 def test_same_trajectories_in_planner_mode() -> None:

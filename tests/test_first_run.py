@@ -111,7 +111,8 @@ from numba.core.registry import CPUDispatcher
 from micromanip_env.kernel_cache import dispatchers, ensure_compiled
 from planner.warmup import ALL_GROUPS
 MODULES = ["micromanip_env._kernels", "micromanip_env._path_kernels", "micromanip_env.envs._step_kernels",
-           "micromanip_env.envs._vector_kernels", "planner._kernels", "planner._search_kernels"]
+           "micromanip_env.envs._env_kernels", "micromanip_env.envs._rules", "micromanip_env.envs._vector_kernels",
+           "planner._kernels", "planner._search_kernels"]
 ensure_compiled(ALL_GROUPS, announce=False, progress=False)
 unused = [k for g in ALL_GROUPS for k, d in dispatchers(g).items() if not d.signatures]
 import importlib

@@ -9,21 +9,41 @@ from __future__ import annotations
 
 import math
 import threading
+from typing import NamedTuple
 
 import numpy as np
 
 from ..hand import N_FINGERS, HandModel
-from ..lattice import HOME, LatticeRules, LatticeState, n_actions
+from ..lattice import LatticeRules, LatticeState, n_actions
 from ..tables import table_key
 from . import _step_kernels as kern
 from .config import MicroHandConfig
 from .rewards import PlannerPotential
 
-__all__ = ["OBS_SIZE", "LatticeEngine", "engine_for"]
+__all__ = ["OBS_SIZE", "LatticeEngine", "StepModel", "engine_for"]
 
 #: Length of the ``observation`` vector: cos θ, sin θ, resting, 5 per finger, quality.
 OBS_SIZE = 3 + 5 * N_FINGERS + 1
 GOAL_SIZE = 4
+
+class StepModel(NamedTuple):
+    """The model tables of the step kernels (:mod:`._env_kernels`), named and ordered as their
+    parameters ``flags3 … scalars`` (a test holds the two orders together)."""
+
+    flags3: np.ndarray
+    flags2: np.ndarray
+    per_sample: np.ndarray
+    attach_cost: np.ndarray
+    q2: np.ndarray
+    q3: np.ndarray
+    features: np.ndarray
+    scalars: np.ndarray
+
+    @property
+    def refresh_tables(self) -> tuple[np.ndarray, ...]:
+        """The tables of a refresh or a reset (all but ``attach_cost``), in parameter order."""
+        return self.flags3, self.flags2, self.per_sample, self.q2, self.q3, self.features, self.scalars
+
 
 _ENGINES: dict[tuple[str, float], LatticeEngine] = {}
 _LOCK = threading.Lock()
@@ -137,35 +157,19 @@ class LatticeEngine:
         low[3::5][:N_FINGERS] = 0.0
         return low, high
 
-    # -- state conversion --------------------------------------------------------------------
-    @staticmethod
-    def initial_arrays(theta_goal: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(st, fs)`` of the resting start with every finger at home."""
-        st = np.array([0, -1, -1, -1, HOME, HOME, HOME, 1, 0], dtype=np.int64)
-        fs = np.array([0.0, theta_goal, 0.0, -math.inf, 0.0, 0.0, 0.0])
-        return st, fs
+    def step_model(self, theta_max: float) -> StepModel:
+        """The kernels' model tables for a goal bound ``theta_max`` (rad)."""
+        return StepModel(self.flags3, self.flags2, self.per_sample, self.attach_cost, self.quality2,
+                         self.quality3, self.features, self.scalars(theta_max))
 
+    # -- state conversion --------------------------------------------------------------------
     @staticmethod
     def to_state(st: np.ndarray, fs: np.ndarray) -> LatticeState:
         """The :class:`LatticeState` of kernel arrays."""
-        k, c0, c1, c2, p0, p1, p2, resting, _ = st.tolist()
-        contacts = tuple(None if j < 0 else j for j in (c0, c1, c2))
-        parks = tuple(None if p == kern.IN_CONTACT else p for p in (p0, p1, p2))
-        return LatticeState(k, contacts, parks, bool(resting), float(fs[kern.THETA]))  # type: ignore[arg-type]
-
-    @staticmethod
-    def from_state(state: LatticeState, theta_goal: float) -> tuple[np.ndarray, np.ndarray]:
-        """Kernel arrays of a :class:`LatticeState`."""
-        contacts = [-1 if j is None else int(j) for j in state.contacts]
-        parks = [kern.IN_CONTACT if p is None else int(p) for p in state.parks]
-        st = np.array([state.k, *contacts, *parks, int(state.resting), 0], dtype=np.int64)
-        fs = np.array([state.theta, theta_goal, 0.0, -math.inf, 0.0, 0.0, 0.0])
-        return st, fs
-
-    def refresh(self, st: np.ndarray, fs: np.ndarray, mask: np.ndarray, obs: np.ndarray,
-                scalars: np.ndarray) -> None:
-        kern.refresh(st, fs, self.flags3, self.flags2, self.per_sample, self.quality2,
-                     self.quality3, self.features, scalars, mask, obs)
+        contacts = tuple(None if j < 0 else j for j in st[kern.C0 : kern.C0 + 3].tolist())
+        parks = tuple(None if p == kern.IN_CONTACT else p for p in st[kern.P0 : kern.P0 + 3].tolist())
+        return LatticeState(int(st[kern.K]), contacts, parks, bool(st[kern.RESTING]),  # type: ignore[arg-type]
+                            float(fs[kern.THETA]))
 
     def nbytes(self) -> int:
         """Bytes of the arrays this engine adds to its hand model's tables."""

@@ -15,10 +15,12 @@ from gymnasium import spaces
 from ..hand import HandModel
 from ..lattice import GOAL_LIMIT, LatticeRules, LatticeState, check_goal
 from . import _disturb_kernels as dkern
+from . import _env_kernels as ekern
 from . import _step_kernels as kern
+from ._rules import StepRecord, step_records
 from .config import MicroHandConfig
 from .engine import GOAL_SIZE, OBS_SIZE, LatticeEngine, engine_for
-from .rewards import SUCCESS_BAND, PlannerPotential, RewardTerms, goal_success
+from .rewards import PlannerPotential, episode_rules, goal_rewards, goal_success
 
 __all__ = ["MicroHandEnv", "disturbance_generator"]
 
@@ -197,7 +199,9 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._engine = engine_for(cfg)
         e = self._engine
         self._theta_max = cfg.goal_bound + 2 * math.pi
-        self._scalars = e.scalars(self._theta_max)
+        self._model = e.step_model(self._theta_max)
+        self._refresh_tables = self._model.refresh_tables
+        self._scalars = self._model.scalars
         self.action_space = spaces.Discrete(e.n_actions)
         low, high = e.observation_bounds()
         goal_low = np.array([-1, -1, -1, 0], dtype=np.float32)
@@ -207,26 +211,18 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             "achieved_goal": spaces.Box(goal_low, goal_high, dtype=np.float32),
             "desired_goal": spaces.Box(goal_low, goal_high, dtype=np.float32),
         })
-        self._args = (e.flags3, e.flags2, e.per_sample, e.attach_cost, e.quality2, e.quality3,
-                      e.features, self._scalars)
         self._n_actions = e.n_actions
-        self._drop_on_infeasible = cfg.infeasible_action == "terminate"
-        self._max_steps = cfg.max_episode_steps
-        self._sure_success = cfg.goal_tolerance - SUCCESS_BAND
-        self._sure_failure = cfg.goal_tolerance + SUCCESS_BAND
+        #: the episode rules and reward weights (a ``_rules.RULES`` record) and the episode's record
+        self._rules = episode_rules(cfg, self._theta_max, e.rho)
+        self._step = step_records(1)
         self._mask_buf = np.zeros(e.n_actions, dtype=np.int8)
         self._obs_buf = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
-        self._st, self._fs = e.initial_arrays(0.0)
-        self._steps = 0
-        self._cost = 0.0
+        self._st = np.zeros(kern.N_INTS, dtype=np.int64)
+        self._fs = np.zeros(kern.N_FLOATS)
         self._potential = 0.0
         self._planner_potential: PlannerPotential | None = None
         if cfg.reward_mode == "planner":
             self._planner_potential = e.planner_potential(cfg.no_plan_potential)
-        self._terms = RewardTerms(
-            cfg.reward_mode, cfg.goal_tolerance, self._theta_max, e.rho, cfg.travel_weight,
-            cfg.progress_weight, cfg.success_bonus, cfg.drop_penalty, cfg.infeasible_penalty,
-        )
         self._renderer: Any = None
         self._disturbed = cfg.disturbed
         self._noisy = cfg.theta_noise > 0 or cfg.contact_noise > 0
@@ -236,7 +232,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._outcome = np.array([-1, 0, -1, 0], dtype=np.int64)
         self._noisy_buf = np.zeros_like(self._obs_buf)
         self._disturb_rng: np.random.Generator | None = None
-        self._refresh()
+        self._restart(0.0)
 
     # -- public views ------------------------------------------------------------------------
     @property
@@ -262,7 +258,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
     @property
     def cost_so_far(self) -> float:
         """Cost of the episode so far, µm."""
-        return self._cost
+        return float(self._step["cost_so_far"][0])
 
     @property
     def disturbance_random(self) -> np.random.Generator:
@@ -321,7 +317,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         relabel goals. Sparse mode needs only the goals; the dense terms read ``step_cost``,
         ``previous_scaled_theta``, ``dropped``, ``dead_end``, ``feasible`` and ``shaping``
         from ``info`` (SB3's ``HerReplayBuffer(copy_info_dict=True)``)."""
-        return self._terms.batch(achieved_goal, desired_goal, info)
+        return goal_rewards(self._rules, achieved_goal, desired_goal, info)
 
     # -- episode -----------------------------------------------------------------------------
     def reset(
@@ -348,10 +344,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         else:
             low, high = self.config.goal_range
             goal = float(self.np_random.uniform(low, high))
-        self._st, self._fs = self._engine.initial_arrays(goal)
-        self._steps = 0
-        self._cost = 0.0
-        self._refresh()
+        self._restart(goal)
         if self._disturbed:
             self.disturbance_random.random(out=self._draws[dkern.N_UNIFORMS :])
             self._outcome[:] = (-1, 0, -1, 0)
@@ -360,39 +353,32 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             self._potential = self._planner_potential(self.state, goal)
         if self.render_mode == "human":
             self.render()
-        info = self._info(0.0, True, False, False, False, float(self._fs[kern.THETA_SCALED]), 0.0)
-        return self._observation(), info
+        return self._observation(), self._info(StepRecord._make(self._step.item()), 0.0)
 
     def step(self, action: Any) -> tuple[ObsType, float, bool, bool, dict[str, Any]]:
         a = action if type(action) is int and 0 <= action < self._n_actions else self._action_index(action)
-        st, fs = self._st, self._fs
-        before = float(fs[kern.THETA_SCALED])
-        feasible = bool(self._mask_buf[a])
-        if feasible:
-            st[kern.ACTION] = a
-            kern.step(st, fs, *self._args, self._mask_buf, self._obs_buf)
-        self._steps += 1
-        action_drop = not feasible and self._drop_on_infeasible
-        disturbance_drop = self._disturbed and self._disturb(not action_drop)
-        theta, goal, cost, _, n_legal, after, goal_scaled = fs.tolist()
-        if feasible:
-            self._cost += cost
+        if self._disturbed:
+            self.disturbance_random.random(out=self._draws)
+            e = self._engine
+            pending = ekern.step_disturbed(a, self._st, self._fs, self._mask_buf, self._obs_buf, *self._model,
+                                           self._rules, self._step, self._dparams, e.admissible, e.frames,
+                                           self._obs_bound, self._draws, self._outcome, self._noisy_buf)
         else:
-            cost = 0.0
-        success = (feasible and not st[kern.RESTING] and not disturbance_drop
-                   and self._succeeded(abs(theta - goal)))
+            pending = ekern.step_quiet(a, self._st, self._fs, self._mask_buf, self._obs_buf, *self._model,
+                                       self._rules, self._step)
+        if pending:
+            ekern.settle(self._rules, self._step, self._goal_reached(), self._outcome, self._fs)
+        outcome = StepRecord._make(self._step.item())
         obs = self._observation()
-        dropped = action_drop or disturbance_drop
-        dead_end = not success and n_legal == 0.0
-        terminated = success or dropped or dead_end
-        truncated = not terminated and self._steps >= self._max_steps
-        shaping = 0.0 if self._planner_potential is None else self._shaping(terminated)
-        noop = not feasible and not action_drop
-        reward = self._terms.step(success, before, after, goal_scaled, cost, dropped or dead_end, noop, shaping)
-        info = self._info(cost, feasible, success, dropped, dead_end, before, shaping)
+        reward = outcome.reward
+        shaping = 0.0
+        if self._planner_potential is not None:
+            shaping = self._shaping(outcome.terminated)
+            reward += shaping
+        info = self._info(outcome, shaping)
         if self.render_mode == "human":
             self.render()
-        return obs, reward, terminated, truncated, info
+        return obs, reward, outcome.terminated, outcome.truncated, info
 
     # -- internals ---------------------------------------------------------------------------
     def _action_index(self, action: Any) -> int:
@@ -409,30 +395,11 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             )
         return a
 
-    def _succeeded(self, distance: float) -> bool:
-        """Held within tolerance; near the tolerance, decided on the float32 goals (free of
+    def _goal_reached(self) -> bool:
+        """The success of a held step near the tolerance, decided on the float32 goals (free of
         observation noise) exactly as :meth:`compute_reward` decides."""
-        if distance <= self._sure_success:
-            return True
-        if distance > self._sure_failure:
-            return False
-        tol = self.config.goal_tolerance
         buf = self._obs_buf
-        return bool(goal_success(buf[0:4], buf[4:8], tol, self._theta_max))
-
-    def _disturb(self, apply: bool) -> bool:
-        """Draw this step's disturbance block; when ``apply``, strike the state with it.
-        Returns whether the object dropped."""
-        self.disturbance_random.random(out=self._draws)
-        e = self._engine
-        if apply:
-            if dkern.disturb(self._st, self._draws, self._dparams, e.admissible, e.per_sample, e.flags2,
-                             e.flags3, self._outcome):
-                self._refresh()
-        else:
-            self._outcome[:] = (-1, 0, -1, 0)
-        self._observe_noisy()
-        return bool(self._outcome[dkern.OUT_DROPPED])
+        return bool(goal_success(buf[0:4], buf[4:8], self.config.goal_tolerance, self._theta_max))
 
     def _observe_noisy(self) -> None:
         if self._noisy:
@@ -447,29 +414,31 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._potential = new
         return shaping
 
+    def _restart(self, goal: float) -> None:
+        ekern.restart(goal, self._st, self._fs, *self._refresh_tables, self._mask_buf, self._obs_buf, self._step)
+
     def _refresh(self) -> None:
-        self._engine.refresh(self._st, self._fs, self._mask_buf, self._obs_buf, self._scalars)
+        kern.refresh(self._st, self._fs, *self._refresh_tables, self._mask_buf, self._obs_buf)
 
     def _observation(self) -> ObsType:
         buf = (self._noisy_buf if self._noisy else self._obs_buf).copy()
         return {"achieved_goal": buf[0:4], "desired_goal": buf[4:8], "observation": buf[8:]}
 
-    def _info(self, cost: float, feasible: bool, success: bool, dropped: bool, dead_end: bool,
-              previous: float, shaping: float) -> dict[str, Any]:
-        _, c0, c1, c2, _, _, _, resting, _ = self._st.tolist()
+    def _info(self, step: StepRecord, shaping: float) -> dict[str, Any]:
+        st, fs = self._st, self._fs
         info = {
-            "is_success": success,
-            "cost_so_far": self._cost,
-            "step_cost": cost,
-            "grasp_quality": float(self._fs[kern.QUALITY]),
-            "contacts": (None if c0 < 0 else c0, None if c1 < 0 else c1, None if c2 < 0 else c2),
-            "resting": resting != 0,
-            "theta": float(self._fs[kern.THETA]),
-            "feasible": feasible,
-            "dropped": dropped,
-            "dead_end": dead_end,
+            "is_success": step.success,
+            "cost_so_far": step.cost_so_far,
+            "step_cost": step.step_cost,
+            "grasp_quality": float(fs[kern.QUALITY]),
+            "contacts": tuple(None if j < 0 else j for j in st[kern.C0 : kern.C0 + 3].tolist()),
+            "resting": bool(st[kern.RESTING]),
+            "theta": float(fs[kern.THETA]),
+            "feasible": step.feasible,
+            "dropped": step.dropped,
+            "dead_end": step.dead_end,
             "action_mask": self._mask_buf.copy(),
-            "previous_scaled_theta": previous,
+            "previous_scaled_theta": step.previous_scaled_theta,
             "shaping": shaping,
         }
         if self._disturbed:
@@ -489,7 +458,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             from .rendering import Renderer
 
             self._renderer = Renderer(self.rules, mode=self.render_mode, fps=self.metadata["render_fps"])
-        return self._renderer.draw(self.state, self.theta_goal, self._cost, self._steps)
+        return self._renderer.draw(self.state, self.theta_goal, self.cost_so_far, int(self._step["steps"][0]))
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -500,7 +469,7 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
     def __getstate__(self) -> dict[str, Any]:
         return {
             "render_mode": self.render_mode, "config": self.config, "spec": self.spec,
-            "st": self._st.copy(), "fs": self._fs.copy(), "steps": self._steps, "cost": self._cost,
+            "st": self._st.copy(), "fs": self._fs.copy(), "step": self._step.copy(),
             "potential": self._potential, "np_random": self._np_random,
             "np_random_seed": self._np_random_seed, "disturb_rng": self._disturb_rng,
             "draws": self._draws.copy(), "outcome": self._outcome.copy(),
@@ -509,8 +478,8 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(state["render_mode"], state["config"])  # type: ignore[misc]
         self.spec = state["spec"]
-        self._st, self._fs = state["st"].copy(), state["fs"].copy()
-        self._steps, self._cost, self._potential = state["steps"], state["cost"], state["potential"]
+        self._st[:], self._fs[:], self._step[:] = state["st"], state["fs"], state["step"]
+        self._potential = state["potential"]
         self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
         self._disturb_rng = state.get("disturb_rng")
         self._draws[:] = state.get("draws", 0.0)

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..lattice import LatticeState
+from . import _rules
 
-__all__ = ["PlannerPotential", "RewardTerms", "goal_success"]
+__all__ = ["PlannerPotential", "episode_rules", "goal_rewards", "goal_success"]
 
 #: Band (rad) around the tolerance inside which the environment defers its own success test
 #: to :func:`goal_success` on the float32 goals, so ``reward == compute_reward(...)`` holds
@@ -46,73 +46,62 @@ def goal_success(
     return (a[..., 3] > 0.5) & same_turn & (angle <= tolerance)
 
 
-@dataclass(frozen=True)
-class RewardTerms:
-    """The reward of one transition from its goals and its ``info``, computed the same way
-    for one step (Python floats, in :meth:`MicroHandEnv.step`) and for batches (numpy, in
-    ``compute_reward``), so the two agree to the last bit.
+def episode_rules(config: Any, theta_max: float, rho: float, time_limit: int | None = None) -> np.ndarray:
+    """The :data:`._rules.RULES` record of a configuration: the one set of episode rules and
+    reward weights that the single environment, the batched one and ``compute_reward`` apply.
 
-    Dense: ``progress_weight·θ_max·(|a'₂ − d₂| − |a₂ − d₂|) − travel_weight·c/ρ
-    + success_bonus·[success] − drop_penalty·[dropped or dead end]
-    − infeasible_penalty·[infeasible no-op] + shaping``, with ``a'₂``, ``a₂``, ``d₂`` the
-    scaled orientations (third goal component) before and after the step and of the goal.
-    Sparse: ``[success] − 1``.
+    :param config: a :class:`~micromanip_env.envs.config.MicroHandConfig`.
+    :param theta_max: the scale of the goals' third component, rad.
+    :param rho: the model's ``ρ``, µm.
+    :param time_limit: the steps of a ``TimeLimit`` wrapper (``None``: none).
     """
+    return _rules.rules_record(
+        sparse=config.reward_mode == "sparse", drop_on_infeasible=config.infeasible_action == "terminate",
+        max_steps=config.max_episode_steps, time_limit=0 if time_limit is None else int(time_limit),
+        goal_tolerance=config.goal_tolerance, sure_success=config.goal_tolerance - SUCCESS_BAND,
+        sure_failure=config.goal_tolerance + SUCCESS_BAND, theta_max=theta_max, rho=rho,
+        progress_weight=config.progress_weight, travel_weight=config.travel_weight,
+        success_bonus=config.success_bonus, drop_penalty=config.drop_penalty,
+        infeasible_penalty=config.infeasible_penalty,
+    )
 
-    mode: str
-    tolerance: float
-    theta_max: float
-    rho: float
-    travel_weight: float
-    progress_weight: float
-    success_bonus: float
-    drop_penalty: float
-    infeasible_penalty: float
 
-    def step(self, success: bool, before: float, after: float, goal: float, cost: float,
-             failed: bool, noop: bool, shaping: float) -> float:
-        """Reward of one step (``before``/``after``/``goal``: third goal components)."""
-        if self.mode == "sparse":
-            return 0.0 if success else -1.0
-        reward = (self.progress_weight * ((abs(before - goal) - abs(after - goal)) * self.theta_max)
-                  - self.travel_weight * cost / self.rho)
-        if success:
-            reward += self.success_bonus
-        if failed:
-            reward -= self.drop_penalty
-        if noop:
-            reward -= self.infeasible_penalty
-        return reward + shaping
+def goal_rewards(rules: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+    """``compute_reward``: the step reward of each pair of goals, by the rule the environments
+    step with (:func:`._rules.reward`), vectorised over leading batch dimensions. ``info`` is one
+    dict, or an array/list of dicts, one per goal (missing keys: no cost, no progress, no
+    failure, no shaping); the sparse reward reads only the goals.
 
-    def batch(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
-        """Vectorised twin of :meth:`step`: ``info`` is one dict, or an array/list of dicts,
-        one per goal (missing keys: no cost, no progress, no failure, no shaping)."""
-        a = np.asarray(achieved_goal, dtype=np.float64)
-        d = np.asarray(desired_goal, dtype=np.float64)
-        success = goal_success(a, d, self.tolerance, self.theta_max)
-        if self.mode == "sparse":
-            return success.astype(np.float64) - 1.0
-        shape = success.shape
-        infos = _info_list(info, int(np.prod(shape, dtype=np.int64)))
-        after = a[..., 2]
+    :param rules: the environment's :func:`episode_rules`.
+    """
+    r = rules[0]
+    a = np.asarray(achieved_goal, dtype=np.float64)
+    d = np.asarray(desired_goal, dtype=np.float64)
+    success = goal_success(a, d, float(r["goal_tolerance"]), float(r["theta_max"]))
+    shape = success.shape
+    n = int(np.prod(shape, dtype=np.int64))
+    after = np.ascontiguousarray(a[..., 2].reshape(n))
+    goal = np.ascontiguousarray(d[..., 2].reshape(n))
+    zeros, no = np.zeros(n), np.zeros(n, dtype=bool)
+    if r["sparse"]:
+        before, cost, failed, noop, shaping = after, zeros, no, no, zeros
+    else:
+        infos = _info_list(info, n)
 
         def column(key: str, default: Any, dtype: Any) -> np.ndarray:
-            return np.array([i.get(key, default) for i in infos], dtype=dtype).reshape(shape)
+            return np.array([i.get(key, default) for i in infos], dtype=dtype).reshape(n)
 
-        before = np.where(
-            np.isnan(prev := column("previous_scaled_theta", np.nan, np.float64)), after, prev
-        )
+        prev = column("previous_scaled_theta", np.nan, np.float64)
+        before = np.where(np.isnan(prev), after, prev)
         cost = column("step_cost", 0.0, np.float64)
         dropped = column("dropped", False, bool)
         failed = dropped | column("dead_end", False, bool)
         noop = ~column("feasible", True, bool) & ~dropped
-        goal = d[..., 2]
-        reward = (self.progress_weight * ((np.abs(before - goal) - np.abs(after - goal)) * self.theta_max)
-                  - self.travel_weight * cost / self.rho)
-        reward = reward + np.where(success, self.success_bonus, 0.0)
-        reward = reward - np.where(failed, self.drop_penalty, 0.0)
-        reward = reward - np.where(noop, self.infeasible_penalty, 0.0)
-        return reward + column("shaping", 0.0, np.float64)
+        shaping = column("shaping", 0.0, np.float64)
+    out = np.empty(n)
+    _rules.rewards(rules, np.ascontiguousarray(success.reshape(n)), before, after, goal, cost, failed, noop,
+                   shaping, out)
+    return out.reshape(shape)
 
 
 def _info_list(info: Any, n: int) -> list[Mapping[str, Any]]:

@@ -26,10 +26,11 @@ from ..lattice import LatticeState
 from . import _disturb_kernels as dkern
 from . import _step_kernels as kern
 from . import _vector_kernels as vkern
+from ._rules import step_records
 from .config import MicroHandConfig
 from .engine import LatticeEngine
 from .micro_hand import MicroHandEnv, disturbance_generator
-from .rewards import goal_success
+from .rewards import episode_rules, goal_rewards, goal_success
 
 __all__ = ["MicroHandVectorEnv", "sample_masked_actions"]
 
@@ -154,20 +155,19 @@ class MicroHandVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
         self._n_actions = self._engine.n_actions
-        self._model = self._single._args
-        self._terms = self._single._terms
+        self._model = self._single._model
+        self._refresh_tables = self._model.refresh_tables
         self._theta_max = self._single._theta_max
-        self._params = self._reward_params(cfg, max_episode_steps)
+        self._rules = episode_rules(cfg, self._theta_max, self._engine.rho, max_episode_steps)
         self._potential_of = self._single._planner_potential
-        self._st = np.zeros((n, 9), dtype=np.int64)
+        self._st = np.zeros((n, kern.N_INTS), dtype=np.int64)
         self._fs = np.zeros((n, kern.N_FLOATS))
         self._masks = np.zeros((n, self._n_actions), dtype=np.int8)
         self._obs = np.zeros((n, kern.OBS_GOAL + self._single.observation_space["observation"].shape[0]),
                              dtype=np.float32)
-        self._steps = np.zeros(n, dtype=np.int64)
-        self._costs = np.zeros(n)
+        #: each environment's episode counters and last step (``_rules.STEP`` records)
+        self._records = step_records(n)
         self._potentials = np.zeros(n)
-        self._out_f, self._out_b = vkern.empty_outputs(n)
         self._autoreset = np.zeros(n, dtype=bool)
         self._goals = np.zeros(n)
         self._rngs: list[np.random.Generator | None] = [None] * n
@@ -184,29 +184,15 @@ class MicroHandVectorEnv(VectorEnv):
         self._outcome = np.zeros((n, dkern.N_OUTCOME), dtype=np.int64)
         self._noisy_obs = np.zeros_like(self._obs)
         single = self._single
-        self._disturbance = (single._dparams, self._engine.admissible, self._engine.frames, single._obs_bound,
-                             self._draws, self._cursor, self._outcome, self._noisy_obs)
-        vkern.reset_rows(np.arange(n), np.zeros(n), self._st, self._fs, self._masks, self._obs,
-                         self._steps, self._costs, self._model, self._disturbance)
+        #: the disturbance arrays of the kernels, by their parameter names
+        self._disturbance = (single._dparams, self._engine.frames, single._obs_bound, self._draws, self._cursor,
+                             self._outcome, self._noisy_obs)
+        self._reset_rows(np.arange(n), np.zeros(n))
 
-    def _reward_params(self, cfg: MicroHandConfig, time_limit: int | None) -> np.ndarray:
-        """The ``params`` array of the kernels (the single environment's reward terms)."""
-        terms = self._terms
-        p = np.zeros(vkern.N_PARAMS)
-        p[vkern.P_SPARSE] = terms.mode == "sparse"
-        p[vkern.P_DROP_ON_INFEASIBLE] = cfg.infeasible_action == "terminate"
-        p[vkern.P_MAX_STEPS] = cfg.max_episode_steps
-        p[vkern.P_TIME_LIMIT] = 0 if time_limit is None else int(time_limit)
-        p[vkern.P_SURE_SUCCESS] = self._single._sure_success
-        p[vkern.P_SURE_FAILURE] = self._single._sure_failure
-        p[vkern.P_THETA_MAX] = terms.theta_max
-        p[vkern.P_RHO] = terms.rho
-        p[vkern.P_PROGRESS] = terms.progress_weight
-        p[vkern.P_TRAVEL] = terms.travel_weight
-        p[vkern.P_BONUS] = terms.success_bonus
-        p[vkern.P_DROP] = terms.drop_penalty
-        p[vkern.P_NOOP] = terms.infeasible_penalty
-        return p
+    def _reset_rows(self, rows: np.ndarray, goals: np.ndarray) -> None:
+        dparams, frames, bounds, draws, cursor, outcome, noisy = self._disturbance
+        vkern.reset_rows(rows, goals, self._st, self._fs, self._masks, self._obs, *self._refresh_tables,
+                         self._records, dparams, frames, bounds, draws, cursor, outcome, noisy)
 
     # -- public views ------------------------------------------------------------------------
     @property
@@ -229,7 +215,7 @@ class MicroHandVectorEnv(VectorEnv):
     @property
     def cost_so_far(self) -> np.ndarray:
         """Each environment's episode cost so far, µm."""
-        return self._costs.copy()
+        return self._records["cost_so_far"].copy()
 
     def state(self, index: int) -> LatticeState:
         """The lattice configuration of environment ``index``."""
@@ -244,7 +230,7 @@ class MicroHandVectorEnv(VectorEnv):
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
         """:meth:`MicroHandEnv.compute_reward` of the shared configuration (goals with leading
         batch dimensions; ``info`` one dict or one dict per goal)."""
-        return self._terms.batch(achieved_goal, desired_goal, info)
+        return goal_rewards(self._rules, achieved_goal, desired_goal, info)
 
     # -- episode -----------------------------------------------------------------------------
     def reset(
@@ -272,14 +258,9 @@ class MicroHandVectorEnv(VectorEnv):
                 self._goals[i] = goals[i]
         if self._disturbed:
             self._refill(rows, dkern.N_RESET_DRAWS)
-        vkern.reset_rows(rows, self._goals[rows], self._st, self._fs, self._masks, self._obs,
-                         self._steps, self._costs, self._model, self._disturbance)
+        self._reset_rows(rows, self._goals[rows])
         self._autoreset[rows] = False
         self._needs_reset = False
-        self._out_f[rows] = 0.0
-        self._out_f[rows, vkern.F_PREVIOUS] = self._fs[rows, kern.THETA_SCALED]
-        self._out_b[rows] = 0
-        self._out_b[rows, vkern.O_FEASIBLE] = 1
         if self._potential_of is not None:
             for i in rows.tolist():
                 self._potentials[i] = self._potential_of(self.state(i), float(self._fs[i, kern.GOAL]))
@@ -297,21 +278,22 @@ class MicroHandVectorEnv(VectorEnv):
             self._goals[i] = self._draw_goal(i)
         if self._disturbed:
             self._refill(np.arange(self.num_envs), np.where(autoreset, dkern.N_RESET_DRAWS, dkern.N_STEP_DRAWS))
-        out_f, out_b = self._out_f, self._out_b
+        records = self._records
+        dparams, frames, bounds, draws, cursor, outcome, noisy = self._disturbance
         previous = numba.get_num_threads()
         numba.set_num_threads(self._threads)
         try:
             vkern.step_batch(chosen, autoreset, self._goals, self._st, self._fs, self._masks, self._obs,
-                             self._steps, self._costs, self._model, self._params, out_f, out_b,
-                             self._disturbance)
+                             *self._model, self._rules, records, dparams, self._engine.admissible, frames,
+                             bounds, draws, cursor, outcome, noisy)
         finally:
             numba.set_num_threads(previous)
-        pending = np.flatnonzero(out_b[:, vkern.O_PENDING])
+        pending = np.flatnonzero(records["pending"])
         if pending.size:
             self._finish_pending(pending)
-        rewards = out_f[:, vkern.F_REWARD].copy()
-        terminated = out_b[:, vkern.O_TERMINATED].astype(bool)
-        truncated = out_b[:, vkern.O_TRUNCATED].astype(bool)
+        rewards = records["reward"].copy()
+        terminated = records["terminated"].copy()
+        truncated = records["truncated"].copy()
         shaping = np.zeros(self.num_envs)
         if self._potential_of is not None:
             self._shape(rewards, shaping, terminated, autoreset, restarted)
@@ -329,8 +311,8 @@ class MicroHandVectorEnv(VectorEnv):
 
             self._renderer = Renderer(self._single.rules, mode="rgb_array", fps=self.metadata["render_fps"])
         return tuple(
-            self._renderer.draw(self.state(i), float(self._fs[i, kern.GOAL]), float(self._costs[i]),
-                                int(self._steps[i]))
+            self._renderer.draw(self.state(i), float(self._fs[i, kern.GOAL]),
+                                float(self._records["cost_so_far"][i]), int(self._records["steps"][i]))
             for i in range(self.num_envs)
         )
 
@@ -425,8 +407,7 @@ class MicroHandVectorEnv(VectorEnv):
             [bool(goal_success(self._obs[i, 0:4], self._obs[i, 4:8], tol, self._theta_max)) for i in rows.tolist()],
             dtype=np.uint8,
         )
-        vkern.finish_rows(rows, successes, self._st, self._fs, self._steps, self._params, self._out_f, self._out_b,
-                          self._outcome)
+        vkern.finish_rows(rows, successes, self._fs, self._rules, self._records, self._outcome)
 
     def _shape(self, rewards: np.ndarray, shaping: np.ndarray, terminated: np.ndarray,
                autoreset: np.ndarray, restarted: list[int]) -> None:
@@ -455,13 +436,12 @@ class MicroHandVectorEnv(VectorEnv):
 
     def _infos(self, shaping: np.ndarray, rows: np.ndarray | None) -> dict[str, Any]:
         """The info arrays; ``rows`` (a bool mask) keeps only those environments' entries."""
-        st, fs, out_f, out_b = self._st, self._fs, self._out_f, self._out_b
+        st, fs, records = self._st, self._fs, self._records
         values = (
-            out_b[:, vkern.O_SUCCESS].astype(bool), self._costs.copy(), out_f[:, vkern.F_STEP_COST].copy(),
+            records["success"].copy(), records["cost_so_far"].copy(), records["step_cost"].copy(),
             fs[:, kern.QUALITY].copy(), st[:, kern.C0 : kern.C0 + 3].copy(), st[:, kern.RESTING] != 0,
-            fs[:, kern.THETA].copy(), out_b[:, vkern.O_FEASIBLE].astype(bool),
-            out_b[:, vkern.O_DROPPED].astype(bool), out_b[:, vkern.O_DEAD_END].astype(bool), self._masks.copy(),
-            out_f[:, vkern.F_PREVIOUS].copy(), shaping,
+            fs[:, kern.THETA].copy(), records["feasible"].copy(), records["dropped"].copy(),
+            records["dead_end"].copy(), self._masks.copy(), records["previous_scaled_theta"].copy(), shaping,
         )
         present = np.ones(self.num_envs, dtype=bool) if rows is None else rows
         infos: dict[str, Any] = {}
