@@ -20,7 +20,8 @@ from pathlib import Path
 from micromanip_env.extras import missing_extra, missing_extra_message
 
 _COMMAND_MODULES = (
-    "micromanip_env.commands", "planner.commands", "planner.warmup", "agents.commands", "agents.ray_commands",
+    "micromanip_env.commands", "planner.commands", "planner.animation", "planner.warmup", "agents.commands",
+    "agents.ray_commands",
 )
 
 _PLANNING = ("tables", "paths", "env", "gait", "search")

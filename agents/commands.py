@@ -19,7 +19,7 @@ import shlex
 import sys
 from typing import Any
 
-from micromanip_env.distributed import add_ray_option
+from planner.distributed import add_ray_option
 
 __all__ = ["parse_env_kwargs", "register"]
 
@@ -86,7 +86,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _bench_closed_loop(args: argparse.Namespace) -> int:
-    from micromanip_env.distributed import available_cpus
+    from planner.distributed import available_cpus
 
     from .robustness import bench_closed_loop, markdown_table, write_report
 
@@ -104,7 +104,7 @@ def _bench_closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(commands: Any, bench: Any) -> None:
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add ``demos``, ``train``, ``evaluate`` and ``bench closed-loop`` to the ``micromanip`` sub-parsers."""
     p = commands.add_parser("demos", help="record expert (planner) episodes as a Minari dataset")
     p.add_argument("--env", default="MicroHand-v0", help="environment id (default %(default)s)")

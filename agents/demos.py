@@ -36,7 +36,7 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 
-from micromanip_env.distributed import distributed_map
+from planner.distributed import distributed_map
 
 from .expert import PlannerExpert, unwrap_microhand
 
@@ -199,7 +199,7 @@ def record_expert_dataset(
     :param author_email: contact of the author (optional).
     :param code_permalink: link to the recording code; default :func:`default_code_permalink`.
     :param ray_address: record the episodes as Ray tasks on this cluster (``"local"``,
-        ``"auto"``, ``"HOST:PORT"``; see :mod:`micromanip_env.distributed`); ``None`` records them here.
+        ``"auto"``, ``"HOST:PORT"``; see :mod:`planner.distributed`); ``None`` records them here.
         The dataset is the same either way: each episode is a pure function of its seed.
     :returns: the ``minari.MinariDataset``. ``ref_max_score`` is the expert's mean return over
         the recorded episodes, ``ref_min_score`` the uniformly random policy's (same seeds).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from micromanip_env.distributed import add_ray_option, require_ray
+from planner.distributed import add_ray_option, require_ray
 
 __all__ = ["register"]
 

@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from micromanip_env.distributed import connect, require_ray
+from planner.distributed import connect, require_ray
 
 from .bc import flatten_observation
 from .hyperparams import as_count, read_zoo_file
@@ -426,7 +426,7 @@ def train_rllib(
     :param config_path: an RLlib PPO configuration file (``configs/agents/rllib_ppo.yaml``).
     :param timesteps: environment steps, overriding the file's ``n_timesteps``.
     :param seed: seed of the environments, the networks and the sampling.
-    :param address: the Ray cluster, as in :func:`micromanip_env.distributed.connect` (default: a local
+    :param address: the Ray cluster, as in :func:`planner.distributed.connect` (default: a local
         Ray instance); the env runners run on its nodes.
     :param out: the run folder (default ``runs/rllib_ppo/<env id>-seed<seed>``); the run
         writes nowhere else (see the module).

@@ -4,7 +4,6 @@ object and hand options every command that builds a model shares (:func:`add_mod
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import subprocess
@@ -130,19 +129,8 @@ def _cold_tables(name: str, n_samples: int) -> dict[str, float]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _reference_module():
-    """The numpy/scipy reference twin kept in the repository's tests (absent in a wheel)."""
-    path = Path(__file__).resolve().parents[1] / "tests" / "reference_model.py"
-    if not path.is_file():
-        return None
-    spec = importlib.util.spec_from_file_location("_micromanip_reference_model", path)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
-
-
-def _time_per_grasp(model: HandModel, ref, n: int, seed: int) -> tuple[float, float | None]:
+def _time_per_grasp(model: HandModel, n: int, seed: int) -> float:
+    """Seconds per grasp of the batched ε-quality kernel over ``n`` random grasps."""
     from . import _kernels
 
     rng = np.random.default_rng(seed)
@@ -151,20 +139,12 @@ def _time_per_grasp(model: HandModel, ref, n: int, seed: int) -> tuple[float, fl
     _kernels.batch_quality(model.triangles, grasps[:2])
     t0 = time.perf_counter()
     _kernels.batch_quality(model.triangles, grasps)
-    kernel = (time.perf_counter() - t0) / n
-    if ref is None:
-        return kernel, None
-    m = min(n, 2000)
-    t0 = time.perf_counter()
-    for g in grasps[:m]:
-        ref.ref_quality(model.triangles[g[g >= 0]])
-    return kernel, (time.perf_counter() - t0) / m
+    return (time.perf_counter() - t0) / n
 
 
 def _bench_model(args: argparse.Namespace) -> int:
     from .tables import compute_tables
 
-    ref = _reference_module()
     rows = []
     for name in args.objects:
         obj = PlanarObject.builtin(name)
@@ -175,29 +155,25 @@ def _bench_model(args: argparse.Namespace) -> int:
         tables = compute_tables(obj, HandParams(), l, progress=False)
         warm = time.perf_counter() - t0
         model = HandModel(obj, HandParams(), l, progress=False)
-        kernel, reference = _time_per_grasp(model, ref, args.grasps, seed=0)
+        kernel = _time_per_grasp(model, args.grasps, seed=0)
         row = {"object": name, "n_samples": l, "cold_s": cold["tables_s"], "warm_s": warm,
-               **tables.counts(), "kernel_us": kernel * 1e6,
-               "reference_us": None if reference is None else reference * 1e6,
-               "speedup": None if reference is None else reference / kernel}
+               **tables.counts(), "kernel_us": kernel * 1e6}
         rows.append(row)
     print(f"# micromanip bench model — {os.cpu_count()} cores")
     header = ("| object | l | tables cold (s) | tables warm (s) | admissible 2 / stable 2 | "
-              "admissible 3 / stable 3 | kernel µs/grasp | reference µs/grasp | speed-up |")
+              "admissible 3 / stable 3 | kernel µs/grasp |")
     print(header)
-    print("|" + "---|" * 9)
+    print("|" + "---|" * 7)
     for r in rows:
-        ref_us = "n/a" if r["reference_us"] is None else f"{r['reference_us']:.1f}"
-        speed = "n/a" if r["speedup"] is None else f"{r['speedup']:.0f}×"
         print(f"| {r['object']} | {r['n_samples']} | {r['cold_s']:.2f} | {r['warm_s']:.2f} | "
               f"{r['admissible2']} / {r['stable2']} | {r['admissible3']} / {r['stable3']} | "
-              f"{r['kernel_us']:.2f} | {ref_us} | {speed} |")
+              f"{r['kernel_us']:.2f} |")
     if args.json:
         Path(args.json).write_text(json.dumps({"cores": os.cpu_count(), "rows": rows}, indent=2))
     return 0
 
 
-def register(commands, bench) -> None:
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add ``objects``, ``grasp-map`` and ``bench model`` to the ``micromanip`` parser."""
     p = commands.add_parser("objects", help="list the built-in objects (or given part files): sizes, samples")
     p.add_argument("files", nargs="*", help="part files (YAML/JSON/DXF) to describe instead of the built-ins")
@@ -208,7 +184,7 @@ def register(commands, bench) -> None:
     p.add_argument("--out", default="grasp_map.png", help="PNG to write")
     p.set_defaults(handler=_grasp_map)
 
-    b = bench.add_parser("model", help="table precompute times, grasp counts, kernel vs reference")
+    b = bench.add_parser("model", help="table precompute times, grasp counts, ε-quality kernel time")
     b.add_argument("--objects", nargs="+", default=["square120", "a", "b", "c"],
                    choices=sorted(BUILTIN_OBJECTS))
     b.add_argument("--grasps", type=int, default=20000, help="random grasps timed per object")

@@ -33,9 +33,10 @@ def test_bench_model_prints_table(tmp_path, capsys):
     assert main(["bench", "model", "--objects", "square120", "--grasps", "300", "--no-cold",
                  "--json", str(report)]) == 0
     out = capsys.readouterr().out
-    assert "| square120 | 48 |" in out and "speed-up" in out
+    assert "| square120 | 48 |" in out and "kernel µs/grasp |" in out
     rows = json.loads(report.read_text())["rows"]
-    assert rows[0]["kernel_us"] > 0 and rows[0]["speedup"] > 1
+    assert len(rows) == 1 and rows[0]["kernel_us"] > 0
+    assert "reference_us" not in rows[0]  # the library times itself only (the twin is in the tests)
 
 
 def test_parser_rejects_unknown_bench_object():

@@ -11,11 +11,7 @@ import numpy as np
 import pytest
 
 import micromanip_env  # noqa: F401 - registers the ids
-
-planner = pytest.importorskip("planner")
-if not hasattr(planner, "StableRotationPlanner"):  # pragma: no cover - planner still being built
-    pytest.skip("planner.StableRotationPlanner does not exist yet", allow_module_level=True)
-StableRotationPlanner = planner.StableRotationPlanner
+from planner import StableRotationPlanner
 
 #: episodes per object (≥ 500 in all); object a plans slowest (≈ 0.5 s a plan), so its many
 #: episodes are in the slow run
@@ -37,18 +33,17 @@ def _check_plans(name: str, seeds: range) -> None:
     env = gym.make("MicroHand-v0", object=name, config={"max_episode_steps": 10_000})
     u = env.unwrapped
     planner_ = StableRotationPlanner(u.model, w_rot=u.config.w_rot)
-    found = 0
+    executed = 0
     for seed in seeds:
         env.reset(seed=seed)
         plan = planner_.plan(u.theta_goal)
-        if not plan.found:
-            continue
-        found += 1
+        assert plan.found, (seed, u.theta_goal, plan.reason)  # every goal of the env's range has a plan
         info = _execute(env, plan)
         assert info["is_success"], (seed, u.theta_goal, plan.reason)
         assert u.state.theta == u.theta_goal
         assert math.isclose(info["cost_so_far"], plan.cost, rel_tol=1e-9, abs_tol=1e-9)
-    assert found >= 0.9 * len(seeds)
+        executed += 1
+    assert executed == len(seeds)
 
 
 @pytest.mark.parametrize("name", sorted(EPISODES))
@@ -115,7 +110,7 @@ def test_planner_reward_is_potential_based_shaping() -> None:
 def test_render_command_writes_a_gif(tmp_path) -> None:
     import imageio.v3 as iio
 
-    from micromanip_env.envs.commands import register
+    from planner.animation import register
 
     parser = argparse.ArgumentParser(prog="micromanip")
     commands = parser.add_subparsers(dest="command", required=True)

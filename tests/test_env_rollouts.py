@@ -218,18 +218,23 @@ def test_render_without_pygame_names_the_extra(monkeypatch) -> None:
 
 
 def test_save_animation_gif_and_mp4(tmp_path: Path) -> None:
+    import importlib.util
+
     import imageio.v3 as iio
 
-    from micromanip_env.envs.commands import save_animation
+    from planner.animation import save_animation
 
     frames = [np.full((32, 32, 3), v, dtype=np.uint8) for v in (0, 120, 240)]
     gif = save_animation(frames, tmp_path / "a.gif", fps=5)
     assert iio.imread(gif).shape == (3, 32, 32, 3)
-    try:
+    video_plugin = any(importlib.util.find_spec(m) is not None for m in ("av", "imageio_ffmpeg"))
+    if video_plugin:  # the file is written, with every frame
         mp4 = save_animation(frames, tmp_path / "a.mp4", fps=5)
-    except ValueError as exc:  # no video plugin installed: the message names the install
-        assert "imageio[ffmpeg]" in str(exc)
-    else:
         assert mp4.stat().st_size > 0
+        assert len(iio.imread(mp4, plugin="pyav" if importlib.util.find_spec("av") else "FFMPEG")) == 3
+    else:  # no video plugin installed: the message names the install, and no file is left
+        with pytest.raises(ValueError, match=r"imageio\[ffmpeg\]"):
+            save_animation(frames, tmp_path / "a.mp4", fps=5)
+        assert not (tmp_path / "a.mp4").exists()
     with pytest.raises(ValueError, match=r"\.gif or \.mp4"):
         save_animation(frames, tmp_path / "a.avi", fps=5)

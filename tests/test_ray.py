@@ -41,8 +41,8 @@ from agents.rllib import (  # noqa: E402
     rllib_policy,
     train_rllib,
 )
-from micromanip_env import distributed  # noqa: E402
-from micromanip_env.distributed import connect, disconnect, distributed_map, ray_map  # noqa: E402
+from planner import distributed  # noqa: E402
+from planner.distributed import connect, disconnect, distributed_map, ray_map  # noqa: E402
 
 from home_folder import RAY_HOME_ENTRIES, changes, listing  # noqa: E402
 from repo_paths import AGENT_CONFIGS, REPO  # noqa: E402
@@ -225,7 +225,7 @@ def test_missing_ray_names_the_extra(monkeypatch):
 #: a command's use of Ray in a child process: connect, map, disconnect; prints what it saw
 CHILD_SCRIPT = textwrap.dedent("""
     import json, os, sys
-    from micromanip_env.distributed import connect, disconnect, ray_map
+    from planner.distributed import connect, disconnect, ray_map
     connect(sys.argv[1], num_cpus=1)
     token_during = os.environ.get("RAY_AUTH_TOKEN")
     squares = ray_map(pow, [(2, 2), (3, 2), (4, 2)], sys.argv[1], progress=False, star=True)

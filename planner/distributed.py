@@ -5,7 +5,7 @@ seed) are embarrassingly parallel: each item is a pure function of its arguments
 :func:`distributed_map`, which runs that function in this process or, given a Ray address, as
 Ray tasks, and returns the same results in the same order either way.
 
->>> from micromanip_env.distributed import distributed_map
+>>> from planner.distributed import distributed_map
 >>> distributed_map(pow, [(2, 3), (3, 2)], star=True, progress=False)
 [8, 9]
 
