@@ -48,14 +48,6 @@ def wrench_triangles(points, normals, mu, f_po, f_max, rho):
 
 
 @njit
-def point_wrench(point, force, rho):
-    """Wrench ``(f_x, f_y, (p × f)/ρ)`` of ``force`` (µN) applied at ``point`` (µm)."""
-    return np.array(
-        [force[0], force[1], (point[0] * force[1] - point[1] * force[0]) / rho]
-    )
-
-
-@njit
 def _support(tri, ids, k, u0, u1, u2):
     """Support function ``h(u) = Σ_i max_v ⟨u, w_{i,v}⟩`` of the grasp's wrench set."""
     h = 0.0

@@ -278,30 +278,7 @@ class HandModel:
         tri = contact_wrench_triangles(pts, nrm, self.params, self.rho)
         return bool(_kernels.grasp_quality(tri) >= self.params.hold_wrench)
 
-    def refined_rotation_limits(self, grasp: Sequence[int | None], tol: float = 1e-9) -> tuple[float, float]:
-        """Rotation limits ``(θ_lo, θ_hi)`` in rad relative to the grasp's lattice orientation,
-        refined below the lattice step by bisection between the last stable lattice step and
-        the first unstable one."""
-        g = self.check_grasp(grasp)
-        n_cw, n_ccw = self.rotation_limits(g)
-        out = []
-        for direction, n in ((-1, n_cw), (1, n_ccw)):
-            lo, hi = n * self.dtheta, (n + 1) * self.dtheta
-            while hi - lo > tol:
-                mid = 0.5 * (lo + hi)
-                if self.stable_at(g, direction * mid):
-                    lo = mid
-                else:
-                    hi = mid
-            out.append(direction * lo)
-        return out[0], out[1]
-
     # -- geometry helpers ---------------------------------------------------------------------
-    def finger_centre(self, sample: int) -> np.ndarray:
-        """Centre ``p_j + r·n_j`` of a finger in contact at ``sample`` (object frame, µm)."""
-        self.check_grasp((sample, None, None))
-        return self.centres[sample].copy()
-
     def lift_wrench(self) -> np.ndarray:
         """``−d_sub``, the wrench a lifting grasp must be able to apply (µN)."""
         return lift_wrench(self.obj, self.params)

@@ -25,7 +25,6 @@ from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
-import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
@@ -354,6 +353,3 @@ class LatticeRules:
         return (
             not state.resting and self._stable(present) and abs(state.theta - theta_goal) <= tolerance
         )
-
-    def surround_length(self) -> float:
-        return float(shapely.length(self.surround_polygon.exterior))

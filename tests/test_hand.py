@@ -15,6 +15,25 @@ from micromanip_env import HandModel, HandParams, PlanarObject
 from reference_model import ref_contains, ref_pull_wrenches, ref_quality, ref_triangles
 
 
+def refined_rotation_limits(m, grasp, tol: float = 1e-9) -> tuple[float, float]:
+    """Rotation limits ``(θ_lo, θ_hi)`` (rad, relative to the grasp's lattice orientation)
+    refined below the lattice step by bisection between the last stable lattice step and the
+    first unstable one (a check of :meth:`HandModel.stable_at` against the lattice limits)."""
+    g = m.check_grasp(grasp)
+    n_cw, n_ccw = m.rotation_limits(g)
+    out = []
+    for direction, n in ((-1, n_cw), (1, n_ccw)):
+        lo, hi = n * m.dtheta, (n + 1) * m.dtheta
+        while hi - lo > tol:
+            mid = 0.5 * (lo + hi)
+            if m.stable_at(g, direction * mid):
+                lo = mid
+            else:
+                hi = mid
+        out.append(direction * lo)
+    return out[0], out[1]
+
+
 def test_hand_defaults_and_units():
     p = HandParams()
     assert (p.finger_radius, p.mu, p.pull_off, p.max_push, p.hold_wrench) == (35.0, 0.3, 1.0, 10.0, 0.4)
@@ -143,7 +162,7 @@ def test_rotation_limits_are_lattice_maximal_and_refined_inside_the_next_step(mo
                 cur = m.roll(cur, direction)
                 assert m.is_stable(cur)
             assert not m.can_roll(cur, direction)
-        lo, hi = m.refined_rotation_limits(g)
+        lo, hi = refined_rotation_limits(m, g)
         assert -(n_cw + 1) * m.dtheta <= lo <= -n_cw * m.dtheta + 1e-9
         assert n_ccw * m.dtheta - 1e-9 <= hi <= (n_ccw + 1) * m.dtheta
         assert m.stable_at(g, hi - 1e-7) or hi - 1e-7 < 0
