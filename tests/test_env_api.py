@@ -181,10 +181,18 @@ def test_maskable_ppo_learns_a_few_steps_through_subproc_safe_masks() -> None:
     from stable_baselines3.common.env_util import make_vec_env
 
     vec = make_vec_env("MicroHand-v0", n_envs=2, seed=0, env_kwargs={"object": "b"})
+    vec.reset()
     masks = get_action_masks(vec)
     assert masks.shape == (2, 223)
+    np.testing.assert_array_equal(masks, np.stack(vec.env_method("action_masks")).astype(bool))
+    assert 0 < masks.sum() < masks.size  # a real mask: some actions feasible, most not
     model = sb3_contrib.MaskablePPO("MultiInputPolicy", vec, n_steps=32, batch_size=32, n_epochs=1, seed=0)
+    before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(64)
+    assert model.num_timesteps == 64
+    changed = sum(not np.array_equal(a.numpy(), b.detach().numpy()) for a, b in zip(before, model.policy.parameters(),
+                                                                                        strict=True))
+    assert changed >= len(before) // 2  # a gradient step moved the policy
     vec.close()
 
 
@@ -226,5 +234,17 @@ def test_her_relabels_through_compute_reward(env_id: str, copy_info: bool) -> No
         replay_buffer_kwargs={"n_sampled_goal": 2, "copy_info_dict": copy_info},
     )
     model.learn(80)
-    replay = model.replay_buffer.sample(16)
-    assert np.all(np.isfinite(replay.rewards.numpy()))
+    buffer = model.replay_buffer
+    replay = buffer.sample(64)
+    rewards = replay.rewards.numpy().reshape(-1)
+    assert rewards.shape == (64,) and np.all(np.isfinite(rewards))
+    achieved = replay.next_observations["achieved_goal"].numpy()
+    desired = replay.observations["desired_goal"].numpy()
+    if copy_info:  # dense: the stored infos carry the step's terms
+        stored = [info for row in buffer.infos[: buffer.pos] for info in row]
+        assert len(stored) == buffer.pos and all("step_cost" in info for info in stored)
+    else:  # sparse: each sampled reward, relabelled or not, is compute_reward of its goals
+        expected = env.unwrapped.compute_reward(achieved, desired, [{}] * len(rewards))
+        assert expected.shape == rewards.shape == (64,)
+        np.testing.assert_array_equal(rewards, expected)
+        assert set(np.unique(rewards)) <= {-1.0, 0.0}

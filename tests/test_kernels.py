@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from micromanip_env import HandParams, PlanarObject, _kernels
@@ -106,15 +106,18 @@ def test_quality_and_verdict_agree_including_degenerate_grasps(case):
 def test_membership_agrees_with_linear_programming(case, seed):
     obj, s, params = case
     tri, _, _ = _triangles_on(obj, s, params)
-    if ref_quality(tri) <= 1e-6:
-        return  # flat or empty-interior sets: membership is only used on stable grasps
+    # flat or empty-interior sets are left out: membership is only used on stable grasps
+    assume(ref_quality(tri) > 1e-6)
     rng = np.random.default_rng(seed)
     scale = np.abs(tri).max()
+    compared = 0
     for x in rng.normal(0, 0.5 * scale, (8, 3)):
         margin = _kernels._directions_test(tri, np.arange(len(tri)), len(tri), x, False)
         if abs(margin) < 1e-6 * scale:
             continue  # too close to the boundary for the LP's tolerance
         assert bool(_kernels.contains(tri, x)) == ref_contains(tri, x)
+        compared += 1
+    assert compared >= 4  # points near the boundary are rare
 
 
 def test_membership_of_origin_matches_quality_sign(models):

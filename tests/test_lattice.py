@@ -99,14 +99,16 @@ def test_lift_then_rotation_rules(rules):
     s = _lifted(rules)
     assert not s.resting
     assert not rules.is_legal(s, LIFT, 1.0)
+    rolled = 0
     for action, direction in ((ROTATE_CCW, 1), (ROTATE_CW, -1)):
-        legal = rules.model.can_roll(s.contacts, direction)
-        assert rules.is_legal(s, action, 1.0) == legal
-        if legal:
-            new, cost = rules.apply(s, action, 1.0)
-            assert new.k == direction and new.theta == pytest.approx(direction * rules.dtheta)
-            assert new.contacts == rules.model.roll(s.contacts, direction)
-            assert cost == pytest.approx(rules.w_rot * rules.rho * rules.dtheta)
+        assert rules.model.can_roll(s.contacts, direction)  # this grasp rolls both ways
+        assert rules.is_legal(s, action, 1.0)
+        new, cost = rules.apply(s, action, 1.0)
+        assert new.k == direction and new.theta == pytest.approx(direction * rules.dtheta)
+        assert new.contacts == rules.model.roll(s.contacts, direction)
+        assert cost == pytest.approx(rules.w_rot * rules.rho * rules.dtheta)
+        rolled += 1
+    assert rolled == 2
     # held with two fingers: no detach
     assert not rules.is_legal(s, DETACH + 0, 1.0)
 
@@ -126,26 +128,36 @@ def test_held_attach_needs_a_stable_three_finger_result(rules):
         rules.apply(s3, attach_action(0, (j + 5) % rules.n_samples, rules.n_samples), 1.0)
 
 
+def _lifted_at(rules, i, j, theta_goal=1.0):
+    s = rules.initial_state()
+    s, _ = rules.apply(s, attach_action(0, i, rules.n_samples), theta_goal)
+    s, _ = rules.apply(s, attach_action(1, j, rules.n_samples), theta_goal)
+    s, _ = rules.apply(s, LIFT, theta_goal)
+    return s
+
+
 def test_rotate_toward_goal_stops_exactly_at_the_goal_or_at_the_limit(rules):
     s = _lifted(rules)
     n_cw, n_ccw = rules.model.rotation_limits(s.contacts)
-    if n_ccw:
-        goal = (n_ccw - 0.5) * rules.dtheta
-        end, cost = rules.apply(s, ROTATE_TO_GOAL, goal)
-        assert end.theta == goal and end.k == n_ccw - 1
-        assert cost == pytest.approx(rules.w_rot * rules.rho * goal)
-        assert rules.at_goal(end, goal)
+    assert n_ccw >= 1 and n_cw >= 1  # this grasp rolls both ways
+    goal = (n_ccw - 0.5) * rules.dtheta
+    end, cost = rules.apply(s, ROTATE_TO_GOAL, goal)
+    assert end.theta == goal and end.k == n_ccw - 1
+    assert cost == pytest.approx(rules.w_rot * rules.rho * goal)
+    assert rules.at_goal(end, goal)
     far = (n_ccw + 3.3) * rules.dtheta
-    if n_ccw:
-        end, _ = rules.apply(s, ROTATE_TO_GOAL, far)
-        assert end.k == n_ccw and end.theta == pytest.approx(n_ccw * rules.dtheta)
-        assert not rules.is_legal(end, ROTATE_TO_GOAL, far)  # at its limit
-    else:
-        assert not rules.is_legal(s, ROTATE_TO_GOAL, far)
+    end, _ = rules.apply(s, ROTATE_TO_GOAL, far)
+    assert end.k == n_ccw and end.theta == pytest.approx(n_ccw * rules.dtheta)
+    assert not rules.is_legal(end, ROTATE_TO_GOAL, far)  # at its limit
     far_cw = -(n_cw + 2.5) * rules.dtheta
-    if n_cw:
-        end, _ = rules.apply(s, ROTATE_TO_GOAL, far_cw)
-        assert end.k == -n_cw
+    end, _ = rules.apply(s, ROTATE_TO_GOAL, far_cw)
+    assert end.k == -n_cw
+    # a grasp that cannot roll counter-clockwise: rotate-toward a goal that way is illegal
+    blocked = [(int(i), int(j)) for i, j in np.argwhere(rules.tables.pickup2)
+               if rules.model.rotation_limits((int(i), int(j), None))[1] == 0]
+    assert blocked
+    stuck = _lifted_at(rules, *blocked[0], theta_goal=far)
+    assert not rules.is_legal(stuck, ROTATE_TO_GOAL, far)
 
 
 def test_mask_equals_legality_on_random_walks(rules):

@@ -66,14 +66,20 @@ def check_valid(model: HandModel, plan: Plan, theta_goal: float, w_rot: float) -
 
 
 def compare(model: HandModel, theta_goal: float, w_rot: float, start: LatticeState | None = None) -> Plan:
+    """The four searches agree (found or not, cost) and every plan found replays; returns the
+    first search's plan (callers count the plans found)."""
     results = [p.plan(theta_goal, start) for p in planners(model, w_rot)]
+    assert len(results) == 4
     found = [r.found for r in results]
     assert len(set(found)) == 1, [(r.found, r.reason) for r in results]
     if found[0]:
         costs = [r.cost for r in results]
         assert np.allclose(costs, costs[0], rtol=1e-9, atol=1e-9), costs
+        replayed = 0
         for r in results:
             check_valid(model, r, theta_goal, w_rot)
+            replayed += 1
+        assert replayed == 4
     else:
         assert all("budget" not in r.reason for r in results)
     return results[0]
@@ -87,8 +93,8 @@ def test_same_optimal_cost_random_queries(small_models, index, w_rot):
     rng = np.random.default_rng(1000 * index + int(w_rot * 100))
     goals = rng.uniform(-1.6 * np.pi, 1.6 * np.pi, 20)
     goals[:2] = [0.0, 3 * model.dtheta]  # a goal at the start orientation, one on the lattice
-    for theta_goal in goals:
-        compare(model, float(theta_goal), w_rot)
+    found = sum(compare(model, float(theta_goal), w_rot).found for theta_goal in goals)
+    assert found == len(goals) == 20  # every goal of ±1.6π has a plan on these models
 
 
 @seed(7)

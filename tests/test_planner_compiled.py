@@ -31,6 +31,7 @@ def test_same_plans_as_the_python_reference(model, w_rot):
     cost: the compiled search releases them in a precomputed order of their ``f`` bounds)."""
     rng = np.random.default_rng(int(w_rot * 1000) + model.n_samples)
     goals = [*rng.uniform(-3.5 * np.pi, 3.5 * np.pi, 14), 0.0, 2 * model.dtheta, 7.0 * np.pi]
+    costs_compared = 0
     for heuristic in (True, False):
         fast = StableRotationPlanner(model, w_rot=w_rot, heuristic=heuristic)
         slow = StableRotationPlanner(model, w_rot=w_rot, heuristic=heuristic, engine="python")
@@ -39,8 +40,10 @@ def test_same_plans_as_the_python_reference(model, w_rot):
             assert a.found == b.found, (theta_goal, a.reason, b.reason)
             if a.found:
                 assert math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9), (theta_goal, a.cost, b.cost)
+                costs_compared += 1
             else:
                 assert a.reason == b.reason
+    assert costs_compared == 2 * len(goals)  # every goal here has a plan, with and without the heuristic
 
 
 def test_held_starts_agree_with_the_python_reference(model):
@@ -91,14 +94,17 @@ def test_budgets_and_bad_engine():
 def test_labelled_actions_track_the_fingers(model):
     """The labelling replays to the same states as the lattice rules (checked by the plan)."""
     planner = StableRotationPlanner(model)
+    replayed = 0
     for theta_goal in (0.8 * np.pi, -1.3 * np.pi):
         plan = planner.plan(theta_goal)
-        if plan.found:
-            rules = LatticeRules(model, planner.w_rot)
-            state = plan.states[0]
-            for action, expected in zip(plan.actions, plan.states[1:], strict=True):
-                state, _ = rules.apply(state, action, theta_goal)
-                assert state == expected
+        assert plan.found, plan.reason
+        rules = LatticeRules(model, planner.w_rot)
+        state = plan.states[0]
+        for action, expected in zip(plan.actions, plan.states[1:], strict=True):
+            state, _ = rules.apply(state, action, theta_goal)
+            assert state == expected
+            replayed += 1
+    assert replayed >= 4
     rules = planner.rules
     empty = labelled_actions(rules, rules.initial_state(), [], [], None)  # type: ignore[arg-type]
     assert empty == []
