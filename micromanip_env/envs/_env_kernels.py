@@ -15,6 +15,10 @@ buffer) of :mod:`._disturb_kernels`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
+
+import numba
 
 from .._kernels import njit
 from . import _disturb_kernels as dkern
@@ -122,3 +126,14 @@ def settle(rules, step, success, outcome, fs):
 def restart(goal, st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs, step):
     """:func:`reset_state` of the single environment."""
     reset_state(goal, st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs, step[0])
+
+
+def bind(kernel: Any, *args: Any) -> Callable[..., Any]:
+    """``kernel``'s machine code for the types of ``args`` (compiled, or loaded from numba's
+    cache, now), to be called with arguments of exactly those types and no type dispatch per
+    call: the dispatch of a one-environment step's arguments costs about a third of the
+    kernel call. Under ``NUMBA_DISABLE_JIT``, ``kernel`` itself."""
+    compile_for = getattr(kernel, "compile", None)
+    if compile_for is None:
+        return kernel
+    return compile_for(tuple(numba.typeof(a) for a in args))

@@ -41,7 +41,7 @@ STEP = np.dtype([
 
 
 class StepRecord(NamedTuple):
-    """A :data:`STEP` record as Python values (``StepRecord._make(array.item())``)."""
+    """A :data:`STEP` record as Python values (:meth:`of`)."""
 
     steps: int
     cost_so_far: float
@@ -55,6 +55,11 @@ class StepRecord(NamedTuple):
     terminated: bool
     truncated: bool
     pending: bool
+
+    @classmethod
+    def of(cls, record: np.ndarray) -> StepRecord:
+        """The values of a one-element :data:`STEP` array."""
+        return tuple.__new__(cls, record.item())
 
 
 assert StepRecord._fields == STEP.names

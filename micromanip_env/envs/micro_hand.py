@@ -232,6 +232,17 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._outcome = np.array([-1, 0, -1, 0], dtype=np.int64)
         self._noisy_buf = np.zeros_like(self._obs_buf)
         self._disturb_rng: np.random.Generator | None = None
+        # the step and reset kernels bound to this env's argument types (its arrays keep them)
+        self._restart_kernel = ekern.bind(ekern.restart, 0.0, self._st, self._fs, *self._refresh_tables,
+                                          self._mask_buf, self._obs_buf, self._step)
+        if self._disturbed:
+            self._step_kernel = ekern.bind(ekern.step_disturbed, 0, self._st, self._fs, self._mask_buf,
+                                           self._obs_buf, *self._model, self._rules, self._step, self._dparams,
+                                           e.admissible, e.frames, self._obs_bound, self._draws, self._outcome,
+                                           self._noisy_buf)
+        else:
+            self._step_kernel = ekern.bind(ekern.step_quiet, 0, self._st, self._fs, self._mask_buf, self._obs_buf,
+                                           *self._model, self._rules, self._step)
         self._restart(0.0)
 
     # -- public views ------------------------------------------------------------------------
@@ -353,22 +364,22 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
             self._potential = self._planner_potential(self.state, goal)
         if self.render_mode == "human":
             self.render()
-        return self._observation(), self._info(StepRecord._make(self._step.item()), 0.0)
+        return self._observation(), self._info(StepRecord.of(self._step), 0.0)
 
     def step(self, action: Any) -> tuple[ObsType, float, bool, bool, dict[str, Any]]:
         a = action if type(action) is int and 0 <= action < self._n_actions else self._action_index(action)
         if self._disturbed:
             self.disturbance_random.random(out=self._draws)
             e = self._engine
-            pending = ekern.step_disturbed(a, self._st, self._fs, self._mask_buf, self._obs_buf, *self._model,
-                                           self._rules, self._step, self._dparams, e.admissible, e.frames,
-                                           self._obs_bound, self._draws, self._outcome, self._noisy_buf)
+            pending = self._step_kernel(a, self._st, self._fs, self._mask_buf, self._obs_buf, *self._model,
+                                        self._rules, self._step, self._dparams, e.admissible, e.frames,
+                                        self._obs_bound, self._draws, self._outcome, self._noisy_buf)
         else:
-            pending = ekern.step_quiet(a, self._st, self._fs, self._mask_buf, self._obs_buf, *self._model,
-                                       self._rules, self._step)
+            pending = self._step_kernel(a, self._st, self._fs, self._mask_buf, self._obs_buf, *self._model,
+                                        self._rules, self._step)
         if pending:
             ekern.settle(self._rules, self._step, self._goal_reached(), self._outcome, self._fs)
-        outcome = StepRecord._make(self._step.item())
+        outcome = tuple.__new__(StepRecord, self._step.item())
         obs = self._observation()
         reward = outcome.reward
         shaping = 0.0
@@ -415,7 +426,8 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         return shaping
 
     def _restart(self, goal: float) -> None:
-        ekern.restart(goal, self._st, self._fs, *self._refresh_tables, self._mask_buf, self._obs_buf, self._step)
+        self._restart_kernel(goal, self._st, self._fs, *self._refresh_tables, self._mask_buf, self._obs_buf,
+                             self._step)
 
     def _refresh(self) -> None:
         kern.refresh(self._st, self._fs, *self._refresh_tables, self._mask_buf, self._obs_buf)
@@ -425,15 +437,16 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         return {"achieved_goal": buf[0:4], "desired_goal": buf[4:8], "observation": buf[8:]}
 
     def _info(self, step: StepRecord, shaping: float) -> dict[str, Any]:
-        st, fs = self._st, self._fs
+        st, fs = self._st.tolist(), self._fs.tolist()
+        c0, c1, c2 = st[kern.C0], st[kern.C0 + 1], st[kern.C0 + 2]
         info = {
             "is_success": step.success,
             "cost_so_far": step.cost_so_far,
             "step_cost": step.step_cost,
-            "grasp_quality": float(fs[kern.QUALITY]),
-            "contacts": tuple(None if j < 0 else j for j in st[kern.C0 : kern.C0 + 3].tolist()),
-            "resting": bool(st[kern.RESTING]),
-            "theta": float(fs[kern.THETA]),
+            "grasp_quality": fs[kern.QUALITY],
+            "contacts": (None if c0 < 0 else c0, None if c1 < 0 else c1, None if c2 < 0 else c2),
+            "resting": st[kern.RESTING] != 0,
+            "theta": fs[kern.THETA],
             "feasible": step.feasible,
             "dropped": step.dropped,
             "dead_end": step.dead_end,
