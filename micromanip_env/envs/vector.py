@@ -183,16 +183,14 @@ class MicroHandVectorEnv(VectorEnv):
         self._cursor = np.full(n, self._draws.shape[1], dtype=np.int64)
         self._outcome = np.zeros((n, dkern.N_OUTCOME), dtype=np.int64)
         self._noisy_obs = np.zeros_like(self._obs)
-        single = self._single
-        #: the disturbance arrays of the kernels, by their parameter names
-        self._disturbance = (single._dparams, self._engine.frames, single._obs_bound, self._draws, self._cursor,
-                             self._outcome, self._noisy_obs)
+        self._dparams = self._single._dparams
+        self._obs_bound = self._single._obs_bound
         self._reset_rows(np.arange(n), np.zeros(n))
 
     def _reset_rows(self, rows: np.ndarray, goals: np.ndarray) -> None:
-        dparams, frames, bounds, draws, cursor, outcome, noisy = self._disturbance
         vkern.reset_rows(rows, goals, self._st, self._fs, self._masks, self._obs, *self._refresh_tables,
-                         self._records, dparams, frames, bounds, draws, cursor, outcome, noisy)
+                         self._records, self._dparams, self._engine.frames, self._obs_bound, self._draws,
+                         self._cursor, self._outcome, self._noisy_obs)
 
     # -- public views ------------------------------------------------------------------------
     @property
@@ -278,14 +276,13 @@ class MicroHandVectorEnv(VectorEnv):
             self._goals[i] = self._draw_goal(i)
         if self._disturbed:
             self._refill(np.arange(self.num_envs), np.where(autoreset, dkern.N_RESET_DRAWS, dkern.N_STEP_DRAWS))
-        records = self._records
-        dparams, frames, bounds, draws, cursor, outcome, noisy = self._disturbance
+        records, engine = self._records, self._engine
         previous = numba.get_num_threads()
         numba.set_num_threads(self._threads)
         try:
             vkern.step_batch(chosen, autoreset, self._goals, self._st, self._fs, self._masks, self._obs,
-                             *self._model, self._rules, records, dparams, self._engine.admissible, frames,
-                             bounds, draws, cursor, outcome, noisy)
+                             *self._model, self._rules, records, self._dparams, engine.admissible, engine.frames,
+                             self._obs_bound, self._draws, self._cursor, self._outcome, self._noisy_obs)
         finally:
             numba.set_num_threads(previous)
         pending = np.flatnonzero(records["pending"])
@@ -401,7 +398,7 @@ class MicroHandVectorEnv(VectorEnv):
 
     def _finish_pending(self, rows: np.ndarray) -> None:
         """Decide the success of rows near the tolerance on the float32 goals, as
-        :meth:`MicroHandEnv._succeeded` does, and complete them."""
+        :meth:`MicroHandEnv._goal_reached` does, and complete them."""
         tol = self.config.goal_tolerance
         successes = np.array(
             [bool(goal_success(self._obs[i, 0:4], self._obs[i, 4:8], tol, self._theta_max)) for i in rows.tolist()],
