@@ -280,7 +280,10 @@ def _exercise_paths() -> None:
 
 
 def _exercise_env() -> None:
-    """Env step kernels: reset, a few masked steps, a success left undecided, compute_reward."""
+    """Env step kernels: reset, a few masked steps, a success left undecided, compute_reward,
+    a pickled copy (refreshed from its arrays)."""
+    import pickle
+
     import numpy as np
 
     from .envs import _env_kernels
@@ -297,6 +300,7 @@ def _exercise_env() -> None:
             obs, info = env.reset(seed=1)
     env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
     _env_kernels.settle(env._rules, env._step, False, env._outcome, env._fs)
+    pickle.loads(pickle.dumps(env)).close()
     env.close()
 
 
