@@ -20,8 +20,8 @@ from pathlib import Path
 from micromanip_env.extras import missing_extra, missing_extra_message
 
 _COMMAND_MODULES = (
-    "micromanip_env.commands", "planner.commands", "planner.warmup", "agents.commands", "agents.ray_commands",
-    "agents.tasks",
+    "micromanip_env.commands", "planner.commands", "planner.animation", "planner.warmup", "agents.commands",
+    "agents.ray_commands", "agents.tasks",
 )
 
 _PLANNING = ("tables", "paths", "env", "gait", "search")

@@ -368,7 +368,7 @@ class PartGenerator:
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, _SPLIT_CODE[self.split], index, attempt]))
         family = self.families[int(rng.integers(len(self.families)))]
         low, high = EXTENT_RANGE
-        n_bins = int(round((high - low) / EXTENT_BIN))
+        n_bins = round((high - low) / EXTENT_BIN)
         parity = 0 if self.split == "train" else 1
         b = 2 * int(rng.integers(n_bins // 2)) + parity
         extent = low + EXTENT_BIN * (b + rng.uniform(0.02, 0.98))

@@ -12,8 +12,8 @@ import pytest
 pytest.importorskip("minari")
 pytest.importorskip("torch")
 
-import micromanip_env  # noqa: E402,F401 - registers the ids
-from agents.tasks import (  # noqa: E402
+import micromanip_env  # noqa: F401 - registers the ids
+from agents.tasks import (
     TASK_DATASETS,
     PartsExpert,
     evaluation_episodes,

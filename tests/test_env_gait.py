@@ -57,7 +57,7 @@ def test_goals_uniform_in_four_pi() -> None:
     assert np.all(np.abs(goals) <= GAIT_GOAL_BOUND)
     assert np.mean(np.abs(goals) > math.pi) > 0.6  # 3/4 expected beyond one half-turn
     assert goals.min() < -3 * math.pi and goals.max() > 3 * math.pi
-    _, info = env.reset(seed=0, options={"theta_goal": -12.5})
+    env.reset(seed=0, options={"theta_goal": -12.5})
     assert env.unwrapped.theta_goal == -12.5
     with pytest.raises(ValueError, match="outside this env's goal bound"):
         env.reset(options={"theta_goal": 13.0})

@@ -196,5 +196,5 @@ def test_vector_env_a_part_per_copy() -> None:
     for _ in range(30):
         masks = envs.action_masks()
         actions = np.array([rng.choice(np.flatnonzero(m)) for m in masks])
-        obs, rewards, terminated, truncated, infos = envs.step(actions)
+        _, _, _, _, infos = envs.step(actions)
         assert len(infos["part"]) == 3

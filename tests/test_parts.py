@@ -15,6 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
+from micromanip_env.envs.shape_encoding import shape_bounds, shape_encoding, shape_size
 from micromanip_env.geometry import PlanarObject
 from micromanip_env.params import HandParams
 from micromanip_env.parts import (
@@ -28,7 +29,6 @@ from micromanip_env.parts import (
     family_vertices,
 )
 from micromanip_env.tables import cache_dir
-from micromanip_env.envs.shape_encoding import shape_bounds, shape_encoding, shape_size
 
 splits = st.sampled_from(["train", "test"])
 
@@ -110,9 +110,8 @@ def test_bad_input() -> None:
 def test_generated_parts_pass_the_check_and_plans_reach_every_goal() -> None:
     """The first parts of each split are checked when generated; each one's planner finds a
     plan from rest to ±4π (the claim of the check) and to a goal in between."""
-    from planner import StableRotationPlanner
-
     from micromanip_env.hand import HandModel
+    from planner import StableRotationPlanner
 
     checked = 0
     for split in ("train", "test"):

@@ -230,7 +230,7 @@ def test_frames_follow_the_finger_along_its_path(headless):
     import gymnasium as gym
 
     import micromanip_env  # noqa: F401
-    from micromanip_env.envs.commands import plan_frames
+    from planner.animation import plan_frames
 
     env = gym.make("MicroHand-v0", object="b", n_samples=20)
     env.reset(seed=0)

@@ -267,7 +267,8 @@ class MicroHandPartsEnv(gym.Env[ObsType, np.int64]):
         return self._inner.compute_reward(achieved_goal, desired_goal, info)
 
     # -- episode -----------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[ObsType, dict[str, Any]]:
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[ObsType, dict[str, Any]]:
         seed = int(seed) if isinstance(seed, np.integer) else seed
         super().reset(seed=seed)
         options = dict(options or {})
