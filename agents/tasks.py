@@ -85,7 +85,6 @@ class PartsExpert:
     def expert(self) -> Any:
         """The :class:`PlannerExpert` of the current part."""
         from planner import StableRotationPlanner
-        from planner.heuristic import GaitHeuristic
 
         from .expert import PlannerExpert
 
@@ -95,9 +94,9 @@ class PartsExpert:
             self._experts.move_to_end(name)
             return entry
         inner = self.base.inner
-        search = StableRotationPlanner(inner.model, w_rot=inner.config.w_rot)
         # a gait table over the task's goals (the default covers ten turns: seconds more per part)
-        search._gait = GaitHeuristic(search.graph, max_goal=max(inner.config.goal_bound, 1e-3), cache=False)
+        search = StableRotationPlanner(inner.model, w_rot=inner.config.w_rot,
+                                       gait_goal=max(inner.config.goal_bound, 1e-3))
         entry = PlannerExpert(inner, search)
         self._experts[name] = entry
         while len(self._experts) > self.cache_size:

@@ -63,8 +63,9 @@ EXTENT_BIN = 10.0
 MIN_EDGE = 4.0
 #: attempts per index before the generator gives up (a bug, never seen)
 MAX_ATTEMPTS = 64
-#: bump when the generator or the check changes (cached verdicts are then ignored)
-PARTS_VERSION = 1
+#: bump when the generator, the check or the model it checks under (e.g. the finger-path rule) changes
+#: (cached verdicts are then ignored)
+PARTS_VERSION = 2
 
 _SPLIT_CODE = {"train": 1, "test": 2}
 _VERDICTS: dict[str, tuple[bool, str]] = {}
@@ -292,6 +293,8 @@ def _lifts(model, rules, count: int) -> list:
     lifts = []
     l = model.n_samples
     for j1, j2 in pairs.tolist():
+        if not rules.is_legal(rest, attach_action(0, j1, l), 0.0):  # e.g. no free path from home
+            continue
         state, _ = rules.apply(rest, attach_action(0, j1, l), 0.0)
         if not rules.is_legal(state, attach_action(1, j2, l), 0.0):
             continue
@@ -307,7 +310,6 @@ def _plan_check(model, goal_bound: float, w_rot: float, time_budget: float) -> t
     """Plans to ``±goal_bound`` from a state lifted off the rest (two attaches and a lift, all
     legal from rest): the resting phase, the slow part of a query from rest, is skipped."""
     from planner import StableRotationPlanner
-    from planner.heuristic import GaitHeuristic
 
     from .lattice import LatticeRules
 
@@ -315,9 +317,8 @@ def _plan_check(model, goal_bound: float, w_rot: float, time_budget: float) -> t
     lifts = _lifts(model, rules, 3)
     if not lifts:
         return False, f"part {model.obj.name!r}: no two-finger grasp reachable from rest lifts it"
-    search = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget)
     # a gait table over the checked goals only (the planner's default covers ten turns: seconds more)
-    search._gait = GaitHeuristic(search.graph, max_goal=max(goal_bound, 1e-3), cache=False)
+    search = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget, gait_goal=max(goal_bound, 1e-3))
     reason = ""
     for held in lifts:
         for goal in (goal_bound, -goal_bound):

@@ -13,12 +13,9 @@ from __future__ import annotations
 
 import heapq
 
-import numba
 import numpy as np
 
-#: One policy for every kernel (as in ``micromanip_env._kernels``): cached, IEEE semantics.
-JIT = {"cache": True, "fastmath": False, "nogil": True}
-njit = numba.njit(**JIT)
+from micromanip_env._kernels import JIT, njit  # noqa: F401 - one policy for every kernel: cached, IEEE semantics
 
 
 @njit

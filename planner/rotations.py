@@ -60,6 +60,9 @@ class StableRotationPlanner(PlannerSettings):
     :param max_expansions: expansion budget per query.
     :param time_budget: wall-clock budget per query, s.
     :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
+    :param gait_goal: largest ``|θ_goal|`` (rad) the gait table covers; ``None`` = ten turns where
+        they fit in memory (:func:`~planner.heuristic.default_max_goal`). Beyond it the planner is
+        still exact, with a weaker heuristic; a smaller table builds faster and is not cached on disk.
 
     The graph and the gait table are built on first use (or by :meth:`prepare`) and kept on
     the planner (``graph_seconds``, ``gait_seconds`` in the stats, never in ``seconds``).
@@ -71,9 +74,13 @@ class StableRotationPlanner(PlannerSettings):
 
     def __init__(
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 2_000_000,
-        time_budget: float = 60.0, heuristic: bool = True,
+        time_budget: float = 60.0, heuristic: bool = True, gait_goal: float | None = None,
     ) -> None:
         super().__init__(model, w_rot, max_expansions, time_budget, heuristic)
+        if gait_goal is not None and not (isinstance(gait_goal, int | float) and not isinstance(gait_goal, bool)
+                                          and math.isfinite(gait_goal) and gait_goal > 0):
+            raise ValueError(f"gait_goal must be a finite number of radians > 0 (or None), got {gait_goal!r}")
+        self.gait_goal = None if gait_goal is None else float(gait_goal)
         self._graph: StableRotationGraph | None = None
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
@@ -94,7 +101,10 @@ class StableRotationPlanner(PlannerSettings):
     def gait(self) -> GaitHeuristic:
         """The gait-cost table of the heuristic (built once, or read from the table cache)."""
         if self._gait is None:
-            self._gait = GaitHeuristic(self.graph, max_goal=default_max_goal(self.graph))
+            if self.gait_goal is None:
+                self._gait = GaitHeuristic(self.graph, max_goal=default_max_goal(self.graph))
+            else:
+                self._gait = GaitHeuristic(self.graph, max_goal=self.gait_goal, cache=False)
         return self._gait
 
     def prepare(self, warm_up: Sequence[float] = ()) -> float:
