@@ -374,7 +374,7 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(commands: Any, bench: Any) -> None:
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     """Add ``tasks demos|bc|evaluate`` to the ``micromanip`` parser."""
     p = commands.add_parser("tasks", help="gaiting benchmarks: expert datasets, BC, evaluation with 95%% intervals")
     sub = p.add_subparsers(dest="tasks_command", required=True)

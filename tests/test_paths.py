@@ -17,6 +17,7 @@ from micromanip_env import HandParams, PlanarObject
 from micromanip_env.finger_paths import FingerPaths, arc_nodes, path_clearance_to_fingers, polyline_length
 from micromanip_env.lattice import LatticeRules
 
+from env_arrays import kernel_arrays
 from strategies import star_polygons
 
 R = 35.0
@@ -287,8 +288,7 @@ def test_a_blocked_resting_detach_is_illegal_everywhere(models):
         start = LatticeState(0, (int(j), None, None), (None, -1, -1), True, 0.0)
         want = rules.action_mask(start, 1.0)
         assert want[DETACH] == (j in clear)
-        st, fs = engine.initial_arrays(1.0)
-        st[kern.C0], st[kern.P0] = j, kern.IN_CONTACT
+        st, fs = kernel_arrays(start, 1.0)
         mask = np.zeros(engine.n_actions, dtype=np.int8)
         obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
         kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, engine.quality2, engine.quality3,
