@@ -111,8 +111,23 @@ def _plan_record(plan: Any) -> dict[str, Any]:
             "cost": float(plan.cost), "actions": [int(a) for a in plan.actions]}
 
 
+def _unlimited_reward_budget() -> None:
+    """Give the planner reward's oracle a per-query time budget no query reaches: its default
+    (1 s) makes a query on a loaded machine count as "no plan" where it would answer on an idle
+    one, and the digest must depend on the code alone."""
+    from micromanip_env.envs import rewards
+
+    init = rewards.PlannerPotential.__init__
+    defaults = list(init.__defaults__)
+    defaults[init.__code__.co_varnames[1 : init.__code__.co_argcount].index("time_budget") - (
+        init.__code__.co_argcount - 1 - len(defaults))] = 3600.0
+    init.__defaults__ = tuple(defaults)
+
+
 def fingerprint_objects(objects: Iterable[str]) -> dict[str, dict[str, Any]]:
     from planner import StableGraspPlanner, StableRotationPlanner
+
+    _unlimited_reward_budget()
 
     sections: dict[str, Digest] = {}
 
@@ -131,8 +146,8 @@ def fingerprint_objects(objects: Iterable[str]) -> dict[str, dict[str, Any]]:
             for action in np.flatnonzero(mask):
                 nxt, cost = rules.apply(state, int(action), goal)
                 digest.add([int(action), _state_key(nxt), cost])
-        rot = StableRotationPlanner(model, time_budget=30.0)
-        grasp = StableGraspPlanner(model, time_budget=30.0)
+        rot = StableRotationPlanner(model, time_budget=600.0)
+        grasp = StableGraspPlanner(model, time_budget=600.0)
         digest = section("plans-rest")
         for goal in np.radians([-200.0, -90.0, -20.0, 0.0, 35.0, 120.0, 229.0, 400.0, 720.0]):
             digest.add([name, float(goal), _plan_record(rot.plan(float(goal)))])
