@@ -125,18 +125,22 @@ class PlannerPotential:
     :param w_rot: rotation weight of the cost.
     :param no_plan_potential: ``Φ`` where there is no plan (≤ 0).
     :param max_cached: answers the oracle keeps in memory.
-    :param time_budget: the oracle's budget per query, s (a query out of budget counts as no plan).
+    :param time_budget: the oracle's time budget per query, s: a safety net far above any query
+        measured (p99 ≤ 10 ms), so that rewards do not depend on the machine's load.
+    :param max_expansions: the oracle's expansion budget per query, the one that decides (a query
+        out of budget counts as no plan; the same state and goal always get the same reward).
     """
 
     def __init__(self, model: Any, w_rot: float, no_plan_potential: float, max_cached: int = 200_000,
-                 time_budget: float = 1.0) -> None:
+                 time_budget: float = 60.0, max_expansions: int = 2_000_000) -> None:
         try:
             from planner import StableRotationPlanner
         except ImportError as exc:  # pragma: no cover - depends on the install
             raise ImportError(
                 f"reward_mode='planner' needs planner.StableRotationPlanner: {exc}"
             ) from None
-        self.planner = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget)
+        self.planner = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget,
+                                             max_expansions=max_expansions)
         self.planner.oracle_cache_size = int(max_cached)
         self.rho = float(model.rho)
         self.no_plan_potential = float(no_plan_potential)
