@@ -29,7 +29,7 @@ import importlib.metadata
 import json
 import subprocess
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -107,9 +107,19 @@ def _info_row(info: Mapping[str, Any], theta_goal: float) -> dict[str, Any]:
 
 def record_episode(env: gym.Env, expert: PlannerExpert, seed: int, episode_id: int | None = None) -> Any:
     """Run one expert episode from ``env.reset(seed=seed)`` and return its ``minari.EpisodeBuffer``."""
+    return episode_buffer(env, expert, seed, unwrap_microhand(env), episode_id)
+
+
+def episode_buffer(env: gym.Env, expert: Any, seed: int, base: Any, episode_id: int | None = None,
+                   extra_infos: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None) -> Any:
+    """One episode of ``expert`` in ``env`` from ``env.reset(seed=seed)`` as a ``minari.EpisodeBuffer``.
+
+    :param base: the environment under the wrappers (its ``theta_goal`` goes into the infos).
+    :param extra_infos: from the last step's ``info``, more info columns, each value repeated over
+        the episode's rows (``int64``).
+    """
     from minari.data_collector import EpisodeBuffer
 
-    base = unwrap_microhand(env)
     obs, info = env.reset(seed=seed)
     expert.reset()
     observations = [obs]
@@ -129,6 +139,9 @@ def record_episode(env: gym.Env, expert: PlannerExpert, seed: int, episode_id: i
         terminations.append(bool(terminated))
         truncations.append(bool(truncated))
         done = terminated or truncated
+    columns = {key: np.stack([row[key] for row in infos]) for key in INFO_KEYS}
+    for key, value in (extra_infos(info) if extra_infos is not None else {}).items():
+        columns[key] = np.full(len(infos), value, dtype=np.int64)
     return EpisodeBuffer(
         id=episode_id,
         seed=seed,
@@ -137,7 +150,7 @@ def record_episode(env: gym.Env, expert: PlannerExpert, seed: int, episode_id: i
         rewards=rewards,
         terminations=terminations,
         truncations=truncations,
-        infos={key: np.stack([row[key] for row in infos]) for key in INFO_KEYS},
+        infos=columns,
     )
 
 

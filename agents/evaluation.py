@@ -111,18 +111,22 @@ class EpisodeResult:
         return self.optimal_cost / self.cost
 
 
+def run_episode(act: Policy, env: gym.Env, seed: int, options: dict[str, Any] | None,
+                optimal: float) -> EpisodeResult:
+    """One episode of ``act(obs, mask)`` from ``env.reset(seed=seed, options=options)``."""
+    obs, info = env.reset(seed=seed, options=options)
+    done, steps = False, 0
+    while not done:
+        obs, _, terminated, truncated, info = env.step(int(act(obs, info["action_mask"])))
+        steps += 1
+        done = terminated or truncated
+    return EpisodeResult(bool(info["is_success"]), float(info["cost_so_far"]), steps, optimal)
+
+
 def run_policy(act: Policy, env: gym.Env, goals: GoalSet) -> list[EpisodeResult]:
     """Run ``act`` once on every goal of ``goals`` (reset seed ``goals.seed + i``)."""
-    results = []
-    for i, (goal, optimal) in enumerate(zip(goals.goals, goals.optimal_costs, strict=True)):
-        obs, info = env.reset(seed=goals.seed + i, options={"theta_goal": goal})
-        done, steps = False, 0
-        while not done:
-            obs, _, terminated, truncated, info = env.step(int(act(obs, info["action_mask"])))
-            steps += 1
-            done = terminated or truncated
-        results.append(EpisodeResult(bool(info["is_success"]), float(info["cost_so_far"]), steps, optimal))
-    return results
+    return [run_episode(act, env, goals.seed + i, {"theta_goal": goal}, optimal)
+            for i, (goal, optimal) in enumerate(zip(goals.goals, goals.optimal_costs, strict=True))]
 
 
 @dataclass(frozen=True)

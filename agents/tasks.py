@@ -125,38 +125,10 @@ def _expert_for(env: gym.Env) -> Any:
 
 
 def _record(env: gym.Env, expert: Any, seed: int, episode_id: int) -> Any:
-    from minari.data_collector import EpisodeBuffer
+    from .demos import episode_buffer
 
-    from .demos import INFO_KEYS, _info_row
-
-    base = env.unwrapped
-    obs, info = env.reset(seed=seed)
-    expert.reset()
-    observations, infos = [obs], [_info_row(info, base.theta_goal)]
-    actions: list[int] = []
-    rewards: list[float] = []
-    terminations: list[bool] = []
-    truncations: list[bool] = []
-    done = False
-    while not done:
-        action = expert(obs)
-        obs, reward, terminated, truncated, info = env.step(action)
-        observations.append(obs)
-        infos.append(_info_row(info, base.theta_goal))
-        actions.append(action)
-        rewards.append(float(reward))
-        terminations.append(bool(terminated))
-        truncations.append(bool(truncated))
-        done = terminated or truncated
-    part_index = int(info.get("part_index", -1))
-    return EpisodeBuffer(
-        id=episode_id, seed=seed,
-        observations={key: np.stack([o[key] for o in observations]) for key in observations[0]},
-        actions=np.asarray(actions, dtype=np.int64), rewards=rewards, terminations=terminations,
-        truncations=truncations,
-        infos={**{key: np.stack([row[key] for row in infos]) for key in INFO_KEYS},
-               "part_index": np.full(len(infos), part_index, dtype=np.int64)},
-    )
+    return episode_buffer(env, expert, seed, env.unwrapped, episode_id,
+                          extra_infos=lambda info: {"part_index": int(info.get("part_index", -1))})
 
 
 def record_task_dataset(name: str, n_episodes: int = 500, seed: int = 0, *, overwrite: bool = False,
@@ -222,18 +194,9 @@ def evaluation_episodes(name: str, n_episodes: int, seed: int = 10_000) -> tuple
 def run_episodes(act: Callable[[Mapping[str, np.ndarray], np.ndarray], int], env: gym.Env,
                  episodes: Sequence[tuple], seed: int = 10_000) -> list[Any]:
     """Run ``act(obs, mask)`` on every episode; :class:`~agents.evaluation.EpisodeResult` each."""
-    from .evaluation import EpisodeResult
+    from .evaluation import run_episode
 
-    results = []
-    for i, (options, optimal) in enumerate(episodes):
-        obs, info = env.reset(seed=seed + i, options=options)
-        done, steps = False, 0
-        while not done:
-            obs, _, terminated, truncated, info = env.step(int(act(obs, info["action_mask"])))
-            steps += 1
-            done = terminated or truncated
-        results.append(EpisodeResult(bool(info["is_success"]), float(info["cost_so_far"]), steps, optimal))
-    return results
+    return [run_episode(act, env, seed + i, options, optimal) for i, (options, optimal) in enumerate(episodes)]
 
 
 def stratified_bootstrap(per_seed: Sequence[Sequence[float]], n_boot: int = 5000, seed: int = 0,

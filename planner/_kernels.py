@@ -155,25 +155,41 @@ def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contac
             to[f, t] = 0.0 if (contact[f] and rows[f] == t) else rest[rows[f], t] + extra
     g = np.empty(n3 + 3 * n2)
     for i in range(n3):
-        s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
-        a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
-        b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
-        c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
-        best = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
-        g[i] = best
+        g[i] = lift3_cost(to, lift3[i, 0], lift3[i, 1], lift3[i, 2])
     cost = np.empty(3)
     for i in range(n2):
-        s0, s1 = lift2[i, 0], lift2[i, 1]
-        for free in range(3):
-            a = 1 if free == 0 else 0
-            b = 1 if free == 2 else 2
-            base = detach_cost if contact[free] else 0.0
-            cost[free] = base + min(to[a, s0] + to[b, s1], to[b, s0] + to[a, s1])
-        for free in range(3):
-            kept = True
-            for other in range(3):
-                if other != free and rows[other] == rows[free] and (
-                        cost[other] < cost[free] or (cost[other] == cost[free] and other < free)):
-                    kept = False
-            g[n3 + 3 * i + free] = cost[free] if kept else np.inf
+        lift2_costs(to, lift2[i, 0], lift2[i, 1], rows, contact, detach_cost, cost)
+        g[n3 + 3 * i : n3 + 3 * i + 3] = cost
     return g
+
+
+@njit
+def lift3_cost(to: np.ndarray, s0: int, s1: int, s2: int) -> float:
+    """Least cost of sending the three fingers to samples ``s0, s1, s2`` (``to[f, t]``: finger
+    ``f`` to sample ``t``), over the six assignments."""
+    a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
+    b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
+    c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
+    return min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
+
+
+@njit
+def lift2_costs(to: np.ndarray, s0: int, s1: int, rows: np.ndarray, contact: np.ndarray, detach_cost: float,
+                out: np.ndarray) -> None:
+    """``out[free]``: least cost of sending the two fingers other than ``free`` to ``s0, s1``
+    (plus ``free``'s detach when it is in contact); ``inf`` where another finger parked at the
+    same row does it cheaper (or as cheaply with a lower index): one row per 2-finger lift state."""
+    for free in range(3):
+        a = 1 if free == 0 else 0
+        b = 1 if free == 2 else 2
+        base = detach_cost if contact[free] else 0.0
+        out[free] = base + min(to[a, s0] + to[b, s1], to[b, s0] + to[a, s1])
+    kept = np.ones(3, dtype=np.bool_)
+    for free in range(3):
+        for other in range(3):
+            if other != free and rows[other] == rows[free] and (
+                    out[other] < out[free] or (out[other] == out[free] and other < free)):
+                kept[free] = False
+    for free in range(3):
+        if not kept[free]:
+            out[free] = np.inf

@@ -27,7 +27,7 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-from ._kernels import JIT, pair_lookahead, seed_bound
+from ._kernels import JIT, lift2_costs, lift3_cost, pair_lookahead, seed_bound
 
 #: the package's kernel policy; without ``nogil``, which the clock read (object mode) cannot keep
 njit = numba.njit(**{**JIT, "nogil": False})
@@ -718,6 +718,16 @@ def lift_covered(pos: np.ndarray, length: np.ndarray, d: int) -> np.ndarray:
 
 
 @njit
+def _keep_least(heap, take, bnd, i):
+    """Keep ``(bnd, i)`` in the max-heap ``heap`` of the ``take + 1`` least ``(bound, index)``
+    pairs (stored negated): push while it has room, else replace its largest if this one is less."""
+    if len(heap) <= take:
+        heapq.heappush(heap, (-bnd, -np.int64(i)))
+    elif bnd < -heap[0][0] or (bnd == -heap[0][0] and i < -heap[0][1]):
+        heapq.heapreplace(heap, (-bnd, -np.int64(i)))
+
+
+@njit
 def lift_select(
     lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray, detach_cost: float,
     values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
@@ -780,10 +790,7 @@ def lift_select(
             s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
             if len(heap) > take and ((low[s0] + low[s1]) + low[s2]) + extra > -heap[0][0]:
                 continue  # g ≥ the sum of the least terms: the bound exceeds the heap's largest
-            a0, a1, a2 = to[0, s0], to[0, s1], to[0, s2]
-            b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
-            c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
-            g = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
+            g = lift3_cost(to, s0, s1, s2)
             if not np.isfinite(g):
                 continue
             bnd = g
@@ -791,26 +798,12 @@ def lift_select(
                 bnd += extra
             if not np.isfinite(bnd):
                 continue
-            if len(heap) <= take:
-                heapq.heappush(heap, (-bnd, -np.int64(i)))
-            elif bnd < -heap[0][0] or (bnd == -heap[0][0] and i < -heap[0][1]):
-                heapq.heapreplace(heap, (-bnd, -np.int64(i)))
+            _keep_least(heap, take, bnd, i)
     cost = np.empty(3)
     g2 = np.empty(3 * n2)
     for p in range(n2):  # 2-finger rows, one per finger left free (resting_lifts' rule)
-        s0, s1 = lift2[p, 0], lift2[p, 1]
-        for free in range(3):
-            x = 1 if free == 0 else 0
-            y = 1 if free == 2 else 2
-            base = detach_cost if contact[free] else 0.0
-            cost[free] = base + min(to[x, s0] + to[y, s1], to[y, s0] + to[x, s1])
-        for free in range(3):
-            kept = True
-            for other in range(3):
-                if other != free and rows[other] == rows[free] and (
-                        cost[other] < cost[free] or (cost[other] == cost[free] and other < free)):
-                    kept = False
-            g2[3 * p + free] = cost[free] if kept else np.inf
+        lift2_costs(to, lift2[p, 0], lift2[p, 1], rows, contact, detach_cost, cost)
+        g2[3 * p : 3 * p + 3] = cost
     for r in range(3 * n2):
         i = n3 + r
         g = g2[r]
@@ -825,10 +818,7 @@ def lift_select(
             bnd += t if t > one else one
         if not np.isfinite(bnd):
             continue
-        if len(heap) <= take:
-            heapq.heappush(heap, (-bnd, -np.int64(i)))
-        elif bnd < -heap[0][0] or (bnd == -heap[0][0] and i < -heap[0][1]):
-            heapq.heapreplace(heap, (-bnd, -np.int64(i)))
+        _keep_least(heap, take, bnd, i)
     m = len(heap)
     out_rows = np.empty(m, dtype=np.int64)
     out_b = np.empty(m)

@@ -123,20 +123,25 @@ def _is_attach_or_detach(action: int) -> bool:
     return action >= 4
 
 
+def _sample_arrays(samples: list[dict[str, Any]]) -> tuple[np.ndarray, ...]:
+    """The samples' fields as arrays: object poses ``(n, 3)``, fingers ``(n, 3, 2)``, contact
+    flags ``(n, 3)``, resting ``(n,)``, step indices ``(n,)`` and times ``(n,)``."""
+    return (np.array([s["object"] for s in samples], dtype=float),
+            np.array([s["fingers"] for s in samples], dtype=float),
+            np.array([s["contact"] for s in samples], dtype=bool),
+            np.array([bool(s["resting"]) for s in samples]),
+            np.array([int(s["step"]) for s in samples]),
+            np.array([float(s["t"]) for s in samples]))
+
+
 def verify_trajectory(data: dict[str, Any], tol: float = 1e-3, rel_travel: float = 0.01) -> list[Check]:
     """The checks of the module table on a validated record (:func:`check_record`)."""
     check_record(data)
     r = float(data["finger_radius"])
     floor = float(data["substrate_y"])
     vertices = np.asarray(data["object"]["vertices"], dtype=float)
-    samples = data["samples"]
-    poses = np.array([s["object"] for s in samples], dtype=float)
-    fingers = np.array([s["fingers"] for s in samples], dtype=float)
-    contact = np.array([s["contact"] for s in samples], dtype=bool)
-    resting = np.array([bool(s["resting"]) for s in samples])
-    steps = np.array([int(s["step"]) for s in samples])
-    times = np.array([float(s["t"]) for s in samples])
-    n = len(samples)
+    poses, fingers, contact, resting, steps, times = _sample_arrays(data["samples"])
+    n = len(poses)
     parts = [Polygon(_part_at(vertices, p)) for p in poses]
     rings = [p.exterior for p in parts]
     # signed distance from each finger centre to the outline (negative inside the part)
@@ -245,17 +250,13 @@ def draw_trajectory(data: dict[str, Any], path: str | Path, every: int | None = 
     colours = ("tab:red", "tab:green", "tab:blue")
     r = float(data["finger_radius"])
     vertices = np.asarray(data["object"]["vertices"], dtype=float)
-    samples = data["samples"]
-    poses = np.array([s["object"] for s in samples], dtype=float)
-    fingers = np.array([s["fingers"] for s in samples], dtype=float)
-    contact = np.array([s["contact"] for s in samples], dtype=bool)
-    steps = np.array([int(s["step"]) for s in samples])
+    poses, fingers, contact, _, steps, _ = _sample_arrays(data["samples"])
     fig = Figure(figsize=(7.0, 6.0))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     starts = sorted({int(np.flatnonzero(steps == k)[0]) for k in np.unique(steps)})
     if every:
-        starts = sorted(set(starts) | set(range(0, len(samples), every)))
+        starts = sorted(set(starts) | set(range(0, len(poses), every)))
     for i in starts:
         ax.add_patch(PolygonPatch(_part_at(vertices, poses[i]), fill=False, ec="0.6", lw=0.6))
     ax.add_patch(PolygonPatch(_part_at(vertices, poses[-1]), fc="0.85", ec="k", lw=1.0))
@@ -279,7 +280,7 @@ def draw_trajectory(data: dict[str, Any], path: str | Path, every: int | None = 
     ax.set_ylabel("y (µm), substrate y = 0")
     goal = data["plan"].get("theta_goal")
     name = data["object"].get("name", "part")
-    ax.set_title(f"{name}: {len(samples)} samples, {len(data['plan']['actions'])} actions"
+    ax.set_title(f"{name}: {len(poses)} samples, {len(data['plan']['actions'])} actions"
                  + (f", θ_goal = {math.degrees(goal):.1f}°" if goal is not None else ""), fontsize=10)
     ax.legend(fontsize=7, loc="upper right", ncol=3)
     path = Path(path)
