@@ -184,12 +184,12 @@ def lift2_costs(to: np.ndarray, s0: int, s1: int, rows: np.ndarray, contact: np.
         b = 1 if free == 2 else 2
         base = detach_cost if contact[free] else 0.0
         out[free] = base + min(to[a, s0] + to[b, s1], to[b, s0] + to[a, s1])
-    kept = np.ones(3, dtype=np.bool_)
+    dropped = 0  # bit f: finger f's row is dropped (no allocation: this runs once per lift state)
     for free in range(3):
         for other in range(3):
             if other != free and rows[other] == rows[free] and (
                     out[other] < out[free] or (out[other] == out[free] and other < free)):
-                kept[free] = False
+                dropped |= 1 << free
     for free in range(3):
-        if not kept[free]:
+        if (dropped >> free) & 1:
             out[free] = np.inf
