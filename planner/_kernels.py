@@ -129,8 +129,8 @@ def seed_bound(
 
 
 @njit
-def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray,
-                  detach_cost: float) -> np.ndarray:
+def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, clear: np.ndarray,
+                  rest: np.ndarray, detach_cost: float) -> np.ndarray:
     """Least cost of every lift state of the resting phase from one resting start, finger by
     finger (exact when a finger never gains by stopping on the way,
     :attr:`StableRotationGraph.resting_detach_useless`).
@@ -138,7 +138,8 @@ def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contac
     The start's three fingers are at park rows ``rows`` (``contact[f]``: finger ``f`` touches
     sample ``rows[f]`` instead). Finger ``f`` reaches target sample ``t`` at cost 0 if it touches
     ``t``, else ``C·contact[f] + rest[rows[f], t]``; a finger left free costs ``C·contact[f]``
-    and waits at row ``rows[f]``. A 3-finger lift grasp costs the least over the 6 assignments of
+    and waits at row ``rows[f]``. A finger in contact whose detach is blocked (``clear[f]``
+    false) stays where it is: it reaches no other sample and is never left free. A 3-finger lift grasp costs the least over the 6 assignments of
     fingers to its samples; a 2-finger one is one lift state per finger left free (its park row
     ``rows[free]``), ``inf`` where another finger left free waits at the same row for less (or as
     little, and comes first).
@@ -147,20 +148,36 @@ def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contac
         2-finger one its three choices of the finger left free.
     """
     n3, n2 = lift3.shape[0], lift2.shape[0]
-    l = rest.shape[1]
-    to = np.empty((3, l))  # to[f, t]: finger f to sample t
-    for f in range(3):
-        extra = detach_cost if contact[f] else 0.0
-        for t in range(l):
-            to[f, t] = 0.0 if (contact[f] and rows[f] == t) else rest[rows[f], t] + extra
+    to = finger_costs(rows, contact, clear, rest, detach_cost)
     g = np.empty(n3 + 3 * n2)
     for i in range(n3):
         g[i] = lift3_cost(to, lift3[i, 0], lift3[i, 1], lift3[i, 2])
     cost = np.empty(3)
     for i in range(n2):
-        lift2_costs(to, lift2[i, 0], lift2[i, 1], rows, contact, detach_cost, cost)
+        lift2_costs(to, lift2[i, 0], lift2[i, 1], rows, contact, clear, detach_cost, cost)
         g[n3 + 3 * i : n3 + 3 * i + 3] = cost
     return g
+
+
+@njit
+def finger_costs(rows: np.ndarray, contact: np.ndarray, clear: np.ndarray, rest: np.ndarray,
+                 detach_cost: float) -> np.ndarray:
+    """``to[f, t]``: the cost of sending finger ``f`` of a resting start to sample ``t`` (rows,
+    ``contact`` and ``clear`` as in :func:`resting_lifts`): 0 where it touches ``t`` already,
+    ``inf`` where it touches another sample and cannot detach, else its detach (if in contact)
+    and the resting attach from its park row."""
+    l = rest.shape[1]
+    to = np.empty((3, l))
+    for f in range(3):
+        extra = detach_cost if contact[f] else 0.0
+        for t in range(l):
+            if contact[f] and rows[f] == t:
+                to[f, t] = 0.0
+            elif contact[f] and not clear[f]:
+                to[f, t] = np.inf
+            else:
+                to[f, t] = rest[rows[f], t] + extra
+    return to
 
 
 @njit
@@ -174,14 +191,18 @@ def lift3_cost(to: np.ndarray, s0: int, s1: int, s2: int) -> float:
 
 
 @njit
-def lift2_costs(to: np.ndarray, s0: int, s1: int, rows: np.ndarray, contact: np.ndarray, detach_cost: float,
-                out: np.ndarray) -> None:
+def lift2_costs(to: np.ndarray, s0: int, s1: int, rows: np.ndarray, contact: np.ndarray, clear: np.ndarray,
+                detach_cost: float, out: np.ndarray) -> None:
     """``out[free]``: least cost of sending the two fingers other than ``free`` to ``s0, s1``
-    (plus ``free``'s detach when it is in contact); ``inf`` where another finger parked at the
-    same row does it cheaper (or as cheaply with a lower index): one row per 2-finger lift state."""
+    (plus ``free``'s detach when it is in contact); ``inf`` where ``free`` is in contact and its
+    detach is blocked (``clear[free]`` false), or where another finger parked at the same row
+    does it cheaper (or as cheaply with a lower index): one row per 2-finger lift state."""
     for free in range(3):
         a = 1 if free == 0 else 0
         b = 1 if free == 2 else 2
+        if contact[free] and not clear[free]:
+            out[free] = np.inf
+            continue
         base = detach_cost if contact[free] else 0.0
         out[free] = base + min(to[a, s0] + to[b, s1], to[b, s0] + to[a, s1])
     dropped = 0  # bit f: finger f's row is dropped (no allocation: this runs once per lift state)

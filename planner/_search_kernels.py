@@ -27,7 +27,7 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-from ._kernels import JIT, lift2_costs, lift3_cost, pair_lookahead, seed_bound
+from ._kernels import JIT, finger_costs, lift2_costs, lift3_cost, pair_lookahead, seed_bound
 
 #: the package's kernel policy; without ``nogil``, which the clock read (object mode) cannot keep
 njit = numba.njit(**{**JIT, "nogil": False})
@@ -729,8 +729,8 @@ def _keep_least(heap, take, bnd, i):
 
 @njit
 def lift_select(
-    lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, rest: np.ndarray, detach_cost: float,
-    values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
+    lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, clear: np.ndarray, rest: np.ndarray,
+    detach_cost: float, values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
     pair_out_cost: np.ndarray, n_samples: int, d: int, take: int, group_start: np.ndarray, group_s0: np.ndarray,
     group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
@@ -750,11 +750,7 @@ def lift_select(
     """
     n3, n2 = lift3.shape[0], lift2.shape[0]
     l = rest.shape[1]
-    to = np.empty((3, l))  # to[f, t]: finger f to sample t (as in resting_lifts)
-    for f in range(3):
-        extra = detach_cost if contact[f] else 0.0
-        for t in range(l):
-            to[f, t] = 0.0 if (contact[f] and rows[f] == t) else rest[rows[f], t] + extra
+    to = finger_costs(rows, contact, clear, rest, detach_cost)  # to[f, t]: finger f to sample t
     low = np.empty(l)  # the least finger cost per sample, a little under (a lower bound of each term)
     for t in range(l):
         m = min(to[0, t], to[1, t], to[2, t])
@@ -802,7 +798,7 @@ def lift_select(
     cost = np.empty(3)
     g2 = np.empty(3 * n2)
     for p in range(n2):  # 2-finger rows, one per finger left free (resting_lifts' rule)
-        lift2_costs(to, lift2[p, 0], lift2[p, 1], rows, contact, detach_cost, cost)
+        lift2_costs(to, lift2[p, 0], lift2[p, 1], rows, contact, clear, detach_cost, cost)
         g2[3 * p : 3 * p + 3] = cost
     for r in range(3 * n2):
         i = n3 + r

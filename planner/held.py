@@ -200,7 +200,8 @@ class CompiledSearch(SearchQuery):
         values, by_slot, group_extra = lift_gait_row(graph, gait, d)
         lifts, groups = tree.lifts, lift_groups(graph)
         chosen, g, lower, park, nxt = kernels.lift_select(
-            lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, rules.attach_cost_resting, rules.detach_cost,
+            lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, tree.clear, rules.attach_cost_resting,
+            rules.detach_cost,
             values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples, d,
             self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra)
         self.lift_rows = chosen

@@ -241,6 +241,8 @@ class RestingLifts:
         present, parks = root
         self._rows = np.array([*present, *parks], dtype=np.int64)
         self._contact = np.array([True] * len(present) + [False] * len(parks))
+        #: per finger: a contact whose straight back-off is clear (always true for a park)
+        self._clear = np.array([bool(rules.detach_clear_resting[j]) for j in present] + [True] * len(parks))
         lifts = self._lifts = lift_grasps(graph)
         self.tri, self.node, self.pos = lifts["tri"], lifts["node"], lifts["pos"]
         self._g: np.ndarray | None = None  # every lift state's cost, computed when first asked for
@@ -255,7 +257,7 @@ class RestingLifts:
 
     def _costs(self) -> None:
         lifts, rules = self._lifts, self.rules
-        self._g = _kernels.resting_lifts(lifts["tri3"], lifts["pair2"], self._rows, self._contact,
+        self._g = _kernels.resting_lifts(lifts["tri3"], lifts["pair2"], self._rows, self._contact, self._clear,
                                          rules.attach_cost_resting, rules.detach_cost)
         n3 = len(lifts["tri3"])
         self._park = np.full(len(self._g), -1, dtype=np.int64)
@@ -285,6 +287,11 @@ class RestingLifts:
     @property
     def contact(self) -> np.ndarray:
         return self._contact
+
+    @property
+    def clear(self) -> np.ndarray:
+        """Per finger: its detach is allowed (a contact with a clear back-off, or a park)."""
+        return self._clear
 
     @property
     def lifts(self) -> dict[str, np.ndarray]:
@@ -365,13 +372,17 @@ class RestingLifts:
     def moves_from(self, row: int) -> list[tuple]:
         """The resting moves from the root to lift state ``row``: the detaches of the contacts
         that move or are left free, then the attaches."""
-        rows, contact = self._rows.tolist(), self._contact.tolist()
+        rows, contact, clear = self._rows.tolist(), self._contact.tolist(), self._clear.tolist()
         targets = [int(x) for x in self._lifts["targets"][row] if x >= 0]
         free = None if self.tri[row] else int(self._lifts["free"][row])
         rest, c = self.rules.attach_cost_resting, self.rules.detach_cost
 
-        def to(f: int, t: int) -> float:
-            return 0.0 if contact[f] and rows[f] == t else float(rest[rows[f], t]) + (c if contact[f] else 0.0)
+        def to(f: int, t: int) -> float:  # as planner._kernels.finger_costs
+            if contact[f] and rows[f] == t:
+                return 0.0
+            if contact[f] and not clear[f]:
+                return math.inf
+            return float(rest[rows[f], t]) + (c if contact[f] else 0.0)
 
         fingers = [f for f in range(3) if f != free]
         best = min(itertools.permutations(fingers), key=lambda order: sum(map(to, order, targets)))

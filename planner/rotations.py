@@ -141,9 +141,7 @@ class StableRotationPlanner(PlannerSettings):
         tree = self._trees.pop(root, None)
         if tree is None:
             graph = self.graph
-            # the closed form detaches every start contact it moves: only where each detach is clear
-            clear = all(self.rules.detach_clear_resting[j] for j in root[0])
-            if root != resting_root(self.rules, self.rules.initial_state()) and graph.resting_detach_useless and clear:
+            if root != resting_root(self.rules, self.rules.initial_state()) and graph.resting_detach_useless:
                 tree = RestingLifts(self.rules, graph, root)  # every lift state at once, in closed form
             else:
                 tree = RestingTree(self.rules, root, bool(root[0]) or not graph.resting_detach_useless)

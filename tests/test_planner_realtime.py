@@ -93,6 +93,47 @@ def test_closed_form_resting_phase_matches_the_resting_tree(model):
     assert compared > 200
 
 
+def test_closed_form_resting_phase_keeps_a_contact_that_cannot_detach(model):
+    """Resting starts whose contacts include samples with a blocked back-off (made so on a random
+    third of the accessible samples): the closed form keeps such a contact where it is, as the
+    Dijkstra tree does (same 3-finger lift states and costs, no lift state without it)."""
+    rules = LatticeRules(model, 0.01)
+    graph = StableRotationGraph(rules)
+    rng = np.random.default_rng(model.n_samples + 1)
+    acc = np.flatnonzero(rules.tables.accessible)
+    rules.detach_clear_resting = rules.detach_clear_resting.copy()
+    rules.detach_clear_resting[rng.choice(acc, size=max(1, len(acc) // 3), replace=False)] = False
+    compared = stuck_starts = 0
+    for _ in range(40):
+        start = random_resting_start(rules, rng)
+        root = resting_root(rules, start)
+        stuck = [j for j in root[0] if not rules.detach_clear_resting[j]]
+        if not stuck:
+            continue
+        stuck_starts += 1
+        tree = RestingTree(rules, root, detaches=True)
+        tree.grow(math.inf)
+        want = {key: g for g, key in tree.seeds}
+        lifts = RestingLifts(rules, graph, root)
+        lifts.grow(math.inf)
+        got = {key: g for g, key in lifts.seeds}
+        assert set(got) <= set(want), root
+        for key, g in got.items():
+            assert all(j in key[0] for j in stuck), (root, key)  # a stuck contact is never left
+            assert g >= want[key] - 1e-9
+        for key, g in want.items():
+            if not key[1]:
+                assert math.isclose(got[key], g, rel_tol=1e-12, abs_tol=1e-9), (root, key)
+                compared += 1
+        for g, key in list(lifts.seeds)[:: max(1, len(lifts.seeds) // 10)]:
+            state, cost = start, 0.0
+            for a in labelled_actions(rules, start, lifts.moves_to(key), [], None):  # type: ignore[arg-type]
+                state, c = rules.apply(state, a, 0.0)
+                cost += c
+            assert resting_root(rules, state) == key and math.isclose(cost, g, rel_tol=1e-12, abs_tol=1e-9)
+    assert stuck_starts >= 5 and compared > 20, (stuck_starts, compared)
+
+
 def _reference(model, w_rot: float) -> StableRotationPlanner:
     """Plain Dijkstra with the resting phase searched state by state (the resting tree)."""
     ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False)
@@ -237,7 +278,8 @@ def test_lift_select_kernel_matches_seed_orders(model):
         _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
         for take in (1, 10, 64, len(full["g"])):
             rows, g, lower, park, nxt = kernels.lift_select(
-                lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, rules.attach_cost_resting,
+                lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, lifts.clear,
+                rules.attach_cost_resting,
                 rules.detach_cost, values, by_slot, lifts.lifts["node"], lifts.lifts["pos"], lifts.lifts["length"],
                 graph.pair_out_cost, rules.n_samples, d, take, groups["start"], groups["s0"], groups["s1"],
                 groups["s2_min"], group_extra)
