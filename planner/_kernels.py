@@ -139,10 +139,10 @@ def resting_lifts(lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contac
     sample ``rows[f]`` instead). Finger ``f`` reaches target sample ``t`` at cost 0 if it touches
     ``t``, else ``C·contact[f] + rest[rows[f], t]``; a finger left free costs ``C·contact[f]``
     and waits at row ``rows[f]``. A finger in contact whose detach is blocked (``clear[f]``
-    false) stays where it is: it reaches no other sample and is never left free. A 3-finger lift grasp costs the least over the 6 assignments of
-    fingers to its samples; a 2-finger one is one lift state per finger left free (its park row
-    ``rows[free]``), ``inf`` where another finger left free waits at the same row for less (or as
-    little, and comes first).
+    false) stays where it is: it reaches no other sample and is never left free. A 3-finger
+    lift grasp costs the least over the 6 assignments of fingers to its samples; a 2-finger one is
+    one lift state per finger left free (its park row ``rows[free]``), ``inf`` where another
+    finger left free waits at the same row for less (or as little, and comes first).
 
     :returns: ``g`` ``(n3 + 3·n2,)``: the 3-finger lift grasps in the order of ``lift3``, then per
         2-finger one its three choices of the finger left free.
