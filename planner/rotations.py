@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from micromanip_env.hand import HandModel
-from micromanip_env.lattice import LatticeState
+from micromanip_env.lattice import LatticeState, decode_action
 
 from .graph import StableRotationGraph
 from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
@@ -133,7 +133,19 @@ class StableRotationPlanner(PlannerSettings):
                 if self.graph.resting_detach_useless:  # other resting starts: their lift states' gait values
                     for d in gait_offsets(self.gait, 0):
                         lift_gait_row(self.graph, self.gait, d)
+            self._warm_other_start(float(warm_up[0]))
         return time.perf_counter() - t0
+
+    def _warm_other_start(self, theta_goal: float) -> None:
+        """Plan ``theta_goal`` once from a resting start other than the rest start (a finger on the
+        first sample it can attach to), so that the first such query loads no kernel and builds
+        no goal-independent table; the planner keeps no state of it but its trees."""
+        start = self.rules.initial_state()
+        legal = np.flatnonzero(self.rules.action_mask(start, theta_goal))
+        attaches = [int(a) for a in legal if decode_action(int(a), self.rules.n_samples).kind == "attach"]
+        if attaches:
+            state, _ = self.rules.apply(start, attaches[0], theta_goal)
+            self.plan(theta_goal, start=state)
 
     def _tree(self, start: LatticeState) -> RestingTree:
         """The resting tree rooted at a resting start, kept for later queries (a few roots)."""
