@@ -246,6 +246,17 @@ def seed_select(f: np.ndarray, rest: np.ndarray, n_rest: int, take: int) -> np.n
 
 
 @njit
+def read_clock() -> float:
+    """``time.perf_counter()`` from compiled code. Numba compiles its object-mode block once per
+    process, on the first call (tenths of a second; its on-disk cache does not keep it), and
+    every kernel calling this function shares that compilation:
+    :meth:`~planner.rotations.StableRotationPlanner.prepare` calls it, so that no query pays it."""
+    with numba.objmode(now="float64"):
+        now = time.perf_counter()
+    return now
+
+
+@njit
 def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> HeldResult:
     """One held search (the records: :class:`HeldGraph`, :class:`GaitTable`, :class:`HeldQuery`,
     :class:`LiftSeeds`); returns a :class:`HeldResult`."""
@@ -431,8 +442,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             status = OUT_OF_EXPANSIONS
             break
         if expansions % 256 == 0:
-            with numba.objmode(now="float64"):
-                now = time.perf_counter()
+            now = read_clock()
             if now > deadline:
                 status = OUT_OF_TIME
                 break

@@ -35,6 +35,7 @@ import numpy as np
 from micromanip_env.hand import HandModel
 from micromanip_env.lattice import LatticeState, decode_action
 
+from ._search_kernels import read_clock
 from .graph import StableRotationGraph
 from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
 from .heuristic import GaitHeuristic, default_max_goal
@@ -117,6 +118,7 @@ class StableRotationPlanner(PlannerSettings):
         :returns: seconds spent.
         """
         t0 = time.perf_counter()
+        read_clock()  # the search's budget clock, compiled once per process
         _ = self.graph
         if self.heuristic:
             _ = self.gait

@@ -68,7 +68,8 @@ def _exercise_search() -> None:
 GAIT = KernelGroup("gait", ("planner._kernels:backward_gait_dijkstra", "planner._kernels:first_attach_bound"),
                    f"{__name__}:_exercise_gait", 1.0, (TABLES, PATHS))
 SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner._search_kernels:seed_table_values",
-                                "planner._search_kernels:seed_orders", "planner._search_kernels:lift_select"),
+                                "planner._search_kernels:seed_orders", "planner._search_kernels:lift_select",
+                                "planner._search_kernels:read_clock"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
 PLANNER_GROUPS = (GAIT, SEARCH)
 #: Every kernel group, in the order they are compiled.
