@@ -32,6 +32,7 @@ from .bc import BCConfig, pretrain_maskable_ppo
 __all__ = [
     "ALGORITHMS",
     "PROJECT_KEYS",
+    "VEC_ENVS",
     "ZOO_KEYS",
     "AgentConfig",
     "algorithm_class",
@@ -52,6 +53,10 @@ ALGORITHMS: dict[str, tuple[str, str]] = {
 ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "env_kwargs")
 #: this project's keys (every RL algorithm)
 PROJECT_KEYS = ("eval_freq", "eval_episodes", "eval_seed", "checkpoint_freq")
+#: ``vec_env`` (RL): ``batched`` steps the ``n_envs`` copies in one numba call
+#: (:class:`agents.vec_env.BatchedVecEnv`, the default where the id has one), ``dummy`` one
+#: ``gym.make`` copy after the other (SB3's ``DummyVecEnv``); both play the same episodes
+VEC_ENVS = ("batched", "dummy")
 #: arguments of the BC trainers that training sets itself rather than the file
 _TRAINER_ARGS = ("seed", "progress")
 #: keys of behaviour cloning (``bc.yml``): the dataset, the fields of :class:`~agents.bc.BCConfig`
@@ -83,7 +88,7 @@ def known_keys(algo: str) -> tuple[str, ...]:
     params = inspect.signature(algorithm_class(algo).__init__).parameters
     hyper = tuple(p for p in params if p not in _NOT_HYPERPARAMETERS)
     extra = ("bc_pretrain",) if algo == "bc_maskable_ppo" else ()
-    return ZOO_KEYS + PROJECT_KEYS + extra + hyper
+    return ZOO_KEYS + PROJECT_KEYS + ("vec_env",) + extra + hyper
 
 
 def linear_schedule(initial: float) -> Callable[[float], float]:
@@ -138,6 +143,7 @@ class AgentConfig:
     :param hyperparams: the algorithm's constructor arguments (converted: schedules, activations).
     :param raw: the entry as written (JSON-able; kept with the trained agent).
     :param source: the file it came from.
+    :param vec_env: how the ``n_envs`` copies are stepped (:data:`VEC_ENVS`).
     """
 
     algo: str
@@ -154,6 +160,7 @@ class AgentConfig:
     bc_pretrain: dict[str, Any] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    vec_env: str = "dummy"
 
 
 def as_count(name: str, value: Any, low: int = 1) -> int:
@@ -214,7 +221,7 @@ def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | N
     env_kwargs = dict(entry.get("env_kwargs") or {})
     MicroHandConfig.check_keys(env_kwargs, where=f"{where} env_kwargs")
     MicroHandConfig.from_dict(env_kwargs)  # validates the values
-    specials = set(ZOO_KEYS) | set(PROJECT_KEYS) | {"bc_pretrain"}
+    specials = set(ZOO_KEYS) | set(PROJECT_KEYS) | {"bc_pretrain", "vec_env"}
     hyper = {k: _convert(k, v) for k, v in entry.items() if k not in specials}
     project = {k: as_count(f"{where}: {k}", entry[k]) for k in PROJECT_KEYS if k in entry}
     pretrain = dict(entry.get("bc_pretrain") or {})
@@ -231,8 +238,16 @@ def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | N
             raise ValueError(f"{where}: missing {key!r}")
     if not isinstance(entry["policy"], str):
         raise ValueError(f"{where}: policy must be a class name, got {entry['policy']!r}")
+    from .vec_env import BATCHED_IDS
+
+    vec_env = entry.get("vec_env", "batched" if env_id in BATCHED_IDS else "dummy")
+    if vec_env not in VEC_ENVS:
+        raise ValueError(f"{where}: vec_env must be one of {list(VEC_ENVS)}, got {vec_env!r}")
+    if vec_env == "batched" and env_id not in BATCHED_IDS:
+        raise ValueError(f"{where}: vec_env 'batched' needs one of {list(BATCHED_IDS)}, got {env_id!r}; "
+                         "use vec_env: dummy")
     return AgentConfig(
         algo, env_id, as_count(f"{where}: n_timesteps", entry["n_timesteps"]), entry["policy"],
         as_count(f"{where}: n_envs", entry.get("n_envs", 1)), env_kwargs, hyper,
-        bc_pretrain=pretrain, raw=dict(entry), source=str(path), **project,
+        bc_pretrain=pretrain, raw=dict(entry), source=str(path), vec_env=vec_env, **project,
     )

@@ -21,7 +21,8 @@ from typing import Any
 
 from .evaluation import GoalSet, evaluate_policy, make_eval_env
 from .hyperparams import AgentConfig, algorithm_class
-from .runs import AGENT_FILE, BC_FILE, CURVE_FILE, MODEL_FILE, policy_of, write_json
+from .runs import AGENT_FILE, BC_FILE, CURVE_FILE, MASKED, MODEL_FILE, policy_of, write_json
+from .vec_env import BatchedVecEnv, evaluate_batched, make_batched_eval_env
 
 __all__ = ["BC_CHECKPOINTS", "TrainResult", "default_run_dir", "train"]
 
@@ -61,12 +62,18 @@ class _Curve:
         self.env = make_eval_env(config.env_id, config.env_kwargs)
         self.goals = GoalSet.draw(self.env, config.eval_episodes, config.eval_seed)
         self.algo = config.algo
+        #: the goals' episodes all at once (SB3 models on an id with a batched twin)
+        self.batched = make_batched_eval_env(config.env_id, len(self.goals), config.env_kwargs) \
+            if config.vec_env == "batched" and config.algo != "bc" else None
         self.path = folder / CURVE_FILE
         self.data: dict[str, list[float]] = {"timesteps": [], "success_rate": [], "score": [],
                                               "mean_cost": [], "seconds": []}
 
     def __call__(self, model: Any, timesteps: int, seconds: float) -> dict[str, float]:
-        row = evaluate_policy(policy_of(model, self.algo), self.env, self.goals, self.algo, self.algo)
+        if self.batched is not None:
+            row = evaluate_batched(model, self.batched, self.goals, self.algo, self.algo, self.algo in MASKED)
+        else:
+            row = evaluate_policy(policy_of(model, self.algo), self.env, self.goals, self.algo, self.algo)
         record = {"timesteps": timesteps, "success_rate": row.success_rate, "score": row.score,
                   "mean_cost": row.mean_cost, "seconds": seconds}
         for key, value in record.items():
@@ -128,6 +135,10 @@ def _make_vec_env(config: AgentConfig, seed: int) -> Any:
 
     import micromanip_env  # noqa: F401  (registers the environments)
 
+    if config.vec_env == "batched":
+        env = BatchedVecEnv(config.env_id, config.n_envs, config.env_kwargs)
+        env.seed(seed)  # copy i: seed + i at the first reset, as make_vec_env seeds them
+        return env
     return make_vec_env(config.env_id, n_envs=config.n_envs, seed=seed, env_kwargs=dict(config.env_kwargs),
                         vec_env_cls=DummyVecEnv)
 

@@ -31,11 +31,11 @@ MicroHand-v0:
 MicroHandGait-v0:
   n_timesteps: !!float 2e6
   policy: MultiInputPolicy
-  n_envs: 8
+  n_envs: 64         # batched (one numba call steps all 64); n_envs × n_steps = 2048 as with 8 × 256
   env_kwargs:
     object: b
     reward_mode: dense
-  n_steps: 256
+  n_steps: 32
   batch_size: 512
   n_epochs: 10
   gamma: 0.995
