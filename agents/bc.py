@@ -206,7 +206,7 @@ def _accuracy(network: Any, inputs: Any, infeasible: Any, actions: Any) -> float
 def train_bc(
     demos: Demonstrations, config: BCConfig | None = None, *, observation_space: Any | None = None,
     metadata: Mapping[str, Any] | None = None, progress: bool = True, log: Any | None = None,
-    checkpoint: Any | None = None,
+    checkpoint: Any | None = None, init: BCPolicy | None = None,
 ) -> tuple[BCPolicy, dict[str, list[float]]]:
     """Fit a :class:`BCPolicy` to demonstrations (cross-entropy over masked logits).
 
@@ -219,6 +219,8 @@ def train_bc(
     :param log: optional ``callable(epoch, record)`` called after each epoch.
     :param checkpoint: optional ``callable(epoch, policy)`` called after each epoch (the policy
         as trained so far; :meth:`BCPolicy.save` it to keep it).
+    :param init: continue training this policy (its network, keys and input scaling; it is
+        trained in place) instead of a new one.
     :returns: the policy and its history (``loss``, ``train_accuracy``, ``val_accuracy`` per epoch).
     """
     import torch
@@ -238,8 +240,15 @@ def train_bc(
         from .features import bounds_scale
 
         offset, scale = bounds_scale(observation_space)
-    policy = BCPolicy(flat.shape[1], n_actions, config.hidden_sizes, keys,
-                      {**dict(metadata or {}), "bc_config": asdict(config)}, offset, scale)
+    if init is None:
+        policy = BCPolicy(flat.shape[1], n_actions, config.hidden_sizes, keys,
+                          {**dict(metadata or {}), "bc_config": asdict(config)}, offset, scale)
+    else:
+        if init.n_inputs != flat.shape[1] or init.n_actions != n_actions or list(init.keys) != keys:
+            raise ValueError(f"init: a policy of {init.n_inputs} inputs and {init.n_actions} actions over keys "
+                             f"{list(init.keys)} cannot continue on {flat.shape[1]} inputs, {n_actions} actions, "
+                             f"keys {keys}")
+        policy = init
     net = policy.network
     inputs = policy.scaled(flat)
     infeasible = masks == 0

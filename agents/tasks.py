@@ -20,6 +20,7 @@ import json
 import time
 import warnings
 from collections import OrderedDict
+from dataclasses import asdict
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -270,6 +271,51 @@ def _bc(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dagger(args: argparse.Namespace) -> int:
+    from .bc import BCConfig
+    from .dagger import DaggerConfig, dagger
+    from .demos import load_demonstrations
+
+    out = Path(args.out) / args.task
+    out.mkdir(parents=True, exist_ok=True)
+    demos = load_demonstrations(TASK_DATASETS[args.task])
+    train_env = make_task_env(args.task)
+    expert = _expert_for(train_env)
+    env, episodes = evaluation_episodes(args.task, args.eval_episodes)
+    config = DaggerConfig(rounds=args.rounds, episodes_per_round=args.episodes_per_round, max_steps=args.max_steps,
+                          rampdown_rounds=args.rampdown_rounds,
+                          round_epochs=args.round_epochs if args.round_epochs > 0 else None)
+    per_seed, rounds = [], {}
+    for seed in args.seeds:
+        bc_config = BCConfig(hidden_sizes=tuple(args.hidden), epochs=args.epochs, batch_size=args.batch_size,
+                             learning_rate=args.lr, seed=seed)
+
+        def report(r: int, policy: Any, record: dict[str, Any], seed: int = seed) -> None:
+            print(f"seed {seed} round {r}: beta {record['beta']:.2f}, {record['transitions']} transitions "
+                  f"(+{record['labelled']}), val accuracy {record['val_accuracy']:.3f}, {record['seconds']:.0f} s",
+                  flush=True)
+
+        policy, records = dagger(train_env, expert, demos, bc_config, config,
+                                 observation_space=train_env.observation_space, after_round=report)
+        policy.save(out / f"dagger_seed{seed}.pt")
+        rounds[seed] = records
+
+        def act(obs, mask, policy=policy):
+            return int(policy.predict(obs, action_masks=mask)[0])
+
+        results = run_episodes(act, env, episodes)
+        per_seed.append(results)
+        print(f"seed {seed}: DAgger success {np.mean([r.success for r in results]):.3f}, "
+              f"score {np.mean([r.score for r in results]):.3f}", flush=True)
+    summary = {"task": args.task, "agent": "dagger", "demo_episodes": int(demos.episodes.max()) + 1,
+               "demo_steps": len(demos), "epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr,
+               "hidden": args.hidden, "dagger": asdict(config),
+               **_summary(per_seed), "rounds": rounds}
+    (out / "dagger.json").write_text(json.dumps(summary, indent=2))
+    _print_summary(summary)
+    return 0
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     env, episodes = evaluation_episodes(args.task, args.eval_episodes)
     if not args.runs:
@@ -343,8 +389,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     sub = p.add_subparsers(dest="tasks_command", required=True)
     d = sub.add_parser("demos", help="record a task's expert dataset (Minari)")
     b = sub.add_parser("bc", help="train BC on a task's dataset for some seeds and evaluate it")
+    g = sub.add_parser("dagger", help="DAgger from a task's dataset (the planner labels the learner's states)")
     e = sub.add_parser("evaluate", help="evaluate the closed-loop planner on a task's held-out episodes")
-    for q in (d, b, e):
+    for q in (d, b, g, e):
         q.add_argument("--task", choices=sorted(TASKS), default="gait-b", help="task (default: gait-b)")
     d.add_argument("--episodes", type=int, default=500, help="episodes (default: 500)")
     d.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
@@ -360,6 +407,18 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     for q in (b, e):
         q.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes (default: 100)")
     b.set_defaults(handler=_bc)
+    for option in ("--seeds", "--epochs", "--hidden", "--batch-size", "--lr", "--out"):
+        action = next(a for a in b._actions if option in a.option_strings)
+        g.add_argument(option, type=action.type, nargs=action.nargs, default=action.default, help=action.help)
+    g.add_argument("--rounds", type=int, default=3, help="rounds after the demonstrations (default: 3)")
+    g.add_argument("--episodes-per-round", type=int, default=200, help="learner episodes per round (default: 200)")
+    g.add_argument("--max-steps", type=int, default=60, help="steps of a learner episode at most (default: 60)")
+    g.add_argument("--rampdown-rounds", type=int, default=1,
+                   help="the expert's share β falls to 0 over this many rounds (default: 1)")
+    g.add_argument("--round-epochs", type=int, default=10,
+                   help="epochs of each later round, continuing the policy (0: retrain from scratch; default: 10)")
+    g.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes (default: 100)")
+    g.set_defaults(handler=_dagger)
     e.add_argument("--runs", nargs="*", default=[],
                    help="micromanip train run folders (one per seed) to evaluate instead of the planner")
     e.add_argument("--json", default=None, help="also write the summary to this JSON file")

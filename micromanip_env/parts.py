@@ -311,14 +311,12 @@ def _plan_check(model, goal_bound: float, w_rot: float, time_budget: float) -> t
     legal from rest): the resting phase, the slow part of a query from rest, is skipped."""
     from planner import StableRotationPlanner
 
-    from .lattice import LatticeRules
-
-    rules = LatticeRules(model, w_rot=w_rot)
-    lifts = _lifts(model, rules, 3)
+    # a gait table over the checked goals only (the planner's default covers ten turns: seconds
+    # more); the lifts are found with the planner's own rules (one set of finger-path tables)
+    search = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget, gait_goal=max(goal_bound, 1e-3))
+    lifts = _lifts(model, search.rules, 3)
     if not lifts:
         return False, f"part {model.obj.name!r}: no two-finger grasp reachable from rest lifts it"
-    # a gait table over the checked goals only (the planner's default covers ten turns: seconds more)
-    search = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget, gait_goal=max(goal_bound, 1e-3))
     reason = ""
     for held in lifts:
         for goal in (goal_bound, -goal_bound):
