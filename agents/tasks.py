@@ -53,14 +53,20 @@ def _task(name: str) -> tuple[str, dict[str, Any]]:
     return env_id, dict(kwargs)
 
 
+def _task_eval_kwargs(name: str) -> dict[str, Any]:
+    env_id, kwargs = _task(name)
+    kwargs = {k: v for k, v in kwargs.items() if k not in ("split", "num_parts")}
+    kwargs.update(_EVAL_KWARGS[env_id])
+    return kwargs
+
+
 def make_task_env(name: str, evaluation: bool = False, **overrides: Any) -> gym.Env:
     """The training (or, with ``evaluation``, the evaluation) environment of a task."""
     import micromanip_env  # noqa: F401  (registers the environments)
 
     env_id, kwargs = _task(name)
     if evaluation:
-        kwargs = {k: v for k, v in kwargs.items() if k not in ("split", "num_parts")}
-        kwargs.update(_EVAL_KWARGS[env_id])
+        kwargs = _task_eval_kwargs(name)
     kwargs.update(overrides)
     return gym.make(env_id, **kwargs)
 
@@ -323,12 +329,23 @@ def _evaluate(args: argparse.Namespace) -> int:
         results = run_episodes(lambda obs, mask: expert(obs), env, episodes)
         _print_summary({"task": args.task, "agent": "planner (closed loop)", **_summary([results])})
         return 0
-    from .runs import load_agent, policy_of
+    from .runs import MASKED, load_agent, policy_of
+    from .vec_env import BATCHED_IDS, _make_vector, run_batched
 
+    env_id, _ = _task(args.task)
     per_seed = []
     for run in args.runs:
         agent = load_agent(run)
-        per_seed.append(run_episodes(policy_of(agent.model, agent.algo), env, episodes))
+        if env_id in BATCHED_IDS and agent.algo != "bc" and not args.sequential:
+            # every episode at once in the batched twin of the evaluation environment: the
+            # same episodes as one after the other (agents.vec_env.run_batched)
+            from .evaluation import GoalSet
+
+            goals = GoalSet(tuple(o["theta_goal"] for o, _ in episodes), tuple(c for _, c in episodes), 10_000)
+            venv = _make_vector(env_id, len(goals), _task_eval_kwargs(args.task))
+            per_seed.append(run_batched(agent.model, venv, goals, agent.algo in MASKED))
+        else:
+            per_seed.append(run_episodes(policy_of(agent.model, agent.algo), env, episodes))
     summary = {"task": args.task, "agent": agent.algo, "runs": [str(r) for r in args.runs], **_summary(per_seed)}
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
@@ -422,6 +439,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     e.add_argument("--runs", nargs="*", default=[],
                    help="micromanip train run folders (one per seed) to evaluate instead of the planner")
     e.add_argument("--json", default=None, help="also write the summary to this JSON file")
+    e.add_argument("--sequential", action="store_true",
+                   help="run the episodes one after the other (default: all at once where the task has a batched env)")
     e.set_defaults(handler=_evaluate)
     c = sub.add_parser("plot", help="learning curves of BC runs (bc.json) and RL runs (curve JSON files)")
     c.add_argument("--bc", nargs="*", default=[], help="bc.json files of micromanip tasks bc")

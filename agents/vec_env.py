@@ -21,14 +21,14 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from .evaluation import EVAL_OVERRIDES, LONG_EPISODE_IDS, _REWARD_KEYS, EpisodeResult, EvalRow, GoalSet, summarise
 
-__all__ = ["BATCHED_IDS", "BatchedVecEnv", "evaluate_batched", "make_batched_eval_env"]
+__all__ = ["BATCHED_IDS", "BatchedVecEnv", "evaluate_batched", "make_batched_eval_env", "run_batched"]
 
 #: ids whose vector env plays the single environment's episodes copy by copy (the parts task
 #: draws a part per copy and is not among them)
@@ -172,10 +172,18 @@ def evaluate_batched(model: Any, venv: Any, goals: GoalSet, agent: str, algo: st
     :return: the row :func:`agents.evaluation.evaluate_policy` gives (copy ``i`` is reset with
         seed ``goals.seed + i`` and goal ``goals.goals[i]``).
     """
+    t0 = time.perf_counter()
+    results = run_batched(model, venv, goals, masked)
+    return summarise(agent, algo, results, time.perf_counter() - t0, train_steps, train_seconds, demo_steps)
+
+
+def run_batched(model: Any, venv: Any, goals: GoalSet, masked: bool = True) -> list[EpisodeResult]:
+    """The :class:`~agents.evaluation.EpisodeResult` of every goal, as
+    :func:`agents.evaluation.run_policy` gives them, from one batched run (see
+    :func:`evaluate_batched`)."""
     n = len(goals)
     if venv.num_envs != n:
         raise ValueError(f"the vector env must have one copy per goal ({n}), got num_envs={venv.num_envs}")
-    t0 = time.perf_counter()
     obs, infos = venv.reset(seed=[goals.seed + i for i in range(n)],
                             options={"theta_goal": np.asarray(goals.goals, dtype=np.float64)})
     masks = infos["action_mask"]
@@ -197,6 +205,5 @@ def evaluate_batched(model: Any, venv: Any, goals: GoalSet, agent: str, algo: st
         success[ended] = infos["is_success"][ended]
         cost[ended] = infos["cost_so_far"][ended]
         live &= ~ended
-    results: Sequence[EpisodeResult] = [
-        EpisodeResult(bool(success[i]), float(cost[i]), int(length[i]), goals.optimal_costs[i]) for i in range(n)]
-    return summarise(agent, algo, results, time.perf_counter() - t0, train_steps, train_seconds, demo_steps)
+    return [EpisodeResult(bool(success[i]), float(cost[i]), int(length[i]), goals.optimal_costs[i])
+            for i in range(n)]
