@@ -118,3 +118,27 @@ def test_bad_input_is_rejected(tmp_path):
     path.write_text(yaml.safe_dump({"MicroHandParts-v0": {**PPO, "env_kwargs": {}, "vec_env": "batched"}}))
     with pytest.raises(ValueError, match="vec_env 'batched' needs"):
         load_agent_config(path)
+
+
+def test_tasks_evaluate_batched_equals_sequential(tmp_path):
+    """``micromanip tasks evaluate --runs`` on the gait task: all episodes at once (default) or
+    one after the other (``--sequential``) give the same summary."""
+    import json
+
+    import yaml
+
+    from agents.cli import main
+
+    path = tmp_path / "maskable_ppo.yml"
+    path.write_text(yaml.safe_dump({"MicroHandGait-v0": {**PPO, "n_timesteps": 128, "env_kwargs": {"object": "b"}}}))
+    run = tmp_path / "run"
+    assert main(["train", str(path), "--seed", "1", "--out", str(run), "--no-progress"]) == 0
+    out = {}
+    for mode in ("batched", "sequential"):
+        extra = ["--sequential"] if mode == "sequential" else []
+        assert main(["tasks", "evaluate", "--task", "gait-b", "--eval-episodes", "3", "--runs", str(run),
+                     "--json", str(tmp_path / f"{mode}.json"), *extra]) == 0
+        out[mode] = json.loads((tmp_path / f"{mode}.json").read_text())
+    assert out["batched"]["episodes_per_seed"] == 3
+    for key in ("success", "score", "length"):
+        assert out["batched"][key] == out["sequential"][key], key
