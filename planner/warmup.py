@@ -55,8 +55,10 @@ def _exercise_search() -> None:
     """The compiled search: a query from the rest start (lift states ordered by the gait table),
     then from the first resting state of its plan after the rest start (lift states in closed
     form, :func:`planner._search_kernels.lift_select`)."""
+    from ._search_kernels import read_clock
     from .rotations import StableRotationPlanner
 
+    read_clock()  # called from Python by prepare(), and from the search
     planner = StableRotationPlanner(exercise_model())
     plan = planner.plan(math.radians(100))
     later = [s for s in plan.states[1:] if s.resting]
