@@ -41,7 +41,7 @@ __all__ = [
 #: environment settings of every evaluation (on top of the agent's training ``env_kwargs``)
 EVAL_OVERRIDES: dict[str, Any] = {"infeasible_action": "terminate", "max_episode_steps": 32}
 #: ids evaluated with their own episode length (their optimal plans run past 32 steps)
-LONG_EPISODE_IDS = ("MicroHandGait-v0",)
+LONG_EPISODE_IDS = ("MicroHandGait-v0", "MicroHandParts-v0")
 #: training-only settings dropped for evaluation (they change rewards, not the task)
 _REWARD_KEYS = ("reward_mode", "travel_weight", "progress_weight", "success_bonus", "drop_penalty",
                 "infeasible_penalty", "gamma", "no_plan_potential")

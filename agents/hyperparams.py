@@ -57,6 +57,8 @@ PROJECT_KEYS = ("eval_freq", "eval_episodes", "eval_seed", "checkpoint_freq")
 #: (:class:`agents.vec_env.BatchedVecEnv`, the default where the id has one), ``dummy`` one
 #: ``gym.make`` copy after the other (SB3's ``DummyVecEnv``); both play the same episodes
 VEC_ENVS = ("batched", "dummy")
+#: ``env_kwargs`` of ``MicroHandParts-v0`` beside the configuration's (the pool of parts)
+PARTS_ENV_KEYS = ("split", "num_parts", "parts", "part_seed", "shape_points", "cache_size")
 #: arguments of the BC trainers that training sets itself rather than the file
 _TRAINER_ARGS = ("seed", "progress")
 #: keys of behaviour cloning (``bc.yml``): the dataset, the fields of :class:`~agents.bc.BCConfig`
@@ -219,8 +221,11 @@ def load_agent_config(path: str | Path, algo: str | None = None, env_id: str | N
         raise ValueError(f"{where}: expected a mapping of hyper-parameters")
     _check(where, entry, known_keys(algo))
     env_kwargs = dict(entry.get("env_kwargs") or {})
-    MicroHandConfig.check_keys(env_kwargs, where=f"{where} env_kwargs")
-    MicroHandConfig.from_dict(env_kwargs)  # validates the values
+    # the parts env's own keyword arguments (its pool of parts) are checked by the env itself
+    own = PARTS_ENV_KEYS if env_id == "MicroHandParts-v0" else ()
+    config_kwargs = {k: v for k, v in env_kwargs.items() if k not in own}
+    MicroHandConfig.check_keys(config_kwargs, where=f"{where} env_kwargs")
+    MicroHandConfig.from_dict(config_kwargs)  # validates the values
     specials = set(ZOO_KEYS) | set(PROJECT_KEYS) | {"bc_pretrain", "vec_env"}
     hyper = {k: _convert(k, v) for k, v in entry.items() if k not in specials}
     project = {k: as_count(f"{where}: {k}", entry[k]) for k in PROJECT_KEYS if k in entry}

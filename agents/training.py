@@ -19,12 +19,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
 from .evaluation import GoalSet, evaluate_policy, make_eval_env
 from .hyperparams import AgentConfig, algorithm_class
 from .runs import AGENT_FILE, BC_FILE, CURVE_FILE, MASKED, MODEL_FILE, policy_of, write_json
 from .vec_env import BatchedVecEnv, evaluate_batched, make_batched_eval_env
 
-__all__ = ["BC_CHECKPOINTS", "TrainResult", "default_run_dir", "train"]
+__all__ = ["BC_CHECKPOINTS", "FiniteReward", "TrainResult", "default_run_dir", "train"]
 
 #: A behaviour-cloning run keeps this many intermediate policies in ``checkpoints/`` (every
 #: ``epochs // BC_CHECKPOINTS`` epochs), beside the final ``policy.pt``.
@@ -55,12 +57,44 @@ def default_run_dir(config: AgentConfig, seed: int) -> Path:
     return Path("runs") / f"{config.algo}-{obj}-s{seed}"
 
 
+def _parts_episodes(env: Any, n_episodes: int, seed: int) -> list[tuple[dict[str, Any], float]]:
+    """The learning curve's episodes on ``MicroHandParts-v0``: goal ``i`` from ``default_rng(seed)``
+    on part ``i mod num_parts`` of the training pool (the test parts stay for the final
+    evaluation, ``micromanip tasks evaluate --task parts``), with the planner's optimal cost."""
+    import numpy as np
+
+    from .tasks import PartsExpert
+
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
+        raise ValueError(f"the number of evaluation goals must be an integer ≥ 1, got {n_episodes!r}")
+    base = env.unwrapped
+    low, high = base.config.goal_range
+    rng = np.random.default_rng(seed)
+    expert = PartsExpert(env)
+    n_parts = base.num_parts
+    episodes = []
+    for i in range(n_episodes):
+        options: dict[str, Any] = {"theta_goal": float(rng.uniform(low, high))}
+        if n_parts is not None:
+            options["part_index"] = i % n_parts
+        env.reset(seed=seed + i, options=options)
+        episodes.append((options, expert.optimal_cost(options["theta_goal"])))
+    return episodes
+
+
 class _Curve:
     """Periodic greedy evaluation on fixed goals, kept as a learning curve."""
 
     def __init__(self, config: AgentConfig, folder: Path) -> None:
         self.env = make_eval_env(config.env_id, config.env_kwargs)
-        self.goals = GoalSet.draw(self.env, config.eval_episodes, config.eval_seed)
+        #: MicroHandParts-v0: (reset options, optimal cost) of each episode, on the training pool
+        self.episodes: list[tuple[dict[str, Any], float]] | None = None
+        if config.env_id == "MicroHandParts-v0":
+            self.episodes = _parts_episodes(self.env, config.eval_episodes, config.eval_seed)
+            self.goals = GoalSet(tuple(o["theta_goal"] for o, _ in self.episodes),
+                                 tuple(c for _, c in self.episodes), config.eval_seed)
+        else:
+            self.goals = GoalSet.draw(self.env, config.eval_episodes, config.eval_seed)
         self.algo = config.algo
         #: the goals' episodes all at once (SB3 models on an id with a batched twin)
         self.batched = make_batched_eval_env(config.env_id, len(self.goals), config.env_kwargs) \
@@ -72,6 +106,14 @@ class _Curve:
     def __call__(self, model: Any, timesteps: int, seconds: float) -> dict[str, float]:
         if self.batched is not None:
             row = evaluate_batched(model, self.batched, self.goals, self.algo, self.algo, self.algo in MASKED)
+        elif self.episodes is not None:
+            from .evaluation import run_episode, summarise
+
+            t0 = time.perf_counter()
+            act = policy_of(model, self.algo)
+            results = [run_episode(act, self.env, self.goals.seed + i, dict(options), optimal)
+                       for i, (options, optimal) in enumerate(self.episodes)]
+            row = summarise(self.algo, self.algo, results, time.perf_counter() - t0)
         else:
             row = evaluate_policy(policy_of(model, self.algo), self.env, self.goals, self.algo, self.algo)
         record = {"timesteps": timesteps, "success_rate": row.success_rate, "score": row.score,
@@ -129,6 +171,42 @@ def _callbacks(config: AgentConfig, curve: _Curve, folder: Path, total: int, pro
     return callbacks
 
 
+class FiniteReward(gym.Wrapper):
+    """Ends a training episode whose step reward is not finite, with reward ``penalty``.
+
+    On some generated parts ``MicroHandParts-v0`` admits an attach action whose travel cost is
+    infinite (``info["step_cost"] = inf``, a reward of ``-inf``), which turns PPO's advantages
+    into NaN. Such a step counts as a drop: the episode ends (terminated) with
+    ``penalty`` (default ``-drop_penalty``). Episodes without such a step are unchanged.
+    """
+
+    def __init__(self, env: gym.Env, penalty: float | None = None) -> None:
+        super().__init__(env)
+        self.penalty = float(-env.unwrapped.config.drop_penalty if penalty is None else penalty)
+        #: steps whose reward was replaced
+        self.non_finite = 0
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if not math.isfinite(reward):
+            self.non_finite += 1
+            return obs, self.penalty, True, False, {**info, "non_finite_reward": float(reward)}
+        return obs, reward, terminated, truncated, info
+
+
+#: ids trained behind :class:`FiniteReward`
+FINITE_REWARD_IDS = ("MicroHandParts-v0",)
+
+
+def _finite_reward_env(env_id: str) -> Any:
+    """``FiniteReward(gym.make(env_id, **kwargs))`` as the callable ``make_vec_env`` takes."""
+
+    def make(**kwargs: Any) -> gym.Env:
+        return FiniteReward(gym.make(env_id, **kwargs))
+
+    return make
+
+
 def _make_vec_env(config: AgentConfig, seed: int) -> Any:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -139,7 +217,8 @@ def _make_vec_env(config: AgentConfig, seed: int) -> Any:
         env = BatchedVecEnv(config.env_id, config.n_envs, config.env_kwargs)
         env.seed(seed)  # copy i: seed + i at the first reset, as make_vec_env seeds them
         return env
-    return make_vec_env(config.env_id, n_envs=config.n_envs, seed=seed, env_kwargs=dict(config.env_kwargs),
+    env_id = _finite_reward_env(config.env_id) if config.env_id in FINITE_REWARD_IDS else config.env_id
+    return make_vec_env(env_id, n_envs=config.n_envs, seed=seed, env_kwargs=dict(config.env_kwargs),
                         vec_env_cls=DummyVecEnv)
 
 

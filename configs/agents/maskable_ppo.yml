@@ -49,3 +49,30 @@ MicroHandGait-v0:
   eval_freq: 20000
   eval_episodes: 50
   checkpoint_freq: 100000
+
+# MicroHandParts-v0, the training pool of 100 parts (the shape encoding is part of the
+# observation): `--env MicroHandParts-v0`. Dense reward; no batched twin (DummyVecEnv); the
+# parts env's own episode length (240 steps).
+MicroHandParts-v0:
+  n_timesteps: !!float 1e5
+  policy: MultiInputPolicy
+  n_envs: 16         # n_envs × n_steps = 2048 as in the gait entry
+  env_kwargs:
+    split: train
+    num_parts: 100
+    cache_size: 128
+    reward_mode: dense
+  n_steps: 128
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.02
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [256, 256]
+    features_extractor_class: bounds_scaled
+  eval_freq: 20000
+  eval_episodes: 50
+  checkpoint_freq: 100000

@@ -25,3 +25,31 @@ MicroHandGait-v0:
   eval_freq: 20000
   eval_episodes: 50
   checkpoint_freq: 100000
+
+# MicroHandParts-v0, the training pool of 100 parts (the shape encoding is part of the
+# observation): `--env MicroHandParts-v0`. No batched twin (DummyVecEnv): one planner query per
+# copy and step; each part's planner is built when the part first comes up.
+MicroHandParts-v0:
+  n_timesteps: !!float 1e5
+  policy: MultiInputPolicy
+  n_envs: 16
+  env_kwargs:
+    split: train
+    num_parts: 100
+    cache_size: 128
+    reward_mode: planner
+    gamma: 0.995
+  n_steps: 128
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.02
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [256, 256]
+    features_extractor_class: bounds_scaled
+  eval_freq: 20000
+  eval_episodes: 50
+  checkpoint_freq: 100000
