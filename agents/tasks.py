@@ -377,11 +377,20 @@ def plot_curves(bc_files: Sequence[str | Path], rl_curves: Sequence[str | Path],
             axes[0].plot(range(1, len(history["val_accuracy"]) + 1), history["val_accuracy"],
                          label=f"{summary['task']} seed {seed}")
     axes[0].set(xlabel="BC epoch", ylabel="validation accuracy (expert's action)", title="behaviour cloning")
+    # one colour per agent (run folders named <agent>-s<seed>), one legend entry with its seeds
+    groups: dict[str, list[Path]] = {}
     for path in rl_curves:
-        curve = json.loads(Path(path).read_text())
-        label = Path(path).parent.name
-        axes[1].plot(curve["timesteps"], curve["success_rate"], marker=".", label=label)
-        axes[2].plot(curve["timesteps"], curve["score"], marker=".", label=label)
+        name = Path(path).parent.name
+        groups.setdefault(name.rsplit("-s", 1)[0] if "-s" in name else name, []).append(Path(path))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for g, (group, paths) in enumerate(groups.items()):
+        style = {"color": colours[g % len(colours)], "marker": ".",
+                 "linestyle": "--" if group.startswith("parts") else "-"}
+        for k, path in enumerate(paths):
+            curve = json.loads(Path(path).read_text())
+            label = f"{group} ({len(paths)} seed{'s' if len(paths) > 1 else ''})" if k == 0 else None
+            axes[1].plot(curve["timesteps"], curve["success_rate"], label=label, **style)
+            axes[2].plot(curve["timesteps"], curve["score"], label=label, **style)
     axes[1].set(xlabel="environment steps", ylabel="greedy success rate", title="MaskablePPO")
     axes[2].set(xlabel="environment steps", ylabel="normalised score", title="MaskablePPO")
     for ax in axes:
