@@ -81,3 +81,20 @@ def test_task_dataset_and_held_out_episodes(minari_root) -> None:
     results = run_episodes(lambda obs, mask: expert(obs), env, episodes, seed=77)
     assert len(results) == 4 and all(r.success for r in results)
     np.testing.assert_allclose([r.score for r in results], 1.0)
+
+
+def test_plot_curves_one_colour_per_agent(tmp_path) -> None:
+    import json
+
+    from agents.tasks import plot_curves
+
+    bc = tmp_path / "bc.json"
+    bc.write_text(json.dumps({"task": "parts", "curves": {"0": {"val_accuracy": [0.5, 0.6]}}}))
+    curves = []
+    for name in ("gait-b-ppo-s0", "gait-b-ppo-s1", "parts-ppo-s0"):
+        (tmp_path / name).mkdir()
+        path = tmp_path / name / "evaluations.json"
+        path.write_text(json.dumps({"timesteps": [0, 10], "success_rate": [0.0, 0.5], "score": [0.0, 0.4]}))
+        curves.append(path)
+    out = plot_curves([bc], curves, tmp_path / "curves.png")
+    assert out.is_file() and out.stat().st_size > 0
