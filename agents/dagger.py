@@ -66,7 +66,8 @@ class DaggerConfig:
 
 
 def rollout_labelled(env: Any, expert: Callable[[Any], int], policy: BCPolicy, n_episodes: int, *, beta: float,
-                     seed_base: int, max_steps: int, rng: np.random.Generator, first_episode: int = 0) -> Demonstrations:
+                     seed_base: int, max_steps: int, rng: np.random.Generator,
+                     first_episode: int = 0) -> Demonstrations:
     """``n_episodes`` episodes of the mixture policy, every state labelled with the expert's action.
 
     :param env: the task's training environment (reset with seed ``seed_base + i``).

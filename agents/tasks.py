@@ -20,8 +20,8 @@ import json
 import time
 import warnings
 from collections import OrderedDict
-from dataclasses import asdict
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 

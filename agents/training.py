@@ -19,14 +19,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-
 from .evaluation import GoalSet, evaluate_policy, make_eval_env
 from .hyperparams import AgentConfig, algorithm_class
 from .runs import AGENT_FILE, BC_FILE, CURVE_FILE, MASKED, MODEL_FILE, policy_of, write_json
 from .vec_env import BatchedVecEnv, evaluate_batched, make_batched_eval_env
 
-__all__ = ["BC_CHECKPOINTS", "FiniteReward", "TrainResult", "default_run_dir", "train"]
+__all__ = ["BC_CHECKPOINTS", "TrainResult", "default_run_dir", "train"]
 
 #: A behaviour-cloning run keeps this many intermediate policies in ``checkpoints/`` (every
 #: ``epochs // BC_CHECKPOINTS`` epochs), beside the final ``policy.pt``.
@@ -171,42 +169,6 @@ def _callbacks(config: AgentConfig, curve: _Curve, folder: Path, total: int, pro
     return callbacks
 
 
-class FiniteReward(gym.Wrapper):
-    """Ends a training episode whose step reward is not finite, with reward ``penalty``.
-
-    On some generated parts ``MicroHandParts-v0`` admits an attach action whose travel cost is
-    infinite (``info["step_cost"] = inf``, a reward of ``-inf``), which turns PPO's advantages
-    into NaN. Such a step counts as a drop: the episode ends (terminated) with
-    ``penalty`` (default ``-drop_penalty``). Episodes without such a step are unchanged.
-    """
-
-    def __init__(self, env: gym.Env, penalty: float | None = None) -> None:
-        super().__init__(env)
-        self.penalty = float(-env.unwrapped.config.drop_penalty if penalty is None else penalty)
-        #: steps whose reward was replaced
-        self.non_finite = 0
-
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        if not math.isfinite(reward):
-            self.non_finite += 1
-            return obs, self.penalty, True, False, {**info, "non_finite_reward": float(reward)}
-        return obs, reward, terminated, truncated, info
-
-
-#: ids trained behind :class:`FiniteReward`
-FINITE_REWARD_IDS = ("MicroHandParts-v0",)
-
-
-def _finite_reward_env(env_id: str) -> Any:
-    """``FiniteReward(gym.make(env_id, **kwargs))`` as the callable ``make_vec_env`` takes."""
-
-    def make(**kwargs: Any) -> gym.Env:
-        return FiniteReward(gym.make(env_id, **kwargs))
-
-    return make
-
-
 def _make_vec_env(config: AgentConfig, seed: int) -> Any:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -217,7 +179,7 @@ def _make_vec_env(config: AgentConfig, seed: int) -> Any:
         env = BatchedVecEnv(config.env_id, config.n_envs, config.env_kwargs)
         env.seed(seed)  # copy i: seed + i at the first reset, as make_vec_env seeds them
         return env
-    env_id = _finite_reward_env(config.env_id) if config.env_id in FINITE_REWARD_IDS else config.env_id
+    env_id = config.env_id
     return make_vec_env(env_id, n_envs=config.n_envs, seed=seed, env_kwargs=dict(config.env_kwargs),
                         vec_env_cls=DummyVecEnv)
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .evaluation import EVAL_OVERRIDES, LONG_EPISODE_IDS, _REWARD_KEYS, EpisodeResult, EvalRow, GoalSet, summarise
+from .evaluation import _REWARD_KEYS, EVAL_OVERRIDES, LONG_EPISODE_IDS, EpisodeResult, EvalRow, GoalSet, summarise
 
 __all__ = ["BATCHED_IDS", "BatchedVecEnv", "evaluate_batched", "make_batched_eval_env", "run_batched"]
 
@@ -52,7 +52,7 @@ def _rows(obs: Mapping[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
     return {k: v[i].copy() for k, v in obs.items()}
 
 
-def _vec_env_class() -> type:
+def _vec_env_class() -> type:  # noqa: C901 - one class body (its methods count here), built on first use
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
     class _BatchedVecEnv(VecEnv):

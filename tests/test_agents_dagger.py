@@ -10,6 +10,8 @@ import micromanip_env  # noqa: F401  (registers the environments)
 
 pytest.importorskip("torch")
 
+import itertools
+
 from agents.bc import BCConfig
 from agents.dagger import DaggerConfig, aggregate, dagger, rollout_labelled
 from agents.expert import PlannerExpert
@@ -27,7 +29,7 @@ def setting():
 
 
 def test_expert_rollouts_are_the_planner_episodes(setting):
-    env, expert, demos = setting
+    _env, _expert, demos = setting
     assert len(np.unique(demos.episodes)) == 6
     assert np.all(demos.masks[np.arange(len(demos)), demos.actions] == 1)  # every label is feasible
     # β = 1 runs the expert's actions: each episode reaches its goal in the plan's few steps
@@ -64,12 +66,12 @@ def test_dagger_rounds_label_the_learner_states_and_are_seeded(setting):
                              after_round=lambda r, p, rec: seen.append(r))
     assert seen == [0, 1, 2] and [r["round"] for r in records] == [0, 1, 2]
     assert records[0]["transitions"] == len(demos)
-    for before, after in zip(records, records[1:], strict=False):
+    for before, after in itertools.pairwise(records):
         assert after["transitions"] == before["transitions"] + after["labelled"] and after["labelled"] >= 3
     again, _ = dagger(env, expert, demos, bc, config, observation_space=env.observation_space)
     a, b = policy.network.state_dict(), again.network.state_dict()
     assert len(a) >= 2 and all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
-    fresh, records = dagger(env, expert, demos, bc, DaggerConfig(rounds=1, episodes_per_round=2, max_steps=4,
+    _fresh, records = dagger(env, expert, demos, bc, DaggerConfig(rounds=1, episodes_per_round=2, max_steps=4,
                                                                  round_epochs=None))
     assert len(records) == 2 and records[1]["transitions"] > len(demos)
     with pytest.raises(ValueError, match="cannot continue"):

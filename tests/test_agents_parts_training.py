@@ -59,33 +59,27 @@ def test_parts_training_is_seeded(tmp_path):
     assert runs[0].train_steps == 64
 
 
-def test_a_non_finite_reward_ends_the_training_episode():
-    """Training part 2 admits attach action 80 from rest at an infinite travel cost; behind
-    :class:`FiniteReward` that step ends the episode with ``-drop_penalty``."""
+def test_the_mask_admits_no_attach_without_a_path():
+    """Training part 2 from rest (reset seed 2): its finger paths cannot reach every admissible
+    sample (some attach costs are infinite); the mask leaves exactly those attaches out, so no
+    step of the episode's first actions costs ``inf``."""
     import gymnasium as gym
 
-    from agents.training import FiniteReward
+    from micromanip_env.lattice import attach_action
 
-    plain = gym.make("MicroHandParts-v0", split="train", num_parts=3)
-    _, info = plain.reset(seed=2)
-    assert info["part_index"] == 2 and info["action_mask"][80]
-    _, reward, terminated, _, info = plain.step(80)
-    if np.isfinite(reward):
-        pytest.skip("the environment's travel costs are finite here now")
-    assert not terminated and info["step_cost"] == np.inf
-    env = FiniteReward(gym.make("MicroHandParts-v0", split="train", num_parts=3))
-    env.reset(seed=2)
-    _, reward, terminated, truncated, info = env.step(80)
-    assert (reward, terminated, truncated) == (-10.0, True, False) and env.non_finite == 1
-    assert info["non_finite_reward"] == -np.inf
-    # a finite step passes unchanged
-    _, info = plain.reset(seed=2)
-    for action in np.flatnonzero(info["action_mask"]):
-        plain.reset(seed=2)
-        expected = plain.step(int(action))
-        if np.isfinite(expected[1]):
-            break
-    env.reset(seed=2)
-    got = env.step(int(action))
-    assert got[1:4] == expected[1:4] and env.non_finite == 1
-    assert all(np.array_equal(got[0][k], expected[0][k]) for k in expected[0])
+    env = gym.make("MicroHandParts-v0", split="train", num_parts=3)
+    _, info = env.reset(seed=2)
+    assert info["part_index"] == 2
+    rules = env.unwrapped.rules
+    l = rules.n_samples
+    cost = rules.attach_cost_resting[rules.park_row(0, -1)]
+    unreachable = [j for j in np.flatnonzero(rules.tables.accessible) if not np.isfinite(cost[j])]
+    assert unreachable
+    mask = info["action_mask"]
+    assert not any(mask[attach_action(0, j, l)] for j in unreachable)
+    legal = np.flatnonzero(mask)
+    for action in legal:
+        env.reset(seed=2)
+        _, reward, _, _, step_info = env.step(int(action))
+        assert np.isfinite(reward) and np.isfinite(step_info["step_cost"]), action
+    assert len(legal) > 10

@@ -113,8 +113,8 @@ def test_rewards_are_the_twin_elementwise():
 def test_step_model_is_named_and_ordered_as_the_kernel_parameters():
     params = list(inspect.signature(ekern.advance.py_func).parameters)
     assert list(StepModel._fields) == params[5:13]
-    tables = list(inspect.signature(ekern.reset_state.py_func).parameters)[3:10]
-    assert tables == [f for f in StepModel._fields if f != "attach_cost"]
+    tables = list(inspect.signature(ekern.reset_state.py_func).parameters)[3:11]
+    assert tables == list(StepModel._fields)
     assert _rules.StepRecord._fields == _rules.STEP.names
 
 

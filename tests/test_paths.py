@@ -291,8 +291,8 @@ def test_a_blocked_resting_detach_is_illegal_everywhere(models):
         st, fs = kernel_arrays(start, 1.0)
         mask = np.zeros(engine.n_actions, dtype=np.int8)
         obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
-        kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, engine.quality2, engine.quality3,
-                     engine.features, engine.scalars(4 * math.pi), mask, obs)
+        kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, engine.attach_cost, engine.quality2,
+                     engine.quality3, engine.features, engine.scalars(4 * math.pi), mask, obs)
         np.testing.assert_array_equal(mask, want)
         if j in blocked:
             goal = math.radians(90)
@@ -302,3 +302,47 @@ def test_a_blocked_resting_detach_is_illegal_everywhere(models):
             assert all(DETACH not in plan.actions for plan in plans)
         checked += 1
     assert checked == 3
+
+
+def test_env_masks_leave_out_attaches_without_a_path(models):
+    """A free finger parked where its path cannot reach a sample (an infinite attach cost) may not
+    attach there: the env's step kernel masks those attaches like the rules, per finger, resting
+    and held."""
+    from micromanip_env.envs import _step_kernels as kern
+    from micromanip_env.envs.engine import OBS_SIZE, LatticeEngine
+    from micromanip_env.lattice import LatticeState, attach_action
+
+    compared = unreachable = differs = 0
+    for name in ("a", "c"):
+        model = models[name]
+        rules = LatticeRules(model)
+        engine = LatticeEngine(rules)
+        l = rules.n_samples
+        acc = np.flatnonzero(model.tables.accessible)
+        pairs = np.argwhere(model.tables.stable2)
+        starts = []
+        for row in range(l):  # resting: finger 0 parked behind sample `row`, the others at home
+            if np.isinf(rules.attach_cost_resting[row, acc]).any():
+                starts.append(LatticeState(0, (None, None, None), (row, -1, -1), True, 0.0))
+        for a, b in pairs[:: max(1, len(pairs) // 40)]:  # held: two contacts, finger 2 parked behind a sample
+            for row in range(0, l, 7):
+                if rules.separated[a, b] and np.isinf(rules.attach_cost_held[row][model.tables.stable3[a, b]]).any():
+                    starts.append(LatticeState(0, (int(a), int(b), None), (None, None, row), False, 0.0))
+        for start in starts:
+            want = rules.action_mask(start, 1.0)
+            st, fs = kernel_arrays(start, 1.0)
+            mask = np.zeros(engine.n_actions, dtype=np.int8)
+            obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
+            kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, engine.attach_cost, engine.quality2,
+                         engine.quality3, engine.features, engine.scalars(4 * math.pi), mask, obs)
+            np.testing.assert_array_equal(mask, want)
+            kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, np.zeros_like(engine.attach_cost),
+                         engine.quality2, engine.quality3, engine.features, engine.scalars(4 * math.pi), mask, obs)
+            differs += not np.array_equal(mask, want)  # with every path feasible, more attaches would be allowed
+            f = 0 if start.resting else 2
+            costs = engine.attach_cost[1 if start.resting else 0, start.parks[f]]
+            allowed = [j for j in range(l) if want[attach_action(f, j, l)]]
+            assert all(np.isfinite(costs[allowed]))
+            unreachable += int(np.isinf(costs).sum())
+            compared += 1
+    assert compared >= 20 and unreachable > 0 and differs >= 10, (compared, unreachable, differs)

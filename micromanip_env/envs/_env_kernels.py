@@ -42,7 +42,7 @@ def observe_noisy(st, fs, obs, scalars, dparams, frames, bounds, draws, noisy):
 
 
 @njit
-def reset_state(goal, st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs, step):
+def reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs, step):
     """The resting start (every finger at home, ``θ = 0``) with goal ``goal`` rad, refreshed,
     and a fresh episode record."""
     st[kern.K] = 0
@@ -58,7 +58,7 @@ def reset_state(goal, st, fs, flags3, flags2, per_sample, q2, q3, features, scal
     fs[kern.N_LEGAL] = 0.0
     fs[kern.THETA_SCALED] = 0.0
     fs[kern.GOAL_SCALED] = 0.0
-    kern.refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs)
+    kern.refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)
     rules_kern.start(step, fs)
 
 
@@ -87,7 +87,7 @@ def advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, 
         action_drop = (not feasible) and rules.drop_on_infeasible
         # with both probabilities 0 (disturbances off or noise only) this reads no draw and changes nothing
         if not action_drop and dkern.disturb(st, draws, dparams, admissible, per_sample, flags2, flags3, outcome):
-            kern.refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs)
+            kern.refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)
         observe_noisy(st, fs, obs, scalars, dparams, frames, bounds, draws[dkern.N_UNIFORMS :], noisy)
         dropped = outcome[dkern.OUT_DROPPED] != 0
     verdict = rules_kern.success_of(rules, feasible, st[kern.RESTING] != 0, dropped,
@@ -123,9 +123,9 @@ def settle(rules, step, success, outcome, fs):
 
 
 @njit
-def restart(goal, st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs, step):
+def restart(goal, st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs, step):
     """:func:`reset_state` of the single environment."""
-    reset_state(goal, st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs, step[0])
+    reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs, step[0])
 
 
 def bind(kernel: Any, *args: Any) -> Callable[..., Any]:

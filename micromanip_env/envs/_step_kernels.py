@@ -100,9 +100,10 @@ def _roll(st, fs, direction, dtheta, l):
 
 
 @njit
-def _attach_allowed(st, flags2, flags3, per_sample, out, offset):
-    """Write the attach mask of a free finger (the same for every free finger) into
-    ``out[offset : offset + l]`` and return its number of legal samples."""
+def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, row, out, offset):
+    """Write the attach mask of a free finger parked at park row ``row`` into
+    ``out[offset : offset + l]`` and return its number of legal samples: the samples the
+    grasp allows that its path reaches (a finite ``attach_cost``)."""
     l = per_sample.shape[0]
     n, a, b, _ = _present(st)
     count = 0
@@ -113,20 +114,22 @@ def _attach_allowed(st, flags2, flags3, per_sample, out, offset):
                 ok = (flags2[a, j] & SEPARATED) != 0
             if ok and n >= 2:
                 ok = (flags2[b, j] & SEPARATED) != 0
+            if ok:
+                ok = attach_cost[1, row, j] < math.inf
             out[offset + j] = 1 if ok else 0
             count += 1 if ok else 0
         return count
     if n != 2 or (flags2[a, b] & STABLE) == 0:
         return 0
     for j in range(l):
-        ok = (flags3[a, b, j] & STABLE) != 0
+        ok = (flags3[a, b, j] & STABLE) != 0 and attach_cost[0, row, j] < math.inf
         out[offset + j] = 1 if ok else 0
         count += 1 if ok else 0
     return count
 
 
 @njit
-def refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs):
+def refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs):
     """Recompute the action mask, the grasp quality and the observation of the state."""
     l = per_sample.shape[0]
     mask[:] = 0
@@ -150,7 +153,6 @@ def refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask,
             mask[3] = 1
             legal += 1
     three_stable = n == 3 and (flags3[a, b, c] & STABLE) != 0
-    attach_start, attach_count = -1, 0
     for f in range(3):
         j = st[C0 + f]
         if j >= 0:
@@ -169,12 +171,9 @@ def refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask,
                 legal += 1
         else:
             start = 7 + f * l
-            if attach_start < 0:
-                attach_start = start
-                attach_count = _attach_allowed(st, flags2, flags3, per_sample, mask, start)
-            else:
-                mask[start : start + l] = mask[attach_start : attach_start + l]
-            legal += attach_count
+            code = st[P0 + f]
+            legal += _attach_allowed(st, flags2, flags3, per_sample, attach_cost, l + f if code == HOME else code,
+                                     mask, start)
     fs[N_LEGAL] = legal
     quality = -math.inf
     if n == 2:
@@ -257,4 +256,4 @@ def step(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scal
         fs[COST] = attach_cost[1 if st[RESTING] != 0 else 0, row, j]
         st[C0 + f] = j
         st[P0 + f] = IN_CONTACT
-    refresh(st, fs, flags3, flags2, per_sample, q2, q3, features, scalars, mask, obs)
+    refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)

@@ -41,8 +41,10 @@ class StepModel(NamedTuple):
 
     @property
     def refresh_tables(self) -> tuple[np.ndarray, ...]:
-        """The tables of a refresh or a reset (all but ``attach_cost``), in parameter order."""
-        return self.flags3, self.flags2, self.per_sample, self.q2, self.q3, self.features, self.scalars
+        """The tables of a refresh or a reset (all of them: the attach masks read which attaches
+        have a path), in parameter order."""
+        return (self.flags3, self.flags2, self.per_sample, self.attach_cost, self.q2, self.q3, self.features,
+                self.scalars)
 
 
 _ENGINES: dict[tuple[str, float], LatticeEngine] = {}
