@@ -29,7 +29,8 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = [
-    "TASKS", "TASK_DATASETS", "PartsExpert", "evaluation_episodes", "make_task_env", "record_task_dataset",
+    "TASKS", "TASK_DATASETS", "PartsExpert", "evaluation_episodes", "goal_episodes", "make_task_env",
+    "record_task_dataset",
     "register", "run_episodes", "stratified_bootstrap",
 ]
 
@@ -180,9 +181,16 @@ def record_task_dataset(name: str, n_episodes: int = 500, seed: int = 0, *, over
 # -- evaluation --------------------------------------------------------------------------------
 def evaluation_episodes(name: str, n_episodes: int, seed: int = 10_000) -> tuple[gym.Env, list[tuple]]:
     """The evaluation environment of task ``name`` and ``n_episodes`` held-out episodes
-    ``(reset options, optimal cost)``: goals uniform over the goal range from
-    ``default_rng(seed)``; on the parts task, test part ``i mod num_parts`` for episode ``i``."""
+    ``(reset options, optimal cost)`` (:func:`goal_episodes`); on the parts task, test part
+    ``i mod num_parts`` for episode ``i``."""
     env = make_task_env(name, evaluation=True)
+    return env, goal_episodes(env, n_episodes, seed)
+
+
+def goal_episodes(env: gym.Env, n_episodes: int, seed: int) -> list[tuple[dict[str, Any], float]]:
+    """``n_episodes`` episodes ``(reset options, optimal cost)`` of ``env``: goal ``i`` uniform over
+    the goal range from ``default_rng(seed)``, on part ``i mod num_parts`` of a parts env, each
+    reset once with seed ``seed + i`` for the planner's optimal cost."""
     base = env.unwrapped
     rng = np.random.default_rng(seed)
     low, high = base.config.goal_range
@@ -195,7 +203,7 @@ def evaluation_episodes(name: str, n_episodes: int, seed: int = 10_000) -> tuple
             options["part_index"] = i % n_parts
         env.reset(seed=seed + i, options=options)
         episodes.append((options, expert.optimal_cost(options["theta_goal"])))
-    return env, episodes
+    return episodes
 
 
 def run_episodes(act: Callable[[Mapping[str, np.ndarray], np.ndarray], int], env: gym.Env,

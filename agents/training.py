@@ -59,25 +59,11 @@ def _parts_episodes(env: Any, n_episodes: int, seed: int) -> list[tuple[dict[str
     """The learning curve's episodes on ``MicroHandParts-v0``: goal ``i`` from ``default_rng(seed)``
     on part ``i mod num_parts`` of the training pool (the test parts stay for the final
     evaluation, ``micromanip tasks evaluate --task parts``), with the planner's optimal cost."""
-    import numpy as np
-
-    from .tasks import PartsExpert
+    from .tasks import goal_episodes
 
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
         raise ValueError(f"the number of evaluation goals must be an integer ≥ 1, got {n_episodes!r}")
-    base = env.unwrapped
-    low, high = base.config.goal_range
-    rng = np.random.default_rng(seed)
-    expert = PartsExpert(env)
-    n_parts = base.num_parts
-    episodes = []
-    for i in range(n_episodes):
-        options: dict[str, Any] = {"theta_goal": float(rng.uniform(low, high))}
-        if n_parts is not None:
-            options["part_index"] = i % n_parts
-        env.reset(seed=seed + i, options=options)
-        episodes.append((options, expert.optimal_cost(options["theta_goal"])))
-    return episodes
+    return goal_episodes(env, n_episodes, seed)
 
 
 class _Curve:

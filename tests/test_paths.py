@@ -272,8 +272,7 @@ def test_finger_paths_reject_bad_input():
 def test_a_blocked_resting_detach_is_illegal_everywhere(models):
     """From a resting start touching a notch face of the comb, neither planner detaches it, and
     the env's step kernel masks the detach like the rules."""
-    from micromanip_env.envs import _step_kernels as kern
-    from micromanip_env.envs.engine import OBS_SIZE, LatticeEngine
+    from micromanip_env.envs.engine import LatticeEngine
     from micromanip_env.lattice import DETACH, LatticeState
     from planner import StableGraspPlanner, StableRotationPlanner
 
@@ -288,12 +287,7 @@ def test_a_blocked_resting_detach_is_illegal_everywhere(models):
         start = LatticeState(0, (int(j), None, None), (None, -1, -1), True, 0.0)
         want = rules.action_mask(start, 1.0)
         assert want[DETACH] == (j in clear)
-        st, fs = kernel_arrays(start, 1.0)
-        mask = np.zeros(engine.n_actions, dtype=np.int8)
-        obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
-        kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, engine.attach_cost, engine.quality2,
-                     engine.quality3, engine.features, engine.scalars(4 * math.pi), mask, obs)
-        np.testing.assert_array_equal(mask, want)
+        np.testing.assert_array_equal(_kernel_mask(engine, start), want)
         if j in blocked:
             goal = math.radians(90)
             plans = [StableRotationPlanner(model, heuristic=False).plan(goal, start=start),
@@ -308,8 +302,7 @@ def test_env_masks_leave_out_attaches_without_a_path(models):
     """A free finger parked where its path cannot reach a sample (an infinite attach cost) may not
     attach there: the env's step kernel masks those attaches like the rules, per finger, resting
     and held."""
-    from micromanip_env.envs import _step_kernels as kern
-    from micromanip_env.envs.engine import OBS_SIZE, LatticeEngine
+    from micromanip_env.envs.engine import LatticeEngine
     from micromanip_env.lattice import LatticeState, attach_action
 
     compared = unreachable = differs = 0
@@ -330,15 +323,9 @@ def test_env_masks_leave_out_attaches_without_a_path(models):
                     starts.append(LatticeState(0, (int(a), int(b), None), (None, None, row), False, 0.0))
         for start in starts:
             want = rules.action_mask(start, 1.0)
-            st, fs = kernel_arrays(start, 1.0)
-            mask = np.zeros(engine.n_actions, dtype=np.int8)
-            obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
-            kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, engine.attach_cost, engine.quality2,
-                         engine.quality3, engine.features, engine.scalars(4 * math.pi), mask, obs)
-            np.testing.assert_array_equal(mask, want)
-            kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, np.zeros_like(engine.attach_cost),
-                         engine.quality2, engine.quality3, engine.features, engine.scalars(4 * math.pi), mask, obs)
-            differs += not np.array_equal(mask, want)  # with every path feasible, more attaches would be allowed
+            np.testing.assert_array_equal(_kernel_mask(engine, start), want)
+            # with every path feasible, more attaches would be allowed
+            differs += not np.array_equal(_kernel_mask(engine, start, np.zeros_like(engine.attach_cost)), want)
             f = 0 if start.resting else 2
             costs = engine.attach_cost[1 if start.resting else 0, start.parks[f]]
             allowed = [j for j in range(l) if want[attach_action(f, j, l)]]
@@ -346,3 +333,18 @@ def test_env_masks_leave_out_attaches_without_a_path(models):
             unreachable += int(np.isinf(costs).sum())
             compared += 1
     assert compared >= 20 and unreachable > 0 and differs >= 10, (compared, unreachable, differs)
+
+
+def _kernel_mask(engine, start, attach_cost=None) -> np.ndarray:
+    """The env step kernel's action mask of lattice state ``start`` (goal 1 rad), refreshed with
+    ``engine``'s tables (``attach_cost`` in place of the engine's when given)."""
+    from micromanip_env.envs import _step_kernels as kern
+    from micromanip_env.envs.engine import OBS_SIZE
+
+    st, fs = kernel_arrays(start, 1.0)
+    mask = np.zeros(engine.n_actions, dtype=np.int8)
+    obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
+    cost = engine.attach_cost if attach_cost is None else attach_cost
+    kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, cost, engine.quality2, engine.quality3,
+                 engine.features, engine.scalars(4 * math.pi), mask, obs)
+    return mask
