@@ -27,6 +27,8 @@ __all__ = ["BCConfig", "BCPolicy", "flatten_observation", "pretrain_maskable_ppo
 
 #: logit given to infeasible actions (finite, so an all-infeasible row stays a distribution)
 MASKED_LOGIT = -1e9
+#: the policy networks: an MLP, or the per-sample attach scorer of :mod:`agents.sample_policy`
+ARCHITECTURES = ("mlp", "samples")
 
 
 def flatten_observation(observation: Mapping[str, Any], keys: Sequence[str] | None = None) -> np.ndarray:
@@ -50,6 +52,9 @@ class BCConfig:
     :param weight_decay: Adam (decoupled) weight decay.
     :param validation_fraction: share of the episodes held out to measure accuracy (0 ≤ f < 1).
     :param seed: seed of the initialisation, the split and the batch order.
+    :param architecture: ``"mlp"`` (one output per action) or ``"samples"`` (each attach action
+        scored from its sample's contour geometry, :mod:`agents.sample_policy`; needs the
+        ``shape`` observation of ``MicroHandParts-v0``).
     """
 
     hidden_sizes: tuple[int, ...] = (256, 256)
@@ -59,6 +64,7 @@ class BCConfig:
     weight_decay: float = 1e-4
     validation_fraction: float = 0.1
     seed: int = 0
+    architecture: str = "mlp"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -72,10 +78,23 @@ class BCConfig:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate}")
         if not 0 <= self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must lie in [0, 1), got {self.validation_fraction}")
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {self.architecture!r}")
 
 
-def _network(n_inputs: int, hidden_sizes: Sequence[int], n_actions: int) -> Any:
+def _network(n_inputs: int, hidden_sizes: Sequence[int], n_actions: int, architecture: str = "mlp",
+             keys: Sequence[str] = (), key_sizes: Sequence[int] | None = None, offset: Any = None,
+             scale: Any = None) -> Any:
     import torch.nn as nn
+
+    if architecture == "samples":
+        from .sample_policy import SampleScoringNetwork
+
+        if key_sizes is None:
+            raise ValueError("the 'samples' architecture needs the size of each observation key (key_sizes)")
+        return SampleScoringNetwork(key_sizes, keys, hidden_sizes, n_actions, offset, scale)
+    if architecture != "mlp":
+        raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {architecture!r}")
 
     layers: list[Any] = []
     width = n_inputs
@@ -97,21 +116,29 @@ class BCPolicy:
     :param offset: subtracted from the flattened observation (default 0).
     :param scale: multiplies it after the offset (default 1); see
         :func:`agents.features.bounds_scale`.
+    :param architecture: ``"mlp"`` or ``"samples"`` (:data:`ARCHITECTURES`).
+    :param key_sizes: length of each key's entries in the flattening (needed by ``"samples"``).
     """
 
     def __init__(self, n_inputs: int, n_actions: int, hidden_sizes: Sequence[int] = (256, 256),
                  keys: Sequence[str] = ("achieved_goal", "desired_goal", "observation"),
                  metadata: Mapping[str, Any] | None = None, offset: Sequence[float] | None = None,
-                 scale: Sequence[float] | None = None) -> None:
+                 scale: Sequence[float] | None = None, architecture: str = "mlp",
+                 key_sizes: Sequence[int] | None = None) -> None:
         import torch
 
         self.n_inputs, self.n_actions = int(n_inputs), int(n_actions)
         self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
         self.keys = tuple(keys)
         self.metadata = dict(metadata or {})
-        self.network = _network(self.n_inputs, self.hidden_sizes, self.n_actions)
+        self.architecture = str(architecture)
+        self.key_sizes = None if key_sizes is None else tuple(int(n) for n in key_sizes)
+        if self.key_sizes is not None and sum(self.key_sizes) != self.n_inputs:
+            raise ValueError(f"key_sizes {self.key_sizes} do not add up to n_inputs = {self.n_inputs}")
         self.offset = torch.zeros(self.n_inputs) if offset is None else torch.as_tensor(offset, dtype=torch.float32)
         self.scale = torch.ones(self.n_inputs) if scale is None else torch.as_tensor(scale, dtype=torch.float32)
+        self.network = _network(self.n_inputs, self.hidden_sizes, self.n_actions, self.architecture, self.keys,
+                                self.key_sizes, self.offset, self.scale)
 
     def scaled(self, flat: Any) -> Any:
         """The network's input of a batch of flattened observations (torch tensors): offset, then scaled."""
@@ -164,7 +191,8 @@ class BCPolicy:
         torch.save({
             "n_inputs": self.n_inputs, "n_actions": self.n_actions, "hidden_sizes": list(self.hidden_sizes),
             "keys": list(self.keys), "metadata": self.metadata, "state_dict": self.network.state_dict(),
-            "offset": self.offset.tolist(), "scale": self.scale.tolist(),
+            "offset": self.offset.tolist(), "scale": self.scale.tolist(), "architecture": self.architecture,
+            "key_sizes": None if self.key_sizes is None else list(self.key_sizes),
         }, path)
         return path
 
@@ -178,7 +206,7 @@ class BCPolicy:
             raise FileNotFoundError(f"no BC policy at {path}")
         blob = torch.load(path, map_location="cpu", weights_only=True)
         policy = cls(blob["n_inputs"], blob["n_actions"], blob["hidden_sizes"], blob["keys"], blob["metadata"],
-                     blob.get("offset"), blob.get("scale"))
+                     blob.get("offset"), blob.get("scale"), blob.get("architecture", "mlp"), blob.get("key_sizes"))
         policy.network.load_state_dict(blob["state_dict"])
         policy.network.eval()
         return policy
@@ -193,22 +221,51 @@ def _split(demos: Demonstrations, fraction: float, rng: np.random.Generator) -> 
     return np.flatnonzero(~val), np.flatnonzero(val)
 
 
-def _accuracy(network: Any, inputs: Any, infeasible: Any, actions: Any) -> float:
-    """Share of ``actions`` that are the greedy masked actions of ``network`` on scaled ``inputs``."""
+def _accuracy(network: Any, inputs: Any, infeasible: Any, actions: Any, targets: Any = None) -> float:
+    """Share of states whose greedy masked action of ``network`` (on scaled ``inputs``) is the
+    demonstrated one (``actions``), or lies in the state's target set (``targets``, bool rows)."""
     import torch
 
     if inputs.shape[0] == 0:
         return math.nan
     with torch.no_grad():
-        return float((network(inputs).masked_fill(infeasible, MASKED_LOGIT).argmax(-1) == actions).float().mean())
+        greedy = network(inputs).masked_fill(infeasible, MASKED_LOGIT).argmax(-1)
+    if targets is None:
+        return float((greedy == actions).float().mean())
+    return float(targets.gather(1, greedy[:, None]).float().mean())
+
+
+def _set_loss(logits: Any, targets: Any) -> Any:
+    """``−log Σ_{a ∈ A*} π(a)`` over the masked logits, ``A*`` the rows of ``targets``."""
+    import torch
+
+    return (torch.logsumexp(logits, -1) - torch.logsumexp(logits.masked_fill(~targets, -math.inf), -1)).mean()
+
+
+def _check_targets(targets: np.ndarray, demos: Demonstrations) -> np.ndarray:
+    targets = np.asarray(targets)
+    if targets.shape != demos.masks.shape:
+        raise ValueError(f"targets must have the masks' shape {demos.masks.shape}, got {targets.shape}")
+    sets = targets != 0
+    rows = np.arange(len(demos.actions))
+    for problem, bad in (("is empty", ~sets.any(1)), ("holds an infeasible action", (sets & (demos.masks == 0)).any(1)),
+                         ("leaves out the demonstrated action", ~sets[rows, demos.actions])):
+        if bad.any():
+            raise ValueError(f"targets: the set of transition {int(np.flatnonzero(bad)[0])} {problem} "
+                             f"({int(bad.sum())} such rows)")
+    return sets
 
 
 def train_bc(
     demos: Demonstrations, config: BCConfig | None = None, *, observation_space: Any | None = None,
     metadata: Mapping[str, Any] | None = None, progress: bool = True, log: Any | None = None,
-    checkpoint: Any | None = None, init: BCPolicy | None = None,
+    checkpoint: Any | None = None, init: BCPolicy | None = None, targets: np.ndarray | None = None,
 ) -> tuple[BCPolicy, dict[str, list[float]]]:
     """Fit a :class:`BCPolicy` to demonstrations (cross-entropy over masked logits).
+
+    With ``targets`` (each transition's optimal actions, :mod:`agents.optimal_sets`) the loss is
+    the likelihood of the set, ``−log Σ_{a∈A*} π(a|s)``, and the accuracies count a greedy
+    action in the set.
 
     :param demos: transitions with their action masks (:func:`agents.demos.load_demonstrations`).
     :param config: hyper-parameters (default :class:`BCConfig`).
@@ -221,6 +278,8 @@ def train_bc(
         as trained so far; :meth:`BCPolicy.save` it to keep it).
     :param init: continue training this policy (its network, keys and input scaling; it is
         trained in place) instead of a new one.
+    :param targets: ``(n, n_actions)`` sets of optimal actions, each non-empty, feasible and
+        holding the demonstrated action (else ``ValueError``).
     :returns: the policy and its history (``loss``, ``train_accuracy``, ``val_accuracy`` per epoch).
     """
     import torch
@@ -240,9 +299,12 @@ def train_bc(
         from .features import bounds_scale
 
         offset, scale = bounds_scale(observation_space)
+    key_sizes = [int(np.asarray(demos.observations[k]).reshape(len(demos.actions), -1).shape[1]) for k in keys]
     if init is None:
         policy = BCPolicy(flat.shape[1], n_actions, config.hidden_sizes, keys,
-                          {**dict(metadata or {}), "bc_config": asdict(config)}, offset, scale)
+                          {**dict(metadata or {}), "bc_config": asdict(config),
+                           "bc_targets": "expert" if targets is None else "optimal-set"}, offset, scale,
+                          config.architecture, key_sizes)
     else:
         if init.n_inputs != flat.shape[1] or init.n_actions != n_actions or list(init.keys) != keys:
             raise ValueError(f"init: a policy of {init.n_inputs} inputs and {init.n_actions} actions over keys "
@@ -252,8 +314,10 @@ def train_bc(
     net = policy.network
     inputs = policy.scaled(flat)
     infeasible = masks == 0
-    train_set = inputs[train_rows], infeasible[train_rows], actions[train_rows]
-    val_set = inputs[val_rows], infeasible[val_rows], actions[val_rows]
+    sets = None if targets is None else torch.as_tensor(_check_targets(targets, demos))
+    train_set = inputs[train_rows], infeasible[train_rows], actions[train_rows], \
+        None if sets is None else sets[train_rows]
+    val_set = inputs[val_rows], infeasible[val_rows], actions[val_rows], None if sets is None else sets[val_rows]
     optimiser = torch.optim.AdamW(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     history: dict[str, list[float]] = {"loss": [], "train_accuracy": [], "val_accuracy": []}
     tr = torch.as_tensor(train_rows)
@@ -265,7 +329,10 @@ def train_bc(
         for start in range(0, order.numel(), config.batch_size):
             rows = order[start : start + config.batch_size]
             logits = net(inputs[rows]).masked_fill(infeasible[rows], MASKED_LOGIT)
-            loss = torch.nn.functional.cross_entropy(logits, actions[rows])
+            if sets is None:
+                loss = torch.nn.functional.cross_entropy(logits, actions[rows])
+            else:
+                loss = _set_loss(logits, sets[rows])
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

@@ -28,6 +28,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .bc import ARCHITECTURES
+
 __all__ = [
     "TASKS", "TASK_DATASETS", "PartsExpert", "evaluation_episodes", "goal_episodes", "make_task_env",
     "record_task_dataset",
@@ -258,13 +260,25 @@ def _bc(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     demos = load_demonstrations(TASK_DATASETS[args.task])
     space = make_task_env(args.task).observation_space
+    targets = None
+    if args.targets == "optimal":
+        from .optimal_sets import optimal_action_sets, read_action_sets, write_action_sets
+
+        path = out / "optimal_sets.npz"
+        targets = read_action_sets(path, demos)
+        if targets is None:
+            t0 = time.perf_counter()
+            targets = optimal_action_sets(args.task, demos, progress=True)
+            write_action_sets(path, targets, demos)
+            print(f"optimal action sets of {len(demos)} transitions in {time.perf_counter() - t0:.0f} s "
+                  f"({np.mean(targets.sum(1) > 1):.1%} with more than one; {path})", flush=True)
     env, episodes = evaluation_episodes(args.task, args.eval_episodes)
     per_seed, curves = [], {}
     for seed in args.seeds:
         t0 = time.perf_counter()
         config = BCConfig(hidden_sizes=tuple(args.hidden), epochs=args.epochs, batch_size=args.batch_size,
-                          learning_rate=args.lr, seed=seed)
-        policy, history = train_bc(demos, config, observation_space=space, progress=False)
+                          learning_rate=args.lr, seed=seed, architecture=args.architecture)
+        policy, history = train_bc(demos, config, observation_space=space, progress=False, targets=targets)
         seconds = time.perf_counter() - t0
         policy.save(out / f"bc_seed{seed}.pt")
         curves[seed] = history
@@ -277,7 +291,8 @@ def _bc(args: argparse.Namespace) -> int:
         print(f"seed {seed}: BC {seconds:.0f} s, val accuracy {history['val_accuracy'][-1]:.3f}, success "
               f"{np.mean([r.success for r in results]):.3f}, score {np.mean([r.score for r in results]):.3f}",
               flush=True)
-    summary = {"task": args.task, "agent": "bc", "demo_episodes": int(demos.episodes.max()) + 1,
+    summary = {"task": args.task, "agent": "bc", "architecture": args.architecture, "targets": args.targets,
+               "demo_episodes": int(demos.episodes.max()) + 1,
                "demo_steps": len(demos), "epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr,
                **_summary(per_seed), "curves": curves}
     (out / "bc.json").write_text(json.dumps(summary, indent=2))
@@ -302,7 +317,7 @@ def _dagger(args: argparse.Namespace) -> int:
     per_seed, rounds = [], {}
     for seed in args.seeds:
         bc_config = BCConfig(hidden_sizes=tuple(args.hidden), epochs=args.epochs, batch_size=args.batch_size,
-                             learning_rate=args.lr, seed=seed)
+                             learning_rate=args.lr, seed=seed, architecture=args.architecture)
 
         def report(r: int, policy: Any, record: dict[str, Any], seed: int = seed) -> None:
             print(f"seed {seed} round {r}: beta {record['beta']:.2f}, {record['transitions']} transitions "
@@ -437,13 +452,20 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--hidden", type=int, nargs="+", default=[256, 256], help="hidden layers (default: 256 256)")
     b.add_argument("--batch-size", type=int, default=256, help="transitions per gradient step (default: 256)")
     b.add_argument("--lr", type=float, default=1e-3, help="Adam step size (default: 1e-3)")
+    b.add_argument("--architecture", choices=ARCHITECTURES, default="mlp",
+                   help="policy network: mlp (one output per action) or samples (each attach scored from its "
+                        "sample's contour geometry; parts task) (default: mlp)")
     b.add_argument("--out", default="runs/tasks", help="output folder (default: runs/tasks)")
     for q in (b, e):
         q.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes (default: 100)")
     b.set_defaults(handler=_bc)
-    for option in ("--seeds", "--epochs", "--hidden", "--batch-size", "--lr", "--out"):
+    b.add_argument("--targets", choices=("expert", "optimal"), default="expert",
+                   help="expert: the demonstrated action; optimal: every optimal action of the state, by the "
+                        "planner's cost-to-go (computed once, kept in OUT/TASK/optimal_sets.npz) (default: expert)")
+    for option in ("--seeds", "--epochs", "--hidden", "--batch-size", "--lr", "--architecture", "--out"):
         action = next(a for a in b._actions if option in a.option_strings)
-        g.add_argument(option, type=action.type, nargs=action.nargs, default=action.default, help=action.help)
+        g.add_argument(option, type=action.type, nargs=action.nargs, default=action.default, help=action.help,
+                       choices=action.choices)
     g.add_argument("--rounds", type=int, default=3, help="rounds after the demonstrations (default: 3)")
     g.add_argument("--episodes-per-round", type=int, default=200, help="learner episodes per round (default: 200)")
     g.add_argument("--max-steps", type=int, default=60, help="steps of a learner episode at most (default: 60)")
