@@ -42,6 +42,8 @@ TASKS: dict[str, tuple[str, dict[str, Any]]] = {
     "gait-a": ("MicroHandGait-v0", {"object": "a"}),
     "gait-c": ("MicroHandGait-v0", {"object": "c"}),
     "parts": ("MicroHandParts-v0", {"split": "train", "num_parts": 100, "cache_size": 128}),
+    # the same task on a pool of 1,000 training parts (same test parts)
+    "parts-1000": ("MicroHandParts-v0", {"split": "train", "num_parts": 1000, "cache_size": 128}),
 }
 #: task name -> Minari dataset id of its expert demonstrations
 TASK_DATASETS = {name: f"micromanip/{name}/astar-expert-v0" for name in TASKS}

@@ -98,3 +98,13 @@ def test_plot_curves_one_colour_per_agent(tmp_path) -> None:
         curves.append(path)
     out = plot_curves([bc], curves, tmp_path / "curves.png")
     assert out.is_file() and out.stat().st_size > 0
+
+
+def test_the_wider_parts_pool_is_evaluated_on_the_same_test_parts() -> None:
+    from agents.tasks import make_task_env
+
+    small, wide = make_task_env("parts").unwrapped, make_task_env("parts-1000").unwrapped
+    assert (small.split, small.num_parts, wide.split, wide.num_parts) == ("train", 100, "train", 1000)
+    a, b = make_task_env("parts", evaluation=True).unwrapped, make_task_env("parts-1000", evaluation=True).unwrapped
+    assert a.split == b.split == "test" and a.num_parts == b.num_parts
+    assert TASK_DATASETS["parts-1000"] == "micromanip/parts-1000/astar-expert-v0"
