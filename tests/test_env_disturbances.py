@@ -399,6 +399,31 @@ def test_disturbed_env_passes_the_gymnasium_and_sb3_checks() -> None:
 
 
 # -- settings -------------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", ["MicroHandSparse-v0", "MicroHand-v0"])
+def test_a_part_dropped_at_the_goal_is_no_success_for_compute_reward(env_id: str) -> None:
+    """A finger lost on the step that reaches the goal drops the part: the step fails, and so does
+    ``compute_reward`` of the returned goals (the achieved goal's held flag is 0 after a drop)."""
+    from agents.expert import PlannerExpert
+
+    env = gym.make(env_id, object="b", loss_probability=0.6)
+    base = env.unwrapped
+    expert = PlannerExpert(env)
+    drops = drops_at_goal = 0
+    for seed in range(30):
+        obs, _ = env.reset(seed=seed)
+        expert.reset()
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(expert(obs))
+            assert reward == base.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+            if info["disturbance"]["dropped"]:
+                drops += 1
+                assert terminated and not info["is_success"] and obs["achieved_goal"][3] == 0.0
+                drops_at_goal += abs(info["theta"] - base.theta_goal) < 1e-6
+            done = terminated or truncated
+    assert drops_at_goal >= 1 and drops >= drops_at_goal, (drops, drops_at_goal)
+
+
 @pytest.mark.parametrize(("field", "value", "accepted"), [
     ("slip_probability", -0.1, "[0, 1]"), ("slip_probability", 1.5, "[0, 1]"),
     ("loss_probability", 2.0, "[0, 1]"), ("theta_noise", -1e-3, "[0, π] rad"), ("theta_noise", 4.0, "[0, π] rad"),

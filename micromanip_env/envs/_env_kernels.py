@@ -88,8 +88,10 @@ def advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, 
         # with both probabilities 0 (disturbances off or noise only) this reads no draw and changes nothing
         if not action_drop and dkern.disturb(st, draws, dparams, admissible, per_sample, flags2, flags3, outcome):
             kern.refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)
-        observe_noisy(st, fs, obs, scalars, dparams, frames, bounds, draws[dkern.N_UNIFORMS :], noisy)
         dropped = outcome[dkern.OUT_DROPPED] != 0
+        if dropped:  # a dropped part is not held: the achieved goal says so (compute_reward reads it)
+            obs[kern.OBS_HELD] = 0.0
+        observe_noisy(st, fs, obs, scalars, dparams, frames, bounds, draws[dkern.N_UNIFORMS :], noisy)
     verdict = rules_kern.success_of(rules, feasible, st[kern.RESTING] != 0, dropped,
                                     abs(fs[kern.THETA] - fs[kern.GOAL]))
     if verdict == rules_kern.UNDECIDED:

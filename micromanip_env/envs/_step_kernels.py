@@ -35,6 +35,7 @@ IN_CONTACT, HOME = -2, -1
 SC_DTHETA, SC_RHO, SC_W_ROT, SC_DETACH, SC_Q_SCALE, SC_Q_LOW, SC_Q_HIGH, SC_THETA_MAX = range(8)
 N_SCALARS = 8
 OBS_GOAL = 8  # obs buffer: achieved_goal[0:4], desired_goal[4:8], observation[8:]
+OBS_HELD = 3  # obs buffer: achieved_goal's held flag
 
 
 @njit
@@ -192,7 +193,7 @@ def _observe(st, fs, features, scalars, obs, quality):
     held = 0.0 if st[RESTING] != 0 else 1.0
     obs[0], obs[1] = cos_t, sin_t
     obs[2] = min(max(theta / theta_max, -1.0), 1.0)
-    obs[3] = held
+    obs[OBS_HELD] = held
     obs[4], obs[5] = math.cos(goal), math.sin(goal)
     obs[6] = min(max(goal / theta_max, -1.0), 1.0)
     obs[7] = 1.0
