@@ -32,7 +32,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--time-budget", type=float, default=120.0, help="search budget, s")
     p.add_argument("--out", default=None, help="storyboard PNG")
     p.add_argument("--export", default=None, metavar="FILE",
-                   help="write the plan as a world-frame trajectory (microhand-trajectory/1 JSON)")
+                   help="write the plan as a world-frame trajectory: FILE.json the microhand-trajectory/1 "
+                        "record, FILE.csv its samples, one row each")
     p.add_argument("--max-step", type=float, default=1.0,
                    help="trajectory: largest finger move between samples, µm (default 1)")
     p.add_argument("--speed", type=float, default=None,

@@ -23,9 +23,13 @@ largest finger displacement divided by ``speed`` (µm/s).
 
 from __future__ import annotations
 
+import csv
+import io
 import itertools
 import json
 import math
+import os
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -36,7 +40,7 @@ from micromanip_env.lattice import LatticeRules, LatticeState, decode_action
 if TYPE_CHECKING:
     from .plan import Plan
 
-__all__ = ["DEFAULT_SPEED", "FORMAT", "build_trajectory", "save_trajectory"]
+__all__ = ["CSV_COLUMNS", "DEFAULT_SPEED", "FORMAT", "build_trajectory", "save_trajectory"]
 
 FORMAT = "microhand-trajectory/1"
 #: Default finger speed of the time law, µm/s.
@@ -202,9 +206,45 @@ def _roll(writer: _Writer, rules: LatticeRules, step: int, centre: np.ndarray, b
         writer.add(step, centre, theta, pos, contact, False)
 
 
+#: columns of the CSV export, one row per sample (``fK*``: finger K's centre, ``cK``: in contact)
+CSV_COLUMNS = ("t", "step", "x", "y", "theta", "f0x", "f0y", "f1x", "f1y", "f2x", "f2y", "c0", "c1", "c2",
+               "resting")
+#: the suffixes :func:`save_trajectory` writes
+SUFFIXES = (".json", ".csv")
+
+
+def _csv_text(trajectory: dict[str, Any]) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for s in trajectory["samples"]:
+        (f0x, f0y), (f1x, f1y), (f2x, f2y) = s["fingers"]
+        writer.writerow([repr(float(s["t"])), int(s["step"]), *(repr(float(v)) for v in s["object"]),
+                         *(repr(float(v)) for v in (f0x, f0y, f1x, f1y, f2x, f2y)),
+                         *(int(bool(c)) for c in s["contact"]), int(bool(s["resting"]))])
+    return out.getvalue()
+
+
 def save_trajectory(trajectory: dict[str, Any], path: str | Path) -> Path:
-    """Write a trajectory record as JSON (``.json``) and return the path."""
+    """Write a trajectory record and return the path: the whole record as JSON (``.json``, what
+    ``micromanip verify`` reads), or its samples as CSV (``.csv``: one row per sample, columns
+    :data:`CSV_COLUMNS`; world frame, µm, rad, s; the other fields are only in the JSON). The
+    file is replaced atomically: a failed write leaves an older file whole.
+
+    :raises ValueError: for another suffix.
+    """
     path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES:
+        raise ValueError(f"trajectory file {path}: suffix must be one of {list(SUFFIXES)}, got {path.suffix!r}")
+    text = json.dumps(trajectory, indent=1) if suffix == ".json" else _csv_text(trajectory)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(trajectory, indent=1))
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return path

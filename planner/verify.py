@@ -65,6 +65,9 @@ def load_trajectory(path: str | Path) -> dict[str, Any]:
     """Read and validate a trajectory file; raises :class:`TrajectoryFormatError` naming the
     missing or malformed field."""
     path = Path(path)
+    if path.suffix.lower() == ".csv":
+        raise TrajectoryFormatError(f"{path}: a CSV export holds the samples only; verify the JSON export "
+                                    f"(micromanip plan --export FILE.json)")
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError as exc:

@@ -213,6 +213,43 @@ def test_plan_export_and_verify_commands(tmp_path):
     assert main(["verify", str(bad)]) == 2
 
 
+def test_csv_export_holds_every_sample_and_writes_atomically(exported, tmp_path):
+    import csv
+
+    from planner.trajectory import CSV_COLUMNS
+
+    _, _, data = exported[1]
+    path = save_trajectory(data, tmp_path / "plan.csv")
+    with path.open() as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == len(data["samples"]) + 1
+    for row, sample in zip(rows[1:], data["samples"], strict=True):
+        values = dict(zip(CSV_COLUMNS, row, strict=True))
+        assert float(values["t"]) == sample["t"] and int(values["step"]) == sample["step"]
+        assert [float(values[k]) for k in ("x", "y", "theta")] == sample["object"]
+        assert [[float(values[f"f{k}x"]), float(values[f"f{k}y"])] for k in range(3)] == sample["fingers"]
+        assert [values[f"c{k}"] == "1" for k in range(3)] == sample["contact"]
+        assert (values["resting"] == "1") == sample["resting"]
+    # a failed write leaves the older file whole, for either format
+    before = path.read_bytes()
+    broken = copy.deepcopy(data)
+    del broken["samples"][-1]["fingers"]
+    with pytest.raises(KeyError):
+        save_trajectory(broken, path)
+    assert path.read_bytes() == before
+    good = save_trajectory(data, tmp_path / "plan.json")
+    before = good.read_bytes()
+    broken["finger_radius"] = object()
+    with pytest.raises(TypeError):
+        save_trajectory(broken, good)
+    assert good.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json"]  # no temporary left
+    with pytest.raises(ValueError, match=r"suffix must be one of \['.json', '.csv'\]"):
+        save_trajectory(data, tmp_path / "plan.txt")
+    with pytest.raises(TrajectoryFormatError, match="CSV export holds the samples only"):
+        load_trajectory(path)
+
+
 def test_storyboard_draws_each_attach_and_detach_path(exported):
     from planner.storyboard import build_storyboard
 
