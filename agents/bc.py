@@ -310,7 +310,11 @@ def train_bc(
             raise ValueError(f"init: a policy of {init.n_inputs} inputs and {init.n_actions} actions over keys "
                              f"{list(init.keys)} cannot continue on {flat.shape[1]} inputs, {n_actions} actions, "
                              f"keys {keys}")
+        if init.architecture != config.architecture:
+            raise ValueError(f"init: a policy of architecture {init.architecture!r} cannot continue as "
+                             f"{config.architecture!r}")
         policy = init
+        policy.metadata["bc_targets"] = "expert" if targets is None else "optimal-set"
     net = policy.network
     inputs = policy.scaled(flat)
     infeasible = masks == 0

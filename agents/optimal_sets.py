@@ -105,8 +105,15 @@ def optimal_action_sets(name: str, demos: Any, seed: int = 0, *, progress: bool 
     return out
 
 
+def _umask_mode(path: str) -> None:
+    """Give a temporary file (``mkstemp``: mode 0600) the mode a plain ``open`` would."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 def _fingerprint(demos: Any) -> str:
-    h = hashlib.sha256()
+    h = hashlib.sha256(f"{FORMAT} {RTOL!r} {ATOL!r}".encode())
     h.update(np.ascontiguousarray(demos.actions).tobytes())
     h.update(np.ascontiguousarray(demos.episodes).tobytes())
     h.update(np.ascontiguousarray(demos.masks).tobytes())
@@ -122,6 +129,7 @@ def write_action_sets(path: str | Path, sets: np.ndarray, demos: Any) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, format=np.array(FORMAT), fingerprint=np.array(_fingerprint(demos)), sets=sets)
+        _umask_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -133,7 +141,10 @@ def read_action_sets(path: str | Path, demos: Any) -> np.ndarray | None:
     """The sets written by :func:`write_action_sets` for these ``demos``; ``None`` if the file is
     missing, of another dataset, or unreadable (corrupt)."""
     try:
-        with np.load(Path(path), allow_pickle=False) as data:
+        data = np.load(Path(path), allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a plain .npy array
+            return None
+        with data:
             if str(data["format"]) != FORMAT or str(data["fingerprint"]) != _fingerprint(demos):
                 return None
             sets = data["sets"]

@@ -270,7 +270,7 @@ def _bc(args: argparse.Namespace) -> int:
         targets = read_action_sets(path, demos)
         if targets is None:
             t0 = time.perf_counter()
-            targets = optimal_action_sets(args.task, demos, progress=True)
+            targets = optimal_action_sets(args.task, demos, args.demo_seed, progress=True)
             write_action_sets(path, targets, demos)
             print(f"optimal action sets of {len(demos)} transitions in {time.perf_counter() - t0:.0f} s "
                   f"({np.mean(targets.sum(1) > 1):.1%} with more than one; {path})", flush=True)
@@ -464,6 +464,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--targets", choices=("expert", "optimal"), default="expert",
                    help="expert: the demonstrated action; optimal: every optimal action of the state, by the "
                         "planner's cost-to-go (computed once, kept in OUT/TASK/optimal_sets.npz) (default: expert)")
+    b.add_argument("--demo-seed", type=int, default=0,
+                   help="--targets optimal: the seed the dataset was recorded with (tasks demos --seed; default: 0)")
     for option in ("--seeds", "--epochs", "--hidden", "--batch-size", "--lr", "--architecture", "--out"):
         action = next(a for a in b._actions if option in a.option_strings)
         g.add_argument(option, type=action.type, nargs=action.nargs, default=action.default, help=action.help,

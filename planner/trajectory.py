@@ -40,7 +40,7 @@ from micromanip_env.lattice import LatticeRules, LatticeState, decode_action
 if TYPE_CHECKING:
     from .plan import Plan
 
-__all__ = ["CSV_COLUMNS", "DEFAULT_SPEED", "FORMAT", "build_trajectory", "save_trajectory"]
+__all__ = ["CSV_COLUMNS", "DEFAULT_SPEED", "FORMAT", "SUFFIXES", "build_trajectory", "save_trajectory"]
 
 FORMAT = "microhand-trajectory/1"
 #: Default finger speed of the time law, µm/s.
@@ -206,6 +206,13 @@ def _roll(writer: _Writer, rules: LatticeRules, step: int, centre: np.ndarray, b
         writer.add(step, centre, theta, pos, contact, False)
 
 
+def _umask_mode(path: str) -> None:
+    """Give a temporary file (``mkstemp``: mode 0600) the mode a plain ``open`` would."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 #: columns of the CSV export, one row per sample (``fK*``: finger K's centre, ``cK``: in contact)
 CSV_COLUMNS = ("t", "step", "x", "y", "theta", "f0x", "f0y", "f1x", "f1y", "f2x", "f2y", "c0", "c1", "c2",
                "resting")
@@ -243,6 +250,7 @@ def save_trajectory(trajectory: dict[str, Any], path: str | Path) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        _umask_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -100,9 +100,29 @@ def test_attach_scores_share_one_head(parts_setting):
     point, _ = sample_geometry(flat[:, -demos.observations["shape"].shape[1]:], net.n_samples)
     o0 = keys.index("observation")
     obs = flat[:, sum(sizes[:o0]):sum(sizes[:o0 + 1])]
+    _, normal = sample_geometry(flat[:, -demos.observations["shape"].shape[1]:], net.n_samples)
+    cos_t, sin_t = obs[:, 0, None], obs[:, 1, None]
     for k in range(3):
         centre = obs[:, 3 + 5 * k + 3:3 + 5 * k + 5]
         assert torch.allclose(feats[:, k, :, 10:12], centre[:, None, :] - point, atol=1e-5)
+        # the point and the normal turned into the world frame by θ
+        for v, col in ((point, 4), (normal, 6)):
+            assert torch.allclose(feats[:, k, :, col], cos_t * v[..., 0] - sin_t * v[..., 1], atol=1e-5)
+            assert torch.allclose(feats[:, k, :, col + 1], sin_t * v[..., 0] + cos_t * v[..., 1], atol=1e-5)
+        # the other fingers, in the order k + 1, k + 2: flag, centre − point, distance, contact angle
+        for slot, other in ((13, (k + 1) % 3), (19, (k + 2) % 3)):
+            flag = obs[:, 3 + 5 * other]
+            rel = obs[:, 3 + 5 * other + 3:3 + 5 * other + 5][:, None, :] - point
+            assert torch.equal(feats[:, k, :, slot], flag[:, None].expand(-1, net.n_samples))
+            assert torch.allclose(feats[:, k, :, slot + 1:slot + 3], rel, atol=1e-5)
+            assert torch.allclose(feats[:, k, :, slot + 3], rel.norm(dim=-1), atol=1e-5)
+            phase = net.phase[None]
+            c, s_ = obs[:, 3 + 5 * other + 1, None], obs[:, 3 + 5 * other + 2, None]
+            angle = torch.stack([c * phase[..., 0] + s_ * phase[..., 1], s_ * phase[..., 0] - c * phase[..., 1]], -1)
+            assert torch.allclose(feats[:, k, :, slot + 4:slot + 6], angle * flag[:, None, None], atol=1e-5)
+        assert torch.equal(feats[:, k, :, -3:], torch.eye(3)[k].expand(len(flat), net.n_samples, 3))
+    # both fingers' slots hold something: the fixture has states with 0, 1 and 2 contacts
+    assert {int(x) for x in obs[:, 3::5][:, :3].sum(1).tolist()} >= {0, 1, 2}
 
 
 def test_samples_training_is_seeded(parts_setting):

@@ -424,6 +424,29 @@ def test_a_part_dropped_at_the_goal_is_no_success_for_compute_reward(env_id: str
     assert drops_at_goal >= 1 and drops >= drops_at_goal, (drops, drops_at_goal)
 
 
+def test_a_part_dropped_in_the_vector_env_is_not_held() -> None:
+    """The batched env (one compiled call for every row) reports a drop as the single env does."""
+    n = 16
+    envs = gym.make_vec("MicroHandSparse-v0", num_envs=n, vectorization_mode="vector_entry_point", object="b",
+                        loss_probability=0.6, theta_noise=0.05)
+    base = envs.unwrapped
+    rng = np.random.default_rng(3)
+    obs, infos = envs.reset(seed=3)
+    drops = 0
+    reset = np.zeros(n, dtype=bool)  # rows the next step resets (autoreset NEXT_STEP: reward 0)
+    for _ in range(150):
+        masks = infos["action_mask"]
+        actions = np.array([rng.choice(np.flatnonzero(m)) if m.any() else 0 for m in masks], dtype=np.int64)
+        obs, rewards, terminated, truncated, infos = envs.step(actions)
+        dropped = infos["disturbance"]["dropped"] & ~reset
+        drops += int(dropped.sum())
+        assert np.all(obs["achieved_goal"][dropped, 3] == 0.0) and np.all(terminated[dropped])
+        expected = base.compute_reward(obs["achieved_goal"], obs["desired_goal"], infos)
+        np.testing.assert_array_equal(rewards[~reset], expected[~reset])
+        reset = terminated | truncated
+    assert drops >= 10, drops
+
+
 @pytest.mark.parametrize(("field", "value", "accepted"), [
     ("slip_probability", -0.1, "[0, 1]"), ("slip_probability", 1.5, "[0, 1]"),
     ("loss_probability", 2.0, "[0, 1]"), ("theta_noise", -1e-3, "[0, π] rad"), ("theta_noise", 4.0, "[0, π] rad"),

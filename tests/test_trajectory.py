@@ -26,6 +26,14 @@ TEE = [(100, 0), (200, 0), (200, 200), (300, 200), (300, 280), (0, 280), (0, 200
 GEOMETRIC = ("penetration", "contact error", "substrate", "jumps", "travel vs cost", "goal")
 
 
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _models():
     rng = np.random.default_rng(20261215)
     out = [small_model(name, l) for name, l in SMALL]
@@ -213,7 +221,7 @@ def test_plan_export_and_verify_commands(tmp_path):
     assert main(["verify", str(bad)]) == 2
 
 
-def test_csv_export_holds_every_sample_and_writes_atomically(exported, tmp_path):
+def test_csv_export_holds_every_sample_and_writes_atomically(exported, tmp_path, monkeypatch):
     import csv
 
     from planner.trajectory import CSV_COLUMNS
@@ -243,6 +251,18 @@ def test_csv_export_holds_every_sample_and_writes_atomically(exported, tmp_path)
     with pytest.raises(TypeError):
         save_trajectory(broken, good)
     assert good.read_bytes() == before
+    # a write that fails on the disk (here: the final rename) leaves it whole and no temporary
+    import planner.trajectory as trajectory_module
+
+    def refuse(*_args):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(trajectory_module.os, "replace", refuse)
+    with pytest.raises(OSError, match="disk full"):
+        save_trajectory(data, good)
+    monkeypatch.undo()
+    assert good.read_bytes() == before
+    assert oct(good.stat().st_mode & 0o777) == oct(0o666 & ~_umask())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json"]  # no temporary left
     with pytest.raises(ValueError, match=r"suffix must be one of \['.json', '.csv'\]"):
         save_trajectory(data, tmp_path / "plan.txt")

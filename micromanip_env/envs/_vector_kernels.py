@@ -17,6 +17,8 @@ caller from that environment's generator) and ``cursor`` (``int64[N]``) the posi
 unused draw (a step takes ``N_STEP_DRAWS``, a reset ``N_RESET_DRAWS``, and the caller refills a
 row before it runs out); ``outcome`` (``int64[N, 4]``) and ``noisy`` (``float32[N, 27]``, written
 only when a noise level is on) are each row's. With every setting 0 the draws are never read.
+A row whose part a disturbance drops reports ``held`` = 0 in its achieved goal, as the single
+environment does (:func:`._env_kernels.advance`).
 """
 
 from __future__ import annotations

@@ -88,7 +88,8 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
 
     ``achieved_goal`` and ``desired_goal`` (4,): ``(cos θ, sin θ, θ/θ_max, held)`` with
     ``θ_max`` = ``max|goal_range| + 2π`` (``θ`` clipped to ``±θ_max``) and ``held`` = 1 once
-    lifted (always 1 in ``desired_goal``); bounds ``[-1, -1, -1, 0]`` to ``[1, 1, 1, 1]``.
+    lifted, 0 again after a drop by a disturbance (always 1 in ``desired_goal``); bounds
+    ``[-1, -1, -1, 0]`` to ``[1, 1, 1, 1]``.
 
     ## Rewards
 
