@@ -300,10 +300,11 @@ def train_bc(
 
         offset, scale = bounds_scale(observation_space)
     key_sizes = [int(np.asarray(demos.observations[k]).reshape(len(demos.actions), -1).shape[1]) for k in keys]
+    target_kind = "expert" if targets is None else "optimal-set"
     if init is None:
         policy = BCPolicy(flat.shape[1], n_actions, config.hidden_sizes, keys,
-                          {**dict(metadata or {}), "bc_config": asdict(config),
-                           "bc_targets": "expert" if targets is None else "optimal-set"}, offset, scale,
+                          {**dict(metadata or {}), "bc_config": asdict(config), "bc_targets": target_kind},
+                          offset, scale,
                           config.architecture, key_sizes)
     else:
         if init.n_inputs != flat.shape[1] or init.n_actions != n_actions or list(init.keys) != keys:
@@ -314,7 +315,7 @@ def train_bc(
             raise ValueError(f"init: a policy of architecture {init.architecture!r} cannot continue as "
                              f"{config.architecture!r}")
         policy = init
-        policy.metadata["bc_targets"] = "expert" if targets is None else "optimal-set"
+        policy.metadata["bc_targets"] = target_kind
     net = policy.network
     inputs = policy.scaled(flat)
     infeasible = masks == 0

@@ -20,13 +20,13 @@ set, ``log Σ_{a∈A*} π(a|s)``).
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from micromanip_env.files import write_atomic
 
 __all__ = ["optimal_action_sets", "optimal_actions", "read_action_sets", "write_action_sets"]
 
@@ -105,13 +105,6 @@ def optimal_action_sets(name: str, demos: Any, seed: int = 0, *, progress: bool 
     return out
 
 
-def _umask_mode(path: str) -> None:
-    """Give a temporary file (``mkstemp``: mode 0600) the mode a plain ``open`` would."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
-
-
 def _fingerprint(demos: Any) -> str:
     h = hashlib.sha256(f"{FORMAT} {RTOL!r} {ATOL!r}".encode())
     h.update(np.ascontiguousarray(demos.actions).tobytes())
@@ -123,18 +116,9 @@ def _fingerprint(demos: Any) -> str:
 def write_action_sets(path: str | Path, sets: np.ndarray, demos: Any) -> Path:
     """Write ``sets`` of ``demos`` to ``path`` (``.npz``, atomically: a failed write leaves an
     older file whole)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, format=np.array(FORMAT), fingerprint=np.array(_fingerprint(demos)), sets=sets)
-        _umask_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    fingerprint = _fingerprint(demos)
+    return write_atomic(path, lambda fh: np.savez(fh, format=np.array(FORMAT), fingerprint=np.array(fingerprint),
+                                                  sets=sets))
 
 
 def read_action_sets(path: str | Path, demos: Any) -> np.ndarray | None:

@@ -86,12 +86,9 @@ def _plan(args: argparse.Namespace) -> int:
 
     goal = check_goal(math.radians(args.rotate), "--rotate")
     if args.export:
-        from pathlib import Path
+        from .trajectory import check_suffix
 
-        from .trajectory import SUFFIXES
-
-        if Path(args.export).suffix.lower() not in SUFFIXES:
-            raise ValueError(f"--export {args.export}: the file's suffix must be one of {list(SUFFIXES)}")
+        check_suffix(args.export)  # before the search, not after it
     overrides = {} if args.w_rot is None else {"w_rot": args.w_rot}
     config = model_config(args, **overrides)
     kernels = ensure_compiled(PLAN_KERNELS, load=(SEARCH,))  # compiled or loaded before the timed query

@@ -28,19 +28,19 @@ import io
 import itertools
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from micromanip_env.files import write_atomic
 from micromanip_env.lattice import LatticeRules, LatticeState, decode_action
 
 if TYPE_CHECKING:
     from .plan import Plan
 
-__all__ = ["CSV_COLUMNS", "DEFAULT_SPEED", "FORMAT", "SUFFIXES", "build_trajectory", "save_trajectory"]
+__all__ = ["CSV_COLUMNS", "DEFAULT_SPEED", "FORMAT", "SUFFIXES", "build_trajectory", "check_suffix",
+           "save_trajectory"]
 
 FORMAT = "microhand-trajectory/1"
 #: Default finger speed of the time law, µm/s.
@@ -206,13 +206,6 @@ def _roll(writer: _Writer, rules: LatticeRules, step: int, centre: np.ndarray, b
         writer.add(step, centre, theta, pos, contact, False)
 
 
-def _umask_mode(path: str) -> None:
-    """Give a temporary file (``mkstemp``: mode 0600) the mode a plain ``open`` would."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
-
-
 #: columns of the CSV export, one row per sample (``fK*``: finger K's centre, ``cK``: in contact)
 CSV_COLUMNS = ("t", "step", "x", "y", "theta", "f0x", "f0y", "f1x", "f1y", "f2x", "f2y", "c0", "c1", "c2",
                "resting")
@@ -240,19 +233,15 @@ def save_trajectory(trajectory: dict[str, Any], path: str | Path) -> Path:
 
     :raises ValueError: for another suffix.
     """
-    path = Path(path)
-    suffix = path.suffix.lower()
+    suffix = check_suffix(path)
+    data = (json.dumps(trajectory, indent=1) if suffix == ".json" else _csv_text(trajectory)).encode("utf-8")
+    return write_atomic(path, lambda fh: fh.write(data))
+
+
+def check_suffix(path: str | Path) -> str:
+    """The suffix of a trajectory file name (lower case); ``ValueError`` naming the accepted ones
+    unless :func:`save_trajectory` writes it."""
+    suffix = Path(path).suffix.lower()
     if suffix not in SUFFIXES:
-        raise ValueError(f"trajectory file {path}: suffix must be one of {list(SUFFIXES)}, got {path.suffix!r}")
-    text = json.dumps(trajectory, indent=1) if suffix == ".json" else _csv_text(trajectory)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        _umask_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        raise ValueError(f"trajectory file {path}: suffix must be one of {list(SUFFIXES)}, got {Path(path).suffix!r}")
+    return suffix

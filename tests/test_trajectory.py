@@ -252,12 +252,12 @@ def test_csv_export_holds_every_sample_and_writes_atomically(exported, tmp_path,
         save_trajectory(broken, good)
     assert good.read_bytes() == before
     # a write that fails on the disk (here: the final rename) leaves it whole and no temporary
-    import planner.trajectory as trajectory_module
+    import micromanip_env.files as files
 
     def refuse(*_args):
         raise OSError("disk full")
 
-    monkeypatch.setattr(trajectory_module.os, "replace", refuse)
+    monkeypatch.setattr(files.os, "replace", refuse)
     with pytest.raises(OSError, match="disk full"):
         save_trajectory(data, good)
     monkeypatch.undo()
