@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ import numpy as np
 
 from . import _kernels
 from .contact import admissible_contacts, contact_wrench_triangles, finger_centres
+from .files import write_atomic
 from .geometry import PlanarObject
 from .params import HandParams
 
@@ -190,17 +190,7 @@ def _checksum(arrays: dict[str, np.ndarray]) -> str:
 def _write_atomic(path: Path, tables: StabilityTables) -> None:
     arrays = {name: getattr(tables, name) for name in _ARRAYS}
     meta = json.dumps({"key": tables.key, "checksum": _checksum(arrays)})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, meta=np.array(meta), **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda fh: np.savez(fh, meta=np.array(meta), **arrays))
 
 
 def _read(path: Path, key: str, n_samples: int) -> StabilityTables | None:

@@ -32,16 +32,16 @@ tables when those are cached.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
-import os
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from micromanip_env.files import write_atomic
 from micromanip_env.lattice import LatticeRules
 from micromanip_env.tables import cache_path
 
@@ -248,14 +248,10 @@ class GaitHeuristic:
         return tri, pair_seed, pair, pair_index
 
     def _save(self, path: Path) -> None:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, meta=np.array(json.dumps(self._meta())), tri=self.tri, pair_seed=self.pair_seed,
-                         pair=self.pair, pair_index=self.pair_index)
-            os.replace(tmp, path)
-        except OSError:
-            Path(tmp).unlink(missing_ok=True)
+        meta = np.array(json.dumps(self._meta()))
+        with contextlib.suppress(OSError):  # the cache is optional: a failed write keeps the table in memory
+            write_atomic(path, lambda fh: np.savez(fh, meta=meta, tri=self.tri, pair_seed=self.pair_seed,
+                                                   pair=self.pair, pair_index=self.pair_index))
 
 
 def _round_down(values: np.ndarray, edge_costs: np.ndarray) -> np.ndarray:

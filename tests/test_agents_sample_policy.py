@@ -97,10 +97,9 @@ def test_attach_scores_share_one_head(parts_setting):
     with torch.no_grad():
         assert torch.allclose(net(scaled)[:, N_FIXED:], by_hand, atol=1e-6)
     # the finger's relative centre is the observed centre minus the sample point
-    point, _ = sample_geometry(flat[:, -demos.observations["shape"].shape[1]:], net.n_samples)
+    point, normal = sample_geometry(flat[:, -demos.observations["shape"].shape[1]:], net.n_samples)
     o0 = keys.index("observation")
     obs = flat[:, sum(sizes[:o0]):sum(sizes[:o0 + 1])]
-    _, normal = sample_geometry(flat[:, -demos.observations["shape"].shape[1]:], net.n_samples)
     cos_t, sin_t = obs[:, 0, None], obs[:, 1, None]
     for k in range(3):
         centre = obs[:, 3 + 5 * k + 3:3 + 5 * k + 5]
