@@ -16,6 +16,12 @@ action                meaning
 Costs (µm): detach ``C``; attach = length of the finger's path from its park point to the
 contact's finger centre that keeps ``≥ r`` from the part's true outline (and, while it rests,
 ``≥ r`` above the substrate line), ``inf`` (illegal) where none exists; rotation ``w_rot·ρ·|Δθ|``.
+
+Fingers as obstacles of each other (DESIGN §3): a rotation step that brings a contact finger
+within ``2r`` of a parked finger is illegal (the rotation stops there), a detach whose straight
+back-off passes within ``2r`` of another finger is illegal, and an attach may not end within
+``2r`` of a parked finger. Both read :attr:`LatticeRules.near`, a table over the *places* a
+finger can be (rows of :attr:`LatticeRules.places`).
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ from .hand import N_FINGERS, Grasp, HandModel
 
 __all__ = [
     "ATTACH",
+    "BACKOFF",
+    "CLOSE",
     "DETACH",
     "GOAL_EPS",
     "GOAL_LIMIT",
@@ -55,6 +63,9 @@ DETACH = 4  # 4 + finger
 ATTACH = 7  # 7 + finger·l + sample
 HOME = -1  #: park code of a finger at its home position
 HOME_ANGLES_DEG = (30.0, 90.0, 150.0)
+#: bits of :attr:`LatticeRules.near`
+CLOSE = 1  #: the two places' centres are less than ``2r`` apart
+BACKOFF = 2  #: the back-off segment of sample ``p`` (row ``p < l``) passes within ``2r`` of place ``q``
 GOAL_EPS = 1e-12  #: a lattice state this close to the goal is at the goal, rad
 #: Largest goal amplitude ``|θ_goal|`` the planners and environments accept: ten turns, rad.
 GOAL_LIMIT = 20.0 * math.pi
@@ -147,6 +158,24 @@ class LatticeState:
         return sum(j is not None for j in self.contacts)
 
 
+def finger_proximity(centres: np.ndarray, backed_off: np.ndarray, places: np.ndarray,
+                     radius: float) -> np.ndarray:
+    """The :attr:`LatticeRules.near` table (``uint8`` ``(len(places), len(places))``): bit
+    :data:`CLOSE` where two places are less than ``2·radius`` apart, and, for row ``p <
+    len(centres)``, bit :data:`BACKOFF` where the segment ``centres[p] → backed_off[p]`` passes
+    within ``2·radius`` of place ``q`` (a distance within 1e-7 µm of ``2r`` counts as ``2r``)."""
+    limit = 2 * radius - 1e-7
+    gap = np.linalg.norm(places[:, None] - places[None], axis=2)
+    near = np.where(gap < limit, CLOSE, 0).astype(np.uint8)
+    a, b = centres[:, None, :], backed_off[:, None, :]  # (l, 1, 2)
+    d = b - a
+    den = np.maximum((d * d).sum(-1), 1e-300)
+    t = np.clip(((places[None] - a) * d).sum(-1) / den, 0.0, 1.0)  # (l, places)
+    dist = np.linalg.norm(a + t[..., None] * d - places[None], axis=2)
+    near[: len(centres)] |= np.where(dist < limit, BACKOFF, 0).astype(np.uint8)
+    return near
+
+
 class LatticeRules:
     """Legality, effect and cost of every action on a :class:`HandModel` (DESIGN §3.1).
 
@@ -172,8 +201,13 @@ class LatticeRules:
         self.home = 2 * self.rho * np.column_stack([np.cos(angles), np.sin(angles)])
         #: rows 0..l-1: park point after leaving sample j; rows l..l+2: the fingers' homes
         self.park_points = np.vstack([smp.points + (p.finger_radius + p.detach_distance) * smp.normals, self.home])
-        #: where a finger can be: rows 0..l-1 the contact centres, then the rows of ``park_points``
-        self._places = np.vstack([model.centres, self.park_points])
+        #: where a finger can be (its *place*): rows ``0..l-1`` the contact centres, then row
+        #: ``l + i`` for row ``i`` of :attr:`park_points`
+        self.places = np.vstack([model.centres, self.park_points])
+        #: ``near[p, q]``: bit :data:`CLOSE` where places ``p`` and ``q`` are less than ``2r``
+        #: apart; for ``p < l``, bit :data:`BACKOFF` where the back-off of sample ``p`` (its
+        #: contact centre to its park point) passes within ``2r`` of place ``q``
+        self.near = finger_proximity(model.centres, self.park_points[:l], self.places, p.finger_radius)
         #: exact part-only finger paths (DESIGN §3): ``≥ r`` from the true outline, and ``≥ r``
         #: above the substrate line while the object rests
         self.paths = FingerPaths(model.obj, p.finger_radius)
@@ -187,9 +221,10 @@ class LatticeRules:
         self.detach_clear_resting = self._detach_clear(resting=True)
         #: ``detach3[a, b, x]``: the stability tables' detach test of leaving ``x`` from
         #: ``{a, b, x}``, and its back-off clear (what planners and the env read)
-        self.detach3 = model.tables.detach3
-        if not self.detach_clear_held.all():
-            self.detach3 = model.tables.detach3 & self.detach_clear_held[None, None, :]
+        #: the back-off of ``x`` does not pass within ``2r`` of the other two contacts' fingers
+        backoff_free = (self.near[:l, :l] & BACKOFF) == 0  # [x, a]
+        self.detach3 = (model.tables.detach3 & self.detach_clear_held[None, None, :]
+                        & backoff_free.T[:, None, :] & backoff_free.T[None, :, :])
         min_sep = 2 * p.finger_radius + p.clearance
         gap = np.linalg.norm(model.centres[:, None] - model.centres[None], axis=2)
         self.separated = gap >= min_sep  # (l, l); False on the diagonal
@@ -228,7 +263,7 @@ class LatticeRules:
              for f, j in enumerate(s.contacts)]
             for s in states
         ]
-        return self._places[np.array(rows, dtype=np.int64).reshape(len(states), N_FINGERS)]
+        return self.places[np.array(rows, dtype=np.int64).reshape(len(states), N_FINGERS)]
 
     # -- rules -------------------------------------------------------------------------------
     def _stable(self, contacts: tuple[int, ...]) -> bool:
@@ -239,7 +274,25 @@ class LatticeRules:
         return self.model._can_roll(tuple(j for j in contacts if j is not None), direction)
 
     def can_roll(self, state: LatticeState, direction: int) -> bool:
-        return not state.resting and self._contacts_can_roll(state.contacts, direction)
+        """One rolling step ``direction`` (±1) is legal: held, a stable grasp that stays stable
+        on the same edges, and no contact finger comes within ``2r`` of a parked finger."""
+        return (not state.resting and self._contacts_can_roll(state.contacts, direction)
+                and self._roll_clear(state, direction))
+
+    def _free_places(self, state: LatticeState, skip: int = -1) -> list[int]:
+        """The places (rows of :attr:`places`) of the free fingers other than ``skip``."""
+        l = self.n_samples
+        return [l + self.park_row(f, code) for f, code in enumerate(state.parks)
+                if code is not None and f != skip and state.contacts[f] is None]
+
+    def _roll_clear(self, state: LatticeState, direction: int) -> bool:
+        """After one rolling step no contact finger is within ``2r`` of a parked finger."""
+        parked = self._free_places(state)
+        if not parked:
+            return True
+        l = self.n_samples
+        rolled = [(j - direction) % l for j in state.contacts if j is not None]
+        return not (self.near[np.ix_(rolled, parked)] & CLOSE).any()
 
     def _rolled(self, state: LatticeState, direction: int) -> LatticeState:
         k = state.k + direction
@@ -258,7 +311,7 @@ class LatticeRules:
         moved = False
         for _ in range(self.n_samples + 1):
             remaining = direction * (theta_goal - cur.theta)
-            if not self._contacts_can_roll(cur.contacts, direction):
+            if not self._contacts_can_roll(cur.contacts, direction) or not self._roll_clear(cur, direction):
                 break
             if remaining <= self.dtheta:
                 return replace(cur, theta=float(theta_goal))
@@ -326,10 +379,14 @@ class LatticeRules:
         code = state.parks[finger]
         row = self.park_row(finger, HOME if code is None else code)
         if state.resting:
-            return self.resting_attach_mask(present) & np.isfinite(self.attach_cost_resting[row])
-        if len(present) != 2 or not t.stable2[present[0], present[1]]:
+            mask = self.resting_attach_mask(present) & np.isfinite(self.attach_cost_resting[row])
+        elif len(present) != 2 or not t.stable2[present[0], present[1]]:
             return np.zeros(self.n_samples, dtype=bool)
-        return t.stable3[present[0], present[1]] & np.isfinite(self.attach_cost_held[row])
+        else:
+            mask = t.stable3[present[0], present[1]] & np.isfinite(self.attach_cost_held[row])
+        for q in self._free_places(state, skip=finger):  # no attach ends within 2r of a parked finger
+            mask &= (self.near[: self.n_samples, q] & CLOSE) == 0
+        return mask
 
     def resting_attach_mask(self, present: Sequence[int]) -> np.ndarray:
         """Samples where a free finger may attach to the resting object touched at the samples
@@ -346,8 +403,8 @@ class LatticeRules:
         if state.resting:
             mask[LIFT] = self.model.can_pick_up(c)
         else:
-            mask[ROTATE_CCW] = self._contacts_can_roll(c, 1)
-            mask[ROTATE_CW] = self._contacts_can_roll(c, -1)
+            mask[ROTATE_CCW] = self.can_roll(state, 1)
+            mask[ROTATE_CW] = self.can_roll(state, -1)
             mask[ROTATE_TO_GOAL] = self.rotate_toward(state, theta_goal) is not None
         for f in range(N_FINGERS):
             if c[f] is not None:
@@ -365,11 +422,15 @@ class LatticeRules:
         )
 
     def can_detach(self, state: LatticeState, finger: int) -> bool:
-        """Finger ``finger`` (in contact) may detach: its straight back-off keeps the path rule,
-        and, while held, :meth:`HandModel.can_detach` allows it."""
+        """Finger ``finger`` (in contact) may detach: its straight back-off keeps the path rule
+        (the part, the substrate while resting, ``≥ 2r`` from the other fingers), and, while held,
+        :meth:`HandModel.can_detach` allows it."""
         j = state.contacts[finger]
         if j is None:
             return False
+        others = [x for f, x in enumerate(state.contacts) if x is not None and f != finger]
+        if any(self.near[j, q] & BACKOFF for q in [*others, *self._free_places(state)]):
+            return False  # the back-off passes within 2r of another finger
         if state.resting:
             return bool(self.detach_clear_resting[j])
         return bool(self.detach_clear_held[j]) and self.model.can_detach(state.contacts, finger)

@@ -68,6 +68,8 @@ class HeldGraph(NamedTuple):
     pair_reach_hi: np.ndarray
     pair_out_cost: np.ndarray
     attach_held: np.ndarray
+    pair_offset: np.ndarray
+    pair_block: np.ndarray
 
 
 class GaitTable(NamedTuple):
@@ -199,6 +201,22 @@ def _span(length: int, k0: int, k_min: int, k_max: int) -> tuple[int, int]:
 
 
 @njit
+def pair_run(pair_block, pair_offset, node, park, entry, lo, hi):
+    """The positions ``[lo', hi'] ⊆ [lo, hi]`` of 2-finger node ``node`` that rolling reaches
+    from ``entry`` while a finger is parked at row ``park``: each step must enter a position
+    that the park does not block (the entry itself may be blocked: a step out of it is legal)."""
+    row = pair_block[park]
+    base = pair_offset[node]
+    a = entry
+    while a > lo and row[base + a - 1] == 0:
+        a -= 1
+    b = entry
+    while b < hi and row[base + b + 1] == 0:
+        b += 1
+    return a, b
+
+
+@njit
 def _record(keys, key, s, states, cost, n_states, heap, counter, bucket, g, h, kind, node, park, k0, entry, parent,
             move, m1, m2, m3, m4):
     """Create (``s < 0``) or improve state ``s``: its fields, the move that reached it, its cost
@@ -289,6 +307,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     exp_entry = np.empty(64, dtype=np.int64)
     exp_g = np.empty(64)
     exp_next = np.empty(64, dtype=np.int64)
+    exp_run = np.empty((64, 2), dtype=np.int64)  # the positions that entry reached
     n_exp = 0
     # attach batches: parent state, first edge row, edge count, edges released, front length, front cursor;
     # edges (in the order they were offered): f, h, g / q, sample, chain, pos. The front holds the next
@@ -460,11 +479,15 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             offered[n_offered:n_offered + n_edges] = inf
             slot_rows[slot, 0], slot_rows[slot, 1], slot_rows[slot, 2] = n_offered, n_edges, -1
             n_offered += n_edges
+        length = tri_length[node] if kind == 0 else pair_length[node]
+        lo, hi = _span(length, k0, k_min, k_max)
+        if kind == 1:  # a parked finger stops the rolling
+            lo, hi = pair_run(gr.pair_block, gr.pair_offset, node, park, entry, lo, hi)
         if keep_entry:  # the twin's _dominated
             dominated = False
             x = slot_rows[slot, 2]
             while x >= 0:
-                if exp_g[x] + step_cost * abs(entry - exp_entry[x]) <= g:
+                if exp_run[x, 0] <= entry <= exp_run[x, 1] and exp_g[x] + step_cost * abs(entry - exp_entry[x]) <= g:
                     dominated = True
                     break
                 x = exp_next[x]
@@ -473,11 +496,11 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             exp_entry = _grow(exp_entry, n_exp)  # the twin's list, linked (its order is irrelevant)
             exp_g = _grow(exp_g, n_exp)
             exp_next = _grow(exp_next, n_exp)
+            exp_run = _grow_rows(exp_run, n_exp)
             exp_entry[n_exp], exp_g[n_exp], exp_next[n_exp] = entry, g, slot_rows[slot, 2]
+            exp_run[n_exp, 0], exp_run[n_exp, 1] = lo, hi
             slot_rows[slot, 2] = n_exp
             n_exp += 1
-        length = tri_length[node] if kind == 0 else pair_length[node]
-        lo, hi = _span(length, k0, k_min, k_max)
         if _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps):
             d = theta_goal - (k0 + entry) * dtheta
             gg = g + (0.0 if abs(d) <= goal_eps else w_rho * abs(d))

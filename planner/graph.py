@@ -26,9 +26,9 @@ import time
 
 import numpy as np
 
-from micromanip_env.lattice import LatticeRules
+from micromanip_env.lattice import CLOSE, LatticeRules
 
-from ._search_kernels import HeldGraph
+from ._search_kernels import HeldGraph, pair_run
 
 __all__ = ["StableRotationGraph"]
 
@@ -110,6 +110,17 @@ class StableRotationGraph:
         self.pair_lookup = np.full((n, n), -1, dtype=np.int64)
         self.pair_lookup[pair[:, 0], pair[:, 1]] = np.arange(len(pair))
         self.pair_lookup[pair[:, 1], pair[:, 0]] = np.arange(len(pair))
+        #: 2-finger positions, flat: node ``u``'s position ``p`` is ``pair_offset[u] + p``
+        self.pair_offset = np.concatenate([[0], np.cumsum(self.pair_length)]).astype(np.int64)
+        #: ``pair_block[park row, flat position]``: a contact finger of that 2-finger grasp is
+        #: within ``2r`` of a finger parked at that row, so rolling cannot enter it (DESIGN §3)
+        l = rules.n_samples
+        close = (rules.near[:l, l:] & CLOSE) != 0  # [sample, park row]
+        flat = self.pair_offset[self.pair_chain] + self.pair_pos
+        self.pair_block = np.zeros((close.shape[1], len(pair)), dtype=np.uint8)
+        self.pair_block[:, flat] = (close[pair[:, 0]] | close[pair[:, 1]]).T
+        #: some rolling of a 2-finger grasp is cut short by a parked finger
+        self.has_pair_blocks = bool(self.pair_block.any())
         self._build_detach_edges(rules.detach3)
         self._build_attach_edges(tables.stable3)
         held = rules.attach_cost_held
@@ -122,6 +133,9 @@ class StableRotationGraph:
                 self.pair_out_cost[node] = held[:, samples].min(axis=1)
         self._build_lookahead()
         self.resting_detach_useless = _resting_detach_useless(rules)
+        #: per park row: a finger parked there never meets another finger (no contact centre
+        #: within ``2r`` of it, no back-off passing within ``2r``)
+        self.quiet_park = ~(rules.near[:l, l:] != 0).any(axis=0)
         #: the longest rolling chain (positions)
         self.max_length = int(max(self.tri_length.max(initial=1), self.pair_length.max(initial=1)))
         self.build_seconds = time.perf_counter() - t0
@@ -139,7 +153,14 @@ class StableRotationGraph:
             tri_next_cost=c(self.tri_next_cost), pair_reach_lo=c(self.pair_reach_lo),
             pair_reach_hi=c(self.pair_reach_hi), pair_out_cost=c(self.pair_out_cost),
             attach_held=c(self.rules.attach_cost_held),
+            pair_offset=c(self.pair_offset), pair_block=c(self.pair_block),
         )
+
+    def pair_run(self, node: int, park: int, entry: int, lo: int, hi: int) -> tuple[int, int]:
+        """The positions of 2-finger node ``node`` that rolling reaches from ``entry`` within
+        ``[lo, hi]`` while a finger is parked at row ``park``: the run of positions around
+        ``entry`` that no parked finger blocks (:attr:`pair_block`)."""
+        return pair_run(self.pair_block, self.pair_offset, node, park, entry, lo, hi)
 
     def _build_lookahead(self) -> None:
         """One-edge lookahead for the heuristic: relative to a node's placement, the lattice
@@ -184,6 +205,16 @@ class StableRotationGraph:
             len(self.pair_length), self.pair_chain[rows], q=[self.pair_pos[rows]],
             sample=[samples], chain=[self.tri_chain[grasp]], pos=[self.tri_pos[grasp]],
         )
+
+    def resting_is_simple(self, root: tuple[tuple[int, ...], tuple[int, ...]]) -> bool:
+        """From the resting start ``root`` (sorted contacts, sorted park rows), resting detaches
+        never pay and every lift state's cost is the closed form of
+        :class:`~planner.resting.RestingLifts`: :attr:`resting_detach_useless`, no contact, and
+        every finger parked where it meets no other finger (:attr:`quiet_park`). Then a plan's
+        resting detaches can be dropped: each finger waits where it is parked until its last
+        attach, which no other finger's move comes near."""
+        present, parks = root
+        return self.resting_detach_useless and not present and bool(self.quiet_park[list(parks)].all())
 
     # -- lookups ---------------------------------------------------------------------------------
     def tri_at(self, contacts: tuple[int, int, int]) -> tuple[int, int]:

@@ -142,17 +142,16 @@ class _GraspSearch:
         present = tuple(j for j in contacts if j is not None)
         if rules.model._can_pick_up(present):
             self.push((k, contacts, parks, False), g, key, LIFT)
+        state = LatticeState(k, contacts, parks, True, 0.0)
         for f in range(3):
-            if contacts[f] is not None and rules.detach_clear_resting[contacts[f]]:
+            if contacts[f] is not None and rules.can_detach(state, f):
                 self.push((k, _put(contacts, f, None), _put(parks, f, contacts[f]), True),
                           g + rules.detach_cost, key, DETACH + f)
-        free = [f for f in range(3) if contacts[f] is None]
-        if not free:
-            return
-        samples = np.flatnonzero(rules.resting_attach_mask(present)).tolist()
-        for f in free:
+        for f in range(3):
+            if contacts[f] is not None:
+                continue
             row = rules.attach_cost_resting[rules.park_row(f, parks[f])]
-            for j in samples:
+            for j in np.flatnonzero(rules.attach_mask(state, f)).tolist():
                 self.push((k, _put(contacts, f, j), _put(parks, f, None), True),
                           g + float(row[j]), key, ATTACH + f * self.n + j)
 
@@ -161,12 +160,17 @@ class _GraspSearch:
         k, contacts, parks, _ = key
         present = tuple(j for j in contacts if j is not None)
         direction = bounds.goal_direction(k)
+        state = LatticeState(k, contacts, parks, False, 0.0)
+
+        def rolls(d: int) -> bool:
+            return rules.model._can_roll(present, d) and (len(present) == 3 or rules._roll_clear(state, d))
+
         if direction == 0:
             self.push(_GOAL, g, key, -1)
-        elif direction is not None and rules.model._can_roll(present, direction):
+        elif direction is not None and rolls(direction):
             self.push(_GOAL, g + bounds.final_cost(k, self.w_rho), key, ROTATE_TO_GOAL)
         for d, action in ((1, ROTATE_CCW), (-1, ROTATE_CW)):
-            if bounds.k_min <= k + d <= bounds.k_max and rules.model._can_roll(present, d):
+            if bounds.k_min <= k + d <= bounds.k_max and rolls(d):
                 rolled = tuple(None if j is None else (j - d) % self.n for j in contacts)
                 self.push((k + d, rolled, parks, False), g + self.step, key, action)
         if len(present) == 3:

@@ -46,8 +46,9 @@ class SearchQuery:
         self.max_expansions, self.time_budget = max_expansions, time_budget
         self.w_rho = rules.w_rot * rules.rho
         self.step_cost = self.w_rho * rules.dtheta  #: cost of one rotation step
-        #: with ``w_rot > 0`` a node's entry position is part of the state (it fixes later rotation costs)
-        self.keep_entry = rules.w_rot > 0
+        #: with ``w_rot > 0`` a node's entry position is part of the state (it fixes later rotation
+        #: costs); so it is where a parked finger cuts a 2-finger rolling (the entry fixes the run)
+        self.keep_entry = rules.w_rot > 0 or graph.has_pair_blocks
         #: open-list bucket: ``f`` rounded down to it, deepest first among near-equal ``f`` (see ``run``)
         self.bucket = rules.detach_cost / 32 if rules.detach_cost > 0 else 1.0
         self.tree: RestingTree | None = None

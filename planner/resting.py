@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from micromanip_env.lattice import LatticeRules, LatticeState
+from micromanip_env.lattice import BACKOFF, CLOSE, LatticeRules, LatticeState
 
 from . import _kernels
 
@@ -120,8 +120,12 @@ class RestingTree:
         present, parks = key
         if rules.model._can_pick_up(present):
             self.seeds.append((g, key))
+        near, l = rules.near, rules.n_samples
         for j in present if self.detaches else ():
             if not rules.detach_clear_resting[j]:
+                continue
+            others = [x for x in present if x != j] + [l + row for row in parks]
+            if any(near[j, q] & BACKOFF for q in others):  # the back-off passes another finger
                 continue
             new = (tuple(x for x in present if x != j), tuple(sorted((*parks, j))))
             self._push(new, g + rules.detach_cost, key, ("detach", j))
@@ -132,8 +136,11 @@ class RestingTree:
             if i and row == parks[i - 1]:
                 continue
             rest = parks[:i] + parks[i + 1:]
-            costs = (g + rules.attach_cost_resting[row, samples]).tolist()
-            for j, c in zip(samples.tolist(), costs, strict=True):
+            ends = samples
+            for other in rest:  # no attach ends within 2r of a parked finger
+                ends = ends[(near[ends, l + other] & CLOSE) == 0]
+            costs = (g + rules.attach_cost_resting[row, ends]).tolist()
+            for j, c in zip(ends.tolist(), costs, strict=True):
                 self._push((tuple(sorted((*present, j))), rest), c, key, ("attach", row, j))
 
     def _push(self, key: RestingKey, g: float, parent: RestingKey, move: tuple) -> None:

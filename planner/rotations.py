@@ -155,10 +155,11 @@ class StableRotationPlanner(PlannerSettings):
         tree = self._trees.pop(root, None)
         if tree is None:
             graph = self.graph
-            if root != resting_root(self.rules, self.rules.initial_state()) and graph.resting_detach_useless:
+            simple = graph.resting_is_simple(root)
+            if root != resting_root(self.rules, self.rules.initial_state()) and simple:
                 tree = RestingLifts(self.rules, graph, root)  # every lift state at once, in closed form
             else:
-                tree = RestingTree(self.rules, root, bool(root[0]) or not graph.resting_detach_useless)
+                tree = RestingTree(self.rules, root, not simple)
         self._trees[root] = tree  # most recently used last
         while len(self._trees) > _KEPT_TREES:  # the oldest goes, never the rest start's (grown by prepare)
             rest = resting_root(self.rules, self.rules.initial_state())
@@ -172,7 +173,7 @@ class StableRotationPlanner(PlannerSettings):
         states they follow; the oracle needs the costs alone), else :meth:`_tree`."""
         graph = self.graph
         root = resting_root(self.rules, start)
-        if not (graph.resting_detach_useless and self.heuristic) or \
+        if not (graph.resting_is_simple(root) and self.heuristic) or \
                 root != resting_root(self.rules, self.rules.initial_state()):
             return self._tree(start)
         if self._rest_lifts is None:

@@ -254,6 +254,16 @@ class LabelFreeSearch(SearchQuery):
         lo, hi = self.bounds.k_min - k0, self.bounds.k_max - k0
         return (lo if lo > 0 else 0), (hi if hi < length - 1 else length - 1)
 
+    def _run(self, key: tuple) -> tuple[int, int]:
+        """The positions the state ``key`` reaches by rolling: its node's span within the search
+        bound, and for a 2-finger node the run that its parked finger leaves around the entry."""
+        graph = self.graph
+        if key[0] == "t":
+            return self._span(int(graph.tri_length[key[1]]), key[-2])
+        lo, hi = self._span(int(graph.pair_length[key[1]]), key[-2])
+        lo, hi = graph.pair_run(key[1], key[2], self.entry[key], lo, hi)
+        return int(lo), int(hi)
+
     # -- entry points ----------------------------------------------------------------------------
     def _enter_held(self, present: tuple[int, ...], parks: tuple[int, ...], k: int, g: float,
                     parent: tuple | None, move: tuple) -> None:
@@ -354,7 +364,7 @@ class LabelFreeSearch(SearchQuery):
         ``a … b`` (positions ``q``) with the ones usable within the search bound (``idx``)."""
         node, k0 = key[1], key[-2]
         entry = self.entry[key]
-        lo, hi = self._span(length, k0)
+        lo, hi = self._run(key)
         if self.bounds.covered(k0 + lo, k0 + hi):
             self._push(_GOAL, g + self.bounds.final_cost(k0 + entry, self.w_rho), 0.0, key, ("goal", k0 + entry))
         a, b = edges["start"][node], edges["start"][node + 1]
@@ -376,17 +386,18 @@ class LabelFreeSearch(SearchQuery):
             self._enter_pair(chain, pos, park, k0 + qq, c, key, ("hdetach", k0 + entry, k0 + qq, park))
 
     def _dominated(self, key: tuple, g: float) -> bool:
-        """An earlier expansion of the same node placement, entered at ``e`` with cost ``g'``,
-        reaches this entry for ``g' + w_rot·ρ·dθ·|entry − e| ≤ g``: everything this one offers,
+        """An earlier expansion of the same node placement, entered at ``e`` with cost ``g'``
+        (whose rolling reaches this entry: a parked finger may cut it), reaches this entry for
+        ``g' + w_rot·ρ·dθ·|entry − e| ≤ g``: everything this one offers,
         it offered no dearer."""
         placement = key[:-1]
         entry = self.entry[key]
         earlier = self.expanded.setdefault(placement, [])
         step = self.step_cost
-        for e, ge in earlier:
-            if ge + step * abs(entry - e) <= g:
+        for e, ge, lo, hi in earlier:
+            if lo <= entry <= hi and ge + step * abs(entry - e) <= g:
                 return True
-        earlier.append((entry, g))
+        earlier.append((entry, g, *self._run(key)))
         return False
 
     def _improving(self, placement: tuple, n_edges: int, idx: np.ndarray, costs: np.ndarray) -> np.ndarray:

@@ -112,8 +112,9 @@ def test_rewards_are_the_twin_elementwise():
 
 def test_step_model_is_named_and_ordered_as_the_kernel_parameters():
     params = list(inspect.signature(ekern.advance.py_func).parameters)
-    assert list(StepModel._fields) == params[5:13]
-    tables = list(inspect.signature(ekern.reset_state.py_func).parameters)[3:11]
+    n = len(StepModel._fields)
+    assert list(StepModel._fields) == params[5 : 5 + n] and params[5 + n] == "rules"
+    tables = list(inspect.signature(ekern.reset_state.py_func).parameters)[3 : 3 + n]
     assert tables == list(StepModel._fields)
     assert _rules.StepRecord._fields == _rules.STEP.names
 

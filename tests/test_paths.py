@@ -345,6 +345,7 @@ def _kernel_mask(engine, start, attach_cost=None) -> np.ndarray:
     mask = np.zeros(engine.n_actions, dtype=np.int8)
     obs = np.zeros(kern.OBS_GOAL + OBS_SIZE, dtype=np.float32)
     cost = engine.attach_cost if attach_cost is None else attach_cost
-    kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, cost, engine.quality2, engine.quality3,
+    kern.refresh(st, fs, engine.flags3, engine.flags2, engine.per_sample, cost, engine.near, engine.quality2,
+                 engine.quality3,
                  engine.features, engine.scalars(4 * math.pi), mask, obs)
     return mask

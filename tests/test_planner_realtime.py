@@ -54,84 +54,70 @@ def random_resting_start(rules: LatticeRules, rng: np.random.Generator) -> Latti
 
 
 def test_closed_form_resting_phase_matches_the_resting_tree(model):
-    """Every lift state and its least resting cost, from random resting starts: the closed form
-    (:class:`RestingLifts`) against the Dijkstra tree over resting states grown to the end."""
+    """Every lift state and its least resting cost from the rest start (every finger home, where
+    no finger meets another): the closed form (:class:`RestingLifts`) against the Dijkstra tree
+    over resting states, detaches included, grown to the end."""
     rules = LatticeRules(model, 0.01)
     graph = StableRotationGraph(rules)
     assert graph.resting_detach_useless
-    rng = np.random.default_rng(model.n_samples)
+    start = rules.initial_state()
+    root = resting_root(rules, start)
+    l = rules.n_samples
+    if model.rho < 4 * model.params.finger_radius:  # homes (2ρ out) within 2r of a back-off: not simple
+        assert not graph.resting_is_simple(root) and (rules.near[:l, 2 * l:] != 0).any()
+        return
+    assert graph.resting_is_simple(root)
+    tree = RestingTree(rules, root, detaches=True)
+    tree.grow(math.inf)
+    want = dict((key, g) for g, key in tree.seeds)
+    lifts = RestingLifts(rules, graph, root)
+    lifts.grow(math.inf)
+    got = {key: g for g, key in lifts.seeds}
+    assert set(got) <= set(want), root
+    held = rules.attach_cost_held
     compared = 0
+    for key, g in want.items():
+        if key in got:  # a lift state of both: the tree's cost is the least, the closed form's is real
+            assert got[key] >= g - 1e-9
+        if not key[1]:  # 3-finger lift states: the same cost
+            assert math.isclose(got[key], g, rel_tol=1e-12, abs_tol=1e-9), (root, key)
+        else:  # 2-finger: one of the closed form's, same grasp, is no worse whatever the free finger does next
+            assert any(
+                other[0] == key[0] and c <= g + 1e-9 and np.all(c + held[other[1][0]] <= g + held[key[1][0]] + 1e-9)
+                for other, c in got.items()), (root, key)
+        compared += 1
+    # its moves replay through the lattice rules at the cost found
+    for g, key in list(lifts.seeds)[:: max(1, len(lifts.seeds) // 25)]:
+        actions = labelled_actions(rules, start, lifts.moves_to(key), [], None)  # type: ignore[arg-type]
+        state, cost = start, 0.0
+        for a in actions:
+            state, c = rules.apply(state, a, 0.0)
+            cost += c
+        assert resting_root(rules, state) == key and math.isclose(cost, g, rel_tol=1e-12, abs_tol=1e-9)
+    assert compared > 100
+
+
+def test_resting_starts_where_fingers_meet_use_the_resting_tree(model):
+    """A resting start with a contact, or with a finger parked next to the part (its park point
+    is within ``2r`` of the contact centre it backed off from), is not simple: the planner
+    searches its resting phase state by state with detaches (the order of the fingers' moves
+    matters there), and the closed form is never used for it."""
+    rules = LatticeRules(model, 0.01)
+    planner = StableRotationPlanner(model, w_rot=0.01)
+    graph = planner.graph
+    assert not graph.quiet_park[: rules.n_samples].any()  # a park point is r + C = 2r from its contact
+    rng = np.random.default_rng(model.n_samples + 1)
+    checked = 0
     for _ in range(12):
         start = random_resting_start(rules, rng)
         root = resting_root(rules, start)
-        tree = RestingTree(rules, root, detaches=True)
-        tree.grow(math.inf)
-        want = dict((key, g) for g, key in tree.seeds)
-        lifts = RestingLifts(rules, graph, root)
-        lifts.grow(math.inf)
-        got = {key: g for g, key in lifts.seeds}
-        assert set(got) <= set(want), root
-        held = rules.attach_cost_held
-        for key, g in want.items():
-            if key in got:  # a lift state of both: the tree's cost is the least, the closed form's is real
-                assert got[key] >= g - 1e-9
-            if not key[1]:  # 3-finger lift states: the same cost
-                assert math.isclose(got[key], g, rel_tol=1e-12, abs_tol=1e-9), (root, key)
-            else:  # 2-finger: one of the closed form's, same grasp, is no worse whatever the free finger does next
-                assert any(
-                    other[0] == key[0] and c <= g + 1e-9 and np.all(c + held[other[1][0]] <= g + held[key[1][0]] + 1e-9)
-                    for other, c in got.items()), (root, key)
-            compared += 1
-        # its moves replay through the lattice rules at the cost found
-        for g, key in list(lifts.seeds)[:: max(1, len(lifts.seeds) // 25)]:
-            actions = labelled_actions(rules, start, lifts.moves_to(key), [], None)  # type: ignore[arg-type]
-            state, cost = start, 0.0
-            for a in actions:
-                state, c = rules.apply(state, a, 0.0)
-                cost += c
-            assert resting_root(rules, state) == key and math.isclose(cost, g, rel_tol=1e-12, abs_tol=1e-9)
-    assert compared > 200
-
-
-def test_closed_form_resting_phase_keeps_a_contact_that_cannot_detach(model):
-    """Resting starts whose contacts include samples with a blocked back-off (made so on a random
-    third of the accessible samples): the closed form keeps such a contact where it is, as the
-    Dijkstra tree does (same 3-finger lift states and costs, no lift state without it)."""
-    rules = LatticeRules(model, 0.01)
-    graph = StableRotationGraph(rules)
-    rng = np.random.default_rng(model.n_samples + 1)
-    acc = np.flatnonzero(rules.tables.accessible)
-    rules.detach_clear_resting = rules.detach_clear_resting.copy()
-    rules.detach_clear_resting[rng.choice(acc, size=max(1, len(acc) // 3), replace=False)] = False
-    compared = stuck_starts = 0
-    for _ in range(40):
-        start = random_resting_start(rules, rng)
-        root = resting_root(rules, start)
-        stuck = [j for j in root[0] if not rules.detach_clear_resting[j]]
-        if not stuck:
-            continue
-        stuck_starts += 1
-        tree = RestingTree(rules, root, detaches=True)
-        tree.grow(math.inf)
-        want = {key: g for g, key in tree.seeds}
-        lifts = RestingLifts(rules, graph, root)
-        lifts.grow(math.inf)
-        got = {key: g for g, key in lifts.seeds}
-        assert set(got) <= set(want), root
-        for key, g in got.items():
-            assert all(j in key[0] for j in stuck), (root, key)  # a stuck contact is never left
-            assert g >= want[key] - 1e-9
-        for key, g in want.items():
-            if not key[1]:
-                assert math.isclose(got[key], g, rel_tol=1e-12, abs_tol=1e-9), (root, key)
-                compared += 1
-        for g, key in list(lifts.seeds)[:: max(1, len(lifts.seeds) // 10)]:
-            state, cost = start, 0.0
-            for a in labelled_actions(rules, start, lifts.moves_to(key), [], None):  # type: ignore[arg-type]
-                state, c = rules.apply(state, a, 0.0)
-                cost += c
-            assert resting_root(rules, state) == key and math.isclose(cost, g, rel_tol=1e-12, abs_tol=1e-9)
-    assert stuck_starts >= 5 and compared > 20, (stuck_starts, compared)
+        if not root[0] and all(row >= rules.n_samples for row in root[1]):
+            continue  # every finger home: the rest start
+        assert not graph.resting_is_simple(root)
+        tree = planner._tree(start)
+        assert isinstance(tree, RestingTree) and tree.detaches
+        checked += 1
+    assert checked >= 8
 
 
 def _reference(model, w_rot: float) -> StableRotationPlanner:
@@ -325,4 +311,4 @@ def test_oracle_from_the_rest_start_matches_plans(model):
     found = np.isfinite(want)
     np.testing.assert_allclose(costs[found], want[found], rtol=1e-12)
     assert found.sum() >= 3
-    assert planner.graph.resting_detach_useless == (planner._rest_lifts is not None)
+    assert planner.graph.resting_is_simple(resting_root(planner.rules, rest)) == (planner._rest_lifts is not None)

@@ -5,7 +5,7 @@ transition (:mod:`._step_kernels`), the disturbance (:mod:`._disturb_kernels`) a
 (:mod:`._vector_kernels`).
 
 Arguments, by name everywhere: the state ``st``, ``fs`` and the ``mask`` and ``obs`` buffers of
-:mod:`._step_kernels`; the model tables ``flags3, flags2, per_sample, attach_cost, q2, q3,
+:mod:`._step_kernels`; the model tables ``flags3, flags2, per_sample, attach_cost, near, q2, q3,
 features, scalars`` (:class:`~micromanip_env.envs.engine.StepModel`); the records ``rules`` and
 ``step`` of :mod:`._rules`; the disturbance arrays ``dparams, admissible, frames, bounds`` (model
 and settings), ``draws`` (this step's uniforms), ``outcome`` and ``noisy`` (the noisy observation
@@ -42,7 +42,8 @@ def observe_noisy(st, fs, obs, scalars, dparams, frames, bounds, draws, noisy):
 
 
 @njit
-def reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs, step):
+def reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs,
+                step):
     """The resting start (every finger at home, ``θ = 0``) with goal ``goal`` rad, refreshed,
     and a fresh episode record."""
     st[kern.K] = 0
@@ -58,12 +59,12 @@ def reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, f
     fs[kern.N_LEGAL] = 0.0
     fs[kern.THETA_SCALED] = 0.0
     fs[kern.GOAL_SCALED] = 0.0
-    kern.refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)
+    kern.refresh(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs)
     rules_kern.start(step, fs)
 
 
 @njit
-def advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
+def advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars,
             rules, step, dparams, admissible, frames, bounds, draws, outcome, noisy):
     """One step by ``action`` (any index of the action space; an infeasible one changes no
     state): the transition, the disturbance (compiled out when ``dparams`` is ``None``), the
@@ -74,7 +75,7 @@ def advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, 
     feasible = mask[action] != 0
     if feasible:
         st[kern.ACTION] = action
-        kern.step(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)
+        kern.step(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs)
         step.cost_so_far += fs[kern.COST]
         step.step_cost = fs[kern.COST]
     else:
@@ -87,7 +88,7 @@ def advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, 
         action_drop = (not feasible) and rules.drop_on_infeasible
         # with both probabilities 0 (disturbances off or noise only) this reads no draw and changes nothing
         if not action_drop and dkern.disturb(st, draws, dparams, admissible, per_sample, flags2, flags3, outcome):
-            kern.refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)
+            kern.refresh(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs)
         dropped = outcome[dkern.OUT_DROPPED] != 0
         if dropped:  # a dropped part is not held: the achieved goal says so (compute_reward reads it)
             obs[kern.OBS_HELD] = 0.0
@@ -103,18 +104,18 @@ def advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, 
 
 # -- the single environment's entry points (records as one-element arrays) -------------------
 @njit
-def step_quiet(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
+def step_quiet(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars,
                rules, step):
     """:func:`advance` without disturbances."""
-    return advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
+    return advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars,
                    rules[0], step[0], None, None, None, None, None, None, None)
 
 
 @njit
-def step_disturbed(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
+def step_disturbed(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars,
                    rules, step, dparams, admissible, frames, bounds, draws, outcome, noisy):
     """:func:`advance` with the disturbance of the uniforms ``draws`` (``N_STEP_DRAWS``)."""
-    return advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
+    return advance(action, st, fs, mask, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars,
                    rules[0], step[0], dparams, admissible, frames, bounds, draws, outcome, noisy)
 
 
@@ -125,9 +126,10 @@ def settle(rules, step, success, outcome, fs):
 
 
 @njit
-def restart(goal, st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs, step):
+def restart(goal, st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs, step):
     """:func:`reset_state` of the single environment."""
-    reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs, step[0])
+    reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs,
+                step[0])
 
 
 def bind(kernel: Any, *args: Any) -> Callable[..., Any]:

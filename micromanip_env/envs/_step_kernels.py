@@ -14,7 +14,9 @@ State arrays:
 
 Model arrays: ``flags3[a, b, c]`` (bits ``STABLE``, ``DETACH``, ``PICKUP`` of the 3-finger
 tables), ``flags2[a, b]`` (``STABLE``, ``PICKUP``, ``SEPARATED``), ``per_sample[j] =
-[accessible, edge, resting detach clear]``, ``attach_cost[resting, park row, j]`` (µm), the quality tables,
+[accessible, edge, resting detach clear]``, ``attach_cost[resting, park row, j]`` (µm),
+``near[place, place]`` (:attr:`micromanip_env.lattice.LatticeRules.near`: fingers closer than
+``2r``, back-offs passing within ``2r``; places are the rows of ``features``), the quality tables,
 ``features[row] = [flag, cos, sin, x/ρ, y/ρ]`` (rows: ``j`` in contact at ``j``, ``l + j``
 parked after ``j``, ``2l + f`` finger ``f`` at home) and ``scalars`` (see ``SC_*``).
 """
@@ -27,6 +29,7 @@ from .._kernels import njit
 from ..lattice import GOAL_EPS
 
 STABLE, DETACH_OK, PICKUP, SEPARATED = 1, 2, 4, 8
+CLOSE, BACKOFF = 1, 2  #: bits of ``near`` (:data:`micromanip_env.lattice.CLOSE`, ``BACKOFF``)
 K, C0, P0, RESTING, ACTION = 0, 1, 4, 7, 8
 N_INTS = 9
 THETA, GOAL, COST, QUALITY, N_LEGAL, THETA_SCALED, GOAL_SCALED = range(7)
@@ -74,8 +77,29 @@ def _stable(n, a, b, c, flags2, flags3):
 
 
 @njit
-def _can_roll(st, direction, flags2, flags3, per_sample):
-    """``HandModel.can_roll`` of the current contacts."""
+def _place(st, f, l):
+    """Row of ``near`` (and ``features``) where finger ``f`` is: its contact sample, ``l + j``
+    parked after sample ``j``, ``2l + f`` at home."""
+    j = st[C0 + f]
+    if j >= 0:
+        return j
+    code = st[P0 + f]
+    return 2 * l + f if code == HOME else l + code
+
+
+@njit
+def _near_parked(st, j, near, bit, skip, l):
+    """Some free finger other than ``skip`` is at a place ``q`` with ``near[j, q] & bit``."""
+    for g in range(3):  # noqa: SIM110 (a plain loop compiles; any() over a generator does not)
+        if g != skip and st[C0 + g] < 0 and (near[j, _place(st, g, l)] & bit) != 0:
+            return True
+    return False
+
+
+@njit
+def _can_roll(st, direction, flags2, flags3, per_sample, near):
+    """``LatticeRules.can_roll`` of the current contacts: stable, on the same edges, and no
+    contact finger within ``2r`` of a parked finger after the step."""
     n, a, b, c = _present(st)
     if n < 2 or not _stable(n, a, b, c, flags2, flags3):
         return False
@@ -87,6 +111,8 @@ def _can_roll(st, direction, flags2, flags3, per_sample):
         c2 = _wrap(c - direction, l)
         if per_sample[c, 1] != per_sample[c2, 1]:
             return False
+    elif _near_parked(st, a2, near, CLOSE, -1, l) or _near_parked(st, b2, near, CLOSE, -1, l):
+        return False
     return _stable(n, a2, b2, c2, flags2, flags3)
 
 
@@ -101,10 +127,11 @@ def _roll(st, fs, direction, dtheta, l):
 
 
 @njit
-def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, row, out, offset):
-    """Write the attach mask of a free finger parked at park row ``row`` into
+def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, near, finger, row, out, offset):
+    """Write the attach mask of free finger ``finger`` parked at park row ``row`` into
     ``out[offset : offset + l]`` and return its number of legal samples: the samples the
-    grasp allows that its path reaches (a finite ``attach_cost``)."""
+    grasp allows that its path reaches (a finite ``attach_cost``), not within ``2r`` of another
+    parked finger."""
     l = per_sample.shape[0]
     n, a, b, _ = _present(st)
     count = 0
@@ -117,6 +144,8 @@ def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, row, out, offse
                 ok = (flags2[b, j] & SEPARATED) != 0
             if ok:
                 ok = attach_cost[1, row, j] < math.inf
+            if ok and n < 2:
+                ok = not _near_parked(st, j, near, CLOSE, finger, l)
             out[offset + j] = 1 if ok else 0
             count += 1 if ok else 0
         return count
@@ -130,7 +159,7 @@ def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, row, out, offse
 
 
 @njit
-def refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs):
+def refresh(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs):
     """Recompute the action mask, the grasp quality and the observation of the state."""
     l = per_sample.shape[0]
     mask[:] = 0
@@ -145,7 +174,7 @@ def refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, s
         legal += mask[0]
     else:
         for slot, direction in ((1, 1), (2, -1)):
-            if _can_roll(st, direction, flags2, flags3, per_sample):
+            if _can_roll(st, direction, flags2, flags3, per_sample, near):
                 mask[slot] = 1
                 legal += 1
         delta = fs[GOAL] - fs[THETA]
@@ -158,6 +187,10 @@ def refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, s
         j = st[C0 + f]
         if j >= 0:
             ok = resting and per_sample[j, 2] != 0
+            if ok:  # the back-off passes no other finger within 2r
+                for g in range(3):
+                    if g != f and (near[j, _place(st, g, l)] & BACKOFF) != 0:
+                        ok = False
             if not resting and three_stable:
                 r0, r1 = -1, -1
                 for g in range(3):
@@ -173,8 +206,8 @@ def refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, s
         else:
             start = 7 + f * l
             code = st[P0 + f]
-            legal += _attach_allowed(st, flags2, flags3, per_sample, attach_cost, l + f if code == HOME else code,
-                                     mask, start)
+            legal += _attach_allowed(st, flags2, flags3, per_sample, attach_cost, near, f,
+                                     l + f if code == HOME else code, mask, start)
     fs[N_LEGAL] = legal
     quality = -math.inf
     if n == 2:
@@ -218,7 +251,7 @@ def _observe(st, fs, features, scalars, obs, quality):
 
 
 @njit
-def step(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs):
+def step(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs):
     """Apply the legal action ``st[ACTION]`` (``mask[action] == 1``, the caller checks) and
     refresh."""
     action = st[ACTION]
@@ -237,7 +270,7 @@ def step(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scal
         direction = 1 if goal - start > 0 else -1
         for _ in range(l + 1):
             remaining = direction * (goal - fs[THETA])
-            if not _can_roll(st, direction, flags2, flags3, per_sample):
+            if not _can_roll(st, direction, flags2, flags3, per_sample, near):
                 break
             if remaining <= dtheta:
                 fs[THETA] = goal
@@ -257,4 +290,4 @@ def step(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scal
         fs[COST] = attach_cost[1 if st[RESTING] != 0 else 0, row, j]
         st[C0 + f] = j
         st[P0 + f] = IN_CONTACT
-    refresh(st, fs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars, mask, obs)
+    refresh(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs)

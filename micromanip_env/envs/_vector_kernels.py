@@ -43,9 +43,9 @@ def _take_draws(i, dparams, draws, cursor, count):
 
 
 @njit
-def _reset_row(i, goal, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
+def _reset_row(i, goal, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars,
                steps, dparams, frames, bounds, draws, cursor, outcome, noisy):
-    ekern.reset_state(goal, st[i], fs[i], flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
+    ekern.reset_state(goal, st[i], fs[i], flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars,
                       masks[i], obs[i], steps[i])
     ekern.clear_outcome(outcome[i])
     ekern.observe_noisy(st[i], fs[i], obs[i], scalars, dparams, frames, bounds,
@@ -53,17 +53,17 @@ def _reset_row(i, goal, st, fs, masks, obs, flags3, flags2, per_sample, attach_c
 
 
 @njit_parallel
-def step_batch(actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, q2, q3,
+def step_batch(actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3,
                features, scalars, rules, steps, dparams, admissible, frames, bounds, draws, cursor, outcome, noisy):
     """Advance every environment: row ``i`` is reset to ``goals[i]`` where ``autoreset[i]``,
     else stepped by ``actions[i]``; the rows are spread over numba's threads (the caller sets
     how many; compiled as a parallel loop, it is also the fastest form on one thread)."""
     for i in numba.prange(st.shape[0]):  # (a record hoisted out of a parallel loop does not compile)
         if autoreset[i]:
-            _reset_row(i, goals[i], st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features,
+            _reset_row(i, goals[i], st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features,
                        scalars, steps, dparams, frames, bounds, draws, cursor, outcome, noisy)
         else:
-            ekern.advance(actions[i], st[i], fs[i], masks[i], obs[i], flags3, flags2, per_sample, attach_cost,
+            ekern.advance(actions[i], st[i], fs[i], masks[i], obs[i], flags3, flags2, per_sample, attach_cost, near,
                           q2, q3, features, scalars, rules[0], steps[i], dparams, admissible, frames, bounds,
                           _take_draws(i, dparams, draws, cursor, dkern.N_STEP_DRAWS), outcome[i], noisy[i])
 
@@ -78,12 +78,12 @@ def finish_rows(rows, successes, fs, rules, steps, outcome):
 
 
 @njit
-def reset_rows(rows, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features, scalars,
-               steps, dparams, frames, bounds, draws, cursor, outcome, noisy):
+def reset_rows(rows, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features,
+               scalars, steps, dparams, frames, bounds, draws, cursor, outcome, noisy):
     """Reset the listed rows to the resting start with goals ``goals`` (one per listed row)."""
     for n in range(rows.shape[0]):
-        _reset_row(rows[n], goals[n], st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, q2, q3, features,
-                   scalars, steps, dparams, frames, bounds, draws, cursor, outcome, noisy)
+        _reset_row(rows[n], goals[n], st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3,
+                   features, scalars, steps, dparams, frames, bounds, draws, cursor, outcome, noisy)
 
 
 @njit

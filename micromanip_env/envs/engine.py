@@ -34,6 +34,7 @@ class StepModel(NamedTuple):
     flags2: np.ndarray
     per_sample: np.ndarray
     attach_cost: np.ndarray
+    near: np.ndarray
     q2: np.ndarray
     q3: np.ndarray
     features: np.ndarray
@@ -43,8 +44,7 @@ class StepModel(NamedTuple):
     def refresh_tables(self) -> tuple[np.ndarray, ...]:
         """The tables of a refresh or a reset (all of them: the attach masks read which attaches
         have a path), in parameter order."""
-        return (self.flags3, self.flags2, self.per_sample, self.attach_cost, self.q2, self.q3, self.features,
-                self.scalars)
+        return tuple(self)
 
 
 _ENGINES: dict[tuple[str, float], LatticeEngine] = {}
@@ -97,6 +97,7 @@ class LatticeEngine:
         self.attach_cost = np.ascontiguousarray(
             np.stack([rules.attach_cost_held, rules.attach_cost_resting]).astype(np.float64)
         )
+        self.near = np.ascontiguousarray(rules.near, dtype=np.uint8)
         self.quality2 = np.ascontiguousarray(t.quality2, dtype=np.float64)
         self.quality3 = np.ascontiguousarray(t.quality3, dtype=np.float64)
         self.features = self._features()
@@ -162,7 +163,7 @@ class LatticeEngine:
 
     def step_model(self, theta_max: float) -> StepModel:
         """The kernels' model tables for a goal bound ``theta_max`` (rad)."""
-        return StepModel(self.flags3, self.flags2, self.per_sample, self.attach_cost, self.quality2,
+        return StepModel(self.flags3, self.flags2, self.per_sample, self.attach_cost, self.near, self.quality2,
                          self.quality3, self.features, self.scalars(theta_max))
 
     # -- state conversion --------------------------------------------------------------------
@@ -177,4 +178,4 @@ class LatticeEngine:
     def nbytes(self) -> int:
         """Bytes of the arrays this engine adds to its hand model's tables."""
         return int(sum(a.nbytes for a in (self.flags3, self.flags2, self.per_sample,
-                                          self.attach_cost, self.features)))
+                                          self.attach_cost, self.near, self.features)))
