@@ -227,8 +227,11 @@ class _SeedView(Sequence):
 class RestingLifts:
     """The resting phase from ``root`` in closed form: every lift state and its least cost at once.
 
-    When a finger never gains by stopping on the way (it detaches at most once, from the start's
-    contact, and attaches at most once: :attr:`StableRotationGraph.resting_detach_useless`), the
+    Exact from a start where no finger can meet another
+    (:meth:`StableRotationGraph.resting_is_simple`: no contact, every finger parked ``2r`` clear
+    of every contact centre and back-off — with the fingers as obstacles of each other the order
+    of the fingers' moves matters elsewhere) and where a finger never gains by stopping on the way
+    (it attaches at most once: :attr:`StableRotationGraph.resting_detach_useless`). There the
     cheapest way from a resting start to a lift grasp sends each finger straight to its target
     (its detach first, if it touches another sample) and the cost is the sum over fingers, least
     over the ≤ 6 assignments of fingers to targets (:func:`planner._kernels.resting_lifts`).
@@ -239,9 +242,15 @@ class RestingLifts:
     :param rules: lattice rules.
     :param graph: the stable-rotation graph of ``rules`` (its lift grasps).
     :param root: the resting start ``(contacts, park rows)``.
+    :param exact_only: refuse a start where the closed form is not exact (where fingers can meet,
+        :meth:`StableRotationGraph.resting_is_simple`); ``False`` builds it anyway, as the kernels'
+        tests do.
     """
 
-    def __init__(self, rules: LatticeRules, graph, root: RestingKey) -> None:
+    def __init__(self, rules: LatticeRules, graph, root: RestingKey, exact_only: bool = True) -> None:
+        if exact_only and not graph.resting_is_simple(root):
+            raise ValueError(f"the closed form is exact only from a resting start where no finger can meet another "
+                             f"(StableRotationGraph.resting_is_simple); {root} is not one")
         self.rules = rules
         self.root = root
         self.detaches = True

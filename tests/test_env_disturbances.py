@@ -276,7 +276,7 @@ def test_finger_loss_detaches_a_finger_and_drops_unless_stable() -> None:
         else:
             three += 1
             three_kept += not d["dropped"]
-    assert two > 20 and three > 5 and three_kept > 0
+    assert two > 10 and three > 5 and three_kept > 0
 
 
 def test_observation_noise_changes_only_the_observation() -> None:

@@ -254,7 +254,7 @@ def test_lift_select_kernel_matches_seed_orders(model):
     rng = np.random.default_rng(2)
     compared = 0
     for d in (-5, -1, 0, 2, 7):
-        lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, rng)))
+        lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, rng)), exact_only=False)
         full = lifts.full_table(graph)
         values, by_slot, group_extra = lift_gait_row(graph, gait, d)
         groups = lift_groups(graph)
