@@ -162,6 +162,134 @@ class RestingTree:
         return out[::-1][1:]
 
 
+class CompiledRestingTree(RestingTree):
+    """:class:`RestingTree` grown by a numba kernel (:func:`planner._resting_kernels.grow`, the
+    tree its plain twin): the same states settled in the same order (ties by the order they
+    were reached), the same lift states, costs and moves; the planner's resting phase wherever
+    the closed form is not exact.
+
+    :param rules: lattice rules (costs, tables).
+    :param root: the resting start ``(contacts, park rows)``.
+    :param detaches: relax resting detaches (as :class:`RestingTree`).
+    """
+
+    def __init__(self, rules: LatticeRules, root: RestingKey, detaches: bool = True) -> None:
+        from numba import types
+        from numba.typed import Dict
+
+        from . import _resting_kernels as rk
+
+        self.rules = rules
+        self.root = root
+        self.detaches = detaches
+        self._rk = rk
+        l = rules.n_samples
+        self._base = 2 * l + 3
+        present, parks = root
+        places = [*present, *(l + row for row in parks)]
+        if len(places) != 3:
+            raise ValueError(f"a resting start places three fingers, got {root}")
+        t = rules.tables
+        self._model = rk.RestingModel(
+            accessible=np.ascontiguousarray(t.accessible, dtype=np.bool_),
+            separated=np.ascontiguousarray(rules.separated, dtype=np.bool_),
+            pickup2=np.ascontiguousarray(t.pickup2, dtype=np.bool_),
+            pickup3=np.ascontiguousarray(t.pickup3, dtype=np.bool_),
+            clear=np.ascontiguousarray(rules.detach_clear_resting, dtype=np.bool_),
+            near=np.ascontiguousarray(rules.near, dtype=np.uint8),
+            attach=np.ascontiguousarray(rules.attach_cost_resting, dtype=np.float64),
+            detach_cost=float(rules.detach_cost))
+        key = int(rk.encode(*places, self._base))
+        size = 1024
+        self._ar = rk.TreeArrays(
+            key=np.zeros(size, np.int64), g=np.zeros(size), parent=np.full(size, -1, np.int64),
+            move=np.zeros((size, 3), np.int64), closed=np.zeros(size, np.bool_), heap_g=np.zeros(size),
+            heap_c=np.zeros(size, np.int64), heap_s=np.zeros(size, np.int64), seeds=np.zeros(size, np.int64),
+            counts=np.zeros(6, np.int64))
+        self._ar.key[0] = key
+        self._ar.counts[rk.N_STATES] = 1
+        self._ar.counts[rk.N_HEAP] = 1  # the root, cost 0, counter 0
+        self._index = Dict.empty(key_type=types.int64, value_type=types.int64)
+        self._index[key] = 0
+        self._table = {
+            "g": np.zeros(0), "tri": np.zeros(0, dtype=bool), "node": np.zeros(0, dtype=np.int64),
+            "pos": np.zeros(0, dtype=np.int64), "park": np.zeros(0, dtype=np.int64),
+        }
+        self.derived: dict = {}
+
+    # -- the twin's counters and views -------------------------------------------------------------
+    @property
+    def size(self) -> int:
+        return int(self._ar.counts[self._rk.N_STATES])
+
+    @property
+    def expansions(self) -> int:  # type: ignore[override]
+        return int(self._ar.counts[self._rk.EXPANSIONS])
+
+    @property
+    def relaxed(self) -> int:  # type: ignore[override]
+        return int(self._ar.counts[self._rk.RELAXED])
+
+    def _key_of(self, state: int) -> RestingKey:
+        base, l = self._base, self.rules.n_samples
+        code = int(self._ar.key[state])
+        places = (code // (base * base), (code // base) % base, code % base)
+        return tuple(p for p in places if p < l), tuple(p - l for p in places if p >= l)
+
+    @property
+    def seeds(self) -> list[tuple[float, RestingKey]]:  # type: ignore[override]
+        """Settled lift states in order of cost: ``(g, key)``."""
+        ar = self._ar
+        rows = ar.seeds[: int(ar.counts[self._rk.N_SEEDS])]
+        return [(float(ar.g[s]), self._key_of(int(s))) for s in rows.tolist()]
+
+    def seed_table(self, graph) -> dict[str, np.ndarray]:
+        done = len(self._table["g"])
+        ar = self._ar
+        n = int(ar.counts[self._rk.N_SEEDS])
+        if done < n:
+            rows = {"g": [], "tri": [], "node": [], "pos": [], "park": []}
+            for s in ar.seeds[done:n].tolist():
+                present, parks = self._key_of(int(s))
+                if len(present) == 3:
+                    node, pos = graph.tri_at(present)
+                    park = -1
+                else:
+                    node, pos = graph.pair_at(present)
+                    park = parks[0]
+                for name, value in zip(rows, (float(ar.g[s]), len(present) == 3, node, pos, park), strict=True):
+                    rows[name].append(value)
+            for name, values in rows.items():
+                old = self._table[name]
+                self._table[name] = np.concatenate([old, np.asarray(values, dtype=old.dtype)])
+        return self._table
+
+    def frontier(self) -> float:
+        return float(self._rk.frontier(self._ar))
+
+    def grow(self, limit: float, deadline: float = math.inf) -> None:
+        self._ar = self._rk.grow(self._ar, self._index, self._model, bool(self.detaches), float(limit),
+                                 float(deadline), np.iinfo(np.int64).max)
+
+    def settle_one(self) -> None:
+        self._ar = self._rk.grow(self._ar, self._index, self._model, bool(self.detaches), math.inf, math.inf, 1)
+
+    def moves_to(self, key: RestingKey) -> list[tuple]:
+        present, parks = key
+        l = self.rules.n_samples
+        code = int(self._rk.encode(*[*present, *(l + row for row in parks)], self._base))
+        state = self._index.get(code, -1)
+        if state < 0 or not self._ar.closed[state]:
+            raise KeyError(f"{key} is not a settled resting state")
+        out = []
+        ar = self._ar
+        while ar.parent[state] >= 0:
+            kind, a, b = ar.move[state].tolist()
+            out.append(("detach", a) if kind == 1 else ("attach", a, b))
+            state = int(ar.parent[state])
+        return out[::-1]
+
+
 def lift_grasps(graph) -> dict[str, np.ndarray]:
     """The grasps the object can be lifted in from a resting state (accessible samples, pairwise
     separated, a pick-up grasp), with their stable-rotation node and position; kept on ``graph``.

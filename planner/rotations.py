@@ -44,7 +44,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
-from .resting import RestingLifts, RestingTree, resting_root
+from .resting import CompiledRestingTree, RestingLifts, RestingTree, resting_root
 from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
@@ -159,7 +159,7 @@ class StableRotationPlanner(PlannerSettings):
             if root != resting_root(self.rules, self.rules.initial_state()) and simple:
                 tree = RestingLifts(self.rules, graph, root)  # every lift state at once, in closed form
             else:
-                tree = RestingTree(self.rules, root, not simple)
+                tree = CompiledRestingTree(self.rules, root, not simple)
         self._trees[root] = tree  # most recently used last
         while len(self._trees) > _KEPT_TREES:  # the oldest goes, never the rest start's (grown by prepare)
             rest = resting_root(self.rules, self.rules.initial_state())

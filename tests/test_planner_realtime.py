@@ -17,7 +17,7 @@ from planner import StableGraspPlanner, StableRotationPlanner
 from planner.bench import random_walk_starts as random_walk_states
 from planner.graph import StableRotationGraph
 from planner.plan import labelled_actions
-from planner.resting import RestingLifts, RestingTree, resting_root
+from planner.resting import CompiledRestingTree, RestingLifts, RestingTree, resting_root
 
 from strategies import random_planar_object, small_model
 
@@ -118,6 +118,36 @@ def test_resting_starts_where_fingers_meet_use_the_resting_tree(model):
         assert isinstance(tree, RestingTree) and tree.detaches
         checked += 1
     assert checked >= 8
+
+
+@pytest.mark.parametrize("detaches", [True, False])
+def test_compiled_resting_tree_matches_its_python_twin(model, detaches):
+    """:class:`CompiledRestingTree` (the numba kernel) against :class:`RestingTree` from random
+    resting starts, grown in steps: the same lift states in the same order with the same costs,
+    the same counts, frontier and moves."""
+    rules = LatticeRules(model, 0.01)
+    rng = np.random.default_rng(model.n_samples + 3 + detaches)
+    graph = StableRotationGraph(rules)
+    seeds = 0
+    for _ in range(6):
+        root = resting_root(rules, random_resting_start(rules, rng))
+        twin, tree = RestingTree(rules, root, detaches), CompiledRestingTree(rules, root, detaches)
+        for limit in (rules.detach_cost, 4 * rules.detach_cost, 8 * rules.detach_cost):
+            twin.grow(limit)
+            tree.grow(limit)
+            assert tree.seeds == twin.seeds, root
+            assert (tree.size, tree.expansions, tree.relaxed) == (twin.size, twin.expansions, twin.relaxed)
+            assert tree.frontier() == twin.frontier()
+        if math.isfinite(twin.frontier()):
+            twin.settle_one()
+            tree.settle_one()
+        assert tree.seeds == twin.seeds and tree.expansions == twin.expansions
+        for _, key in twin.seeds[:: max(1, len(twin.seeds) // 12)]:
+            assert tree.moves_to(key) == twin.moves_to(key)
+        seeds += len(twin.seeds)
+        for name in ("g", "tri", "node", "pos", "park"):
+            np.testing.assert_array_equal(tree.seed_table(graph)[name], twin.seed_table(graph)[name])
+    assert seeds > (20 if detaches else 3)  # without detaches few random starts can lift
 
 
 def _reference(model, w_rot: float) -> StableRotationPlanner:
