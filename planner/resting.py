@@ -534,4 +534,57 @@ class RestingLifts:
         moving = [f for f in range(3) if not (contact[f] and assigned.get(f) == rows[f])]
         moves: list[tuple] = [("detach", rows[f]) for f in moving if contact[f]]
         moves += [("attach", rows[f], assigned[f]) for f in moving if f in assigned]
+        return self._legal_order(moves)
+
+    def _legal_order(self, moves: list[tuple]) -> list[tuple]:
+        """``moves`` in the first order (of their permutations, the given one first) whose every
+        move is legal with the fingers as obstacles of each other (a finger's detach before its
+        attach, back-offs and attach ends ``2r`` clear of the other fingers, attach ends separated
+        from the contacts); ``moves`` as given when no order is (the replay then refuses it)."""
+        rules, l = self.rules, self.rules.n_samples
+        start = [int(r) if c else l + int(r) for r, c in zip(self._rows, self._contact, strict=True)]
+        for order in itertools.permutations(moves):
+            places = list(start)
+            for move in order:
+                if move[0] == "detach":
+                    i = places.index(move[1]) if move[1] in places else -1
+                    if i < 0 or any(rules.near[move[1], q] & BACKOFF for k, q in enumerate(places) if k != i):
+                        break
+                    places[i] = l + move[1]
+                else:
+                    _, row, t = move
+                    i = places.index(l + row) if l + row in places else -1
+                    if i < 0 or any(not rules.separated[t, q] if q < l else rules.near[t, q] & CLOSE
+                                    for k, q in enumerate(places) if k != i):
+                        break
+                    places[i] = t
+            else:
+                return list(order)
         return moves
+
+    def repark_bound(self, held: np.ndarray | None = None) -> float:
+        """A lower bound of the cost of every plan through a lift state whose free finger is
+        parked behind a sample it touched on the way (a lift state the closed form has not):
+        that finger's cheapest straight move to another sample and its detach, plus the other two
+        fingers' cheapest straight moves to the 2-finger lift grasp (each finger's moves cost at
+        least its straight move where detaches never pay,
+        :attr:`StableRotationGraph.resting_detach_useless`), plus ``held`` — per 2-finger lift
+        state row (``3·n2``: grasp-major, the finger left free minor) a lower bound of the held
+        part with the free finger parked behind a sample (default 0); ``inf`` where there is none."""
+        lifts, rules = self._lifts, self.rules
+        to = _kernels.finger_costs(self._rows, self._contact, self._clear, rules.attach_cost_resting,
+                                   rules.detach_cost)
+        acc = rules.tables.accessible
+        pair = lifts["pair2"]
+        if not len(pair):
+            return math.inf
+        held = np.zeros(3 * len(pair)) if held is None else np.asarray(held, dtype=np.float64)
+        best = math.inf
+        for f in range(3):
+            reach = np.where(acc, to[f], np.inf)
+            if self._contact[f]:
+                reach[self._rows[f]] = np.inf  # staying on its contact parks it where the closed form does
+            a, b = (g for g in range(3) if g != f)
+            others = np.minimum(to[a, pair[:, 0]] + to[b, pair[:, 1]], to[b, pair[:, 0]] + to[a, pair[:, 1]])
+            best = min(best, float(reach.min()) + rules.detach_cost + float((others + held[f::3]).min()))
+        return best

@@ -33,9 +33,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from micromanip_env.hand import HandModel
-from micromanip_env.lattice import LatticeState, decode_action
+from micromanip_env.lattice import IllegalActionError, LatticeState, decode_action
 
-from ._search_kernels import read_clock
+from ._search_kernels import lift_covered, read_clock
 from .graph import StableRotationGraph
 from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
 from .heuristic import GaitHeuristic, default_max_goal
@@ -44,7 +44,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
-from .resting import CompiledRestingTree, RestingLifts, RestingTree, resting_root
+from .resting import CompiledRestingTree, RestingLifts, RestingTree, lift_grasps, resting_root
 from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
@@ -86,6 +86,8 @@ class StableRotationPlanner(PlannerSettings):
         self._gait: GaitHeuristic | None = None
         self._trees: dict[tuple, RestingTree] = {}
         self._rest_lifts: RestingLifts | None = None  #: the oracle's closed-form resting phase of the rest start
+        #: closed forms as lower bounds of resting starts where fingers can meet (:meth:`_bounded_query`)
+        self._bound_lifts: dict[tuple, RestingLifts] = {}
         #: answers of :meth:`cost_to_go` kept, and its counters
         self.oracle_cache_size = 200_000
         self._oracle_cache: dict[tuple[LatticeState, float], float] = {}
@@ -180,6 +182,61 @@ class StableRotationPlanner(PlannerSettings):
             self._rest_lifts = RestingLifts(self.rules, graph, root)
         return self._rest_lifts
 
+    def _bounded_query(self, theta_goal: float, start: LatticeState, bounds, stats: dict) -> tuple | None:
+        """A resting start whose resting phase the closed form does not answer exactly (fingers
+        can meet there): first the search over the closed form's costs as lower bounds (the fingers'
+        straight moves without the obstacles; exact where resting detaches never pay, and no dearer
+        than any way to the same lift state). Its plan is optimal when its actions replay legally
+        at its cost (its resting moves in a legal order) and no lift state the closed form lacks —
+        a free finger parked behind a sample it touched — can be cheaper
+        (:meth:`RestingLifts.repark_bound` plus the rotation still to do). Returns ``(actions,
+        cost, search)`` then, ``(None, inf, search)`` where it spent the budget, else ``None`` (the
+        caller searches the resting phase state by state)."""
+        graph = self.graph
+        if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
+            return None
+        root = resting_root(self.rules, start)
+        if graph.resting_is_simple(root):
+            return None
+        lifts = self._bound_lifts.pop(root, None) or RestingLifts(self.rules, graph, root, exact_only=False)
+        self._bound_lifts[root] = lifts
+        while len(self._bound_lifts) > _KEPT_TREES:
+            self._bound_lifts.pop(next(iter(self._bound_lifts)))
+        search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True, max_expansions=self.max_expansions,
+                                time_budget=self.time_budget, gait=self.gait)
+        result = search.run(start, lifts)
+        if result is None and search.exhausted:  # the budget is spent: no second search
+            stats["bounded_search"] = "budget exhausted"
+            return None, math.inf, search
+        stats["bounded_search"] = "no plan" if result is None else "found"
+        if result is None:
+            return None
+        actions, cost = result
+        rotation = self.rules.w_rot * self.rules.rho * abs(theta_goal - start.theta)
+        held = None
+        if search.gait is not None:  # the gait table's bound of a 2-finger lift state parked behind a sample
+            d = search.goal_index - start.k
+            by_slot = lift_gait_row(graph, search.gait, d)[1]
+            grasps = lift_grasps(graph)
+            n3 = len(grasps["tri3"])
+            covered = lift_covered(grasps["pos"][n3:], grasps["length"][n3:], d)
+            held = np.where(covered, 0.0, np.maximum(by_slot[3].astype(np.float64), 0.0))
+        if cost > lifts.repark_bound(held) + rotation + 1e-9 * max(1.0, cost):
+            stats["bounded_search"] = "a re-parked lift state may be cheaper"
+            return None
+        state, replayed = start, 0.0
+        for a in actions:
+            try:
+                state, c = self.rules.apply(state, a, theta_goal)
+            except IllegalActionError:
+                stats["bounded_search"] = "its resting moves have no legal order"
+                return None
+            replayed += c
+        if not math.isclose(replayed, cost, rel_tol=1e-9, abs_tol=1e-9) or not self.rules.at_goal(state, theta_goal):
+            return None  # pragma: no cover - the replay of a found plan reaches the goal at its cost
+        stats["bounded_search"] = "optimal"
+        return actions, cost, search
+
     def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
         """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm
         (``inf`` where there is no plan; also where a query ran out of its budget, counted in
@@ -225,9 +282,14 @@ class StableRotationPlanner(PlannerSettings):
         start, bounds = query
         if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
+        t0 = time.perf_counter()
+        if start.resting and (bounded := self._bounded_query(theta_goal, start, bounds, {})) is not None:
+            if bounded[0] is None:
+                self.oracle_stats["budget_exhausted"] += 1
+            return float(bounded[1])
         search = CompiledSearch(
             self.rules, graph, bounds, use_heuristic=self.heuristic, max_expansions=self.max_expansions,
-            time_budget=self.time_budget, gait=gait,
+            time_budget=max(1e-3, self.time_budget - (time.perf_counter() - t0)), gait=gait,
         )
         search.cost_only = True
         result = search.run(start, self._oracle_tree(start) if start.resting else None)
@@ -253,15 +315,20 @@ class StableRotationPlanner(PlannerSettings):
             return query
         start, bounds = query
         t0 = time.perf_counter()
-        search = self.query_type(
-            self.rules, graph, bounds, use_heuristic=self.heuristic,
-            max_expansions=self.max_expansions, time_budget=self.time_budget,
-            gait=gait,
-        )
         collecting = gc.isenabled()
         gc.disable()  # a query allocates many small objects; collect after it, not during it
         try:
-            result = search.run(start, self._tree(start) if start.resting else None)
+            bounded = self._bounded_query(theta_goal, start, bounds, stats) if start.resting else None
+            if bounded is not None:
+                actions, cost, search = bounded
+                result = None if actions is None else (actions, cost)
+            else:
+                search = self.query_type(
+                    self.rules, graph, bounds, use_heuristic=self.heuristic,
+                    max_expansions=self.max_expansions,
+                    time_budget=max(1e-3, self.time_budget - (time.perf_counter() - t0)), gait=gait,
+                )
+                result = search.run(start, self._tree(start) if start.resting else None)
         finally:
             if collecting:
                 gc.enable()

@@ -150,6 +150,29 @@ def test_compiled_resting_tree_matches_its_python_twin(model, detaches):
     assert seeds > (20 if detaches else 3)  # without detaches few random starts can lift
 
 
+def test_bounded_resting_queries_match_the_resting_tree(model):
+    """Resting starts where fingers can meet: the search over the closed form's lower bounds,
+    kept where its plan replays legally and no re-parked lift state can be cheaper, against the
+    resting phase searched state by state (that first step switched off): the same costs, and
+    the bounded search answers many of these starts itself."""
+    rules = LatticeRules(model, 0.01)
+    fast = StableRotationPlanner(model)
+    exact = StableRotationPlanner(model)
+    exact._bounded_query = lambda *args, **kwargs: None  # the state-by-state resting phase only
+    rng = np.random.default_rng(11 + model.n_samples)
+    kinds: dict[str, int] = {}
+    for state, goal in random_walk_states(rules, rng, episodes=30):
+        if not state.resting or fast.graph.resting_is_simple(resting_root(rules, state)):
+            continue
+        a, b = fast.plan(goal, start=state), exact.plan(goal, start=state)
+        assert a.found == b.found, (state, goal, a.reason, b.reason)
+        if a.found:
+            assert math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9), (state, goal)
+        kind = str(a.stats.get("bounded_search"))
+        kinds[kind] = kinds.get(kind, 0) + 1
+    assert kinds.get("optimal", 0) >= 5, kinds
+
+
 def _reference(model, w_rot: float) -> StableRotationPlanner:
     """Plain Dijkstra with the resting phase searched state by state (the resting tree)."""
     ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False)
