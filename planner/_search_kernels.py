@@ -765,7 +765,8 @@ def lift_select(
     lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, clear: np.ndarray, rest: np.ndarray,
     detach_cost: float, values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
     pair_out_cost: np.ndarray, n_samples: int, d: int, take: int, group_start: np.ndarray, group_s0: np.ndarray,
-    group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray,
+    group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray, repark: bool,
+    accessible: np.ndarray, clear_rest: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """The ``take`` lift states of least ``f`` bound from one resting start, in one pass:
     :func:`planner._kernels.resting_lifts` (the costs ``g``) and the bounds of
@@ -777,6 +778,13 @@ def lift_select(
     (:func:`planner.held.lift_groups`: ``group_*``, with the least gait part of the run
     ``group_extra``) by the same bound over the run; the runs of least bound go first (they
     fill the heap with good rows), which changes nothing in what is chosen.
+
+    With ``repark``, the 2-finger lift states whose free finger was parked again also take part
+    (:func:`repark_costs`): row ``n3 + 3·n2 + p·l + s`` is 2-finger grasp ``p`` with the free
+    finger parked behind sample ``s`` (``accessible[s]`` and ``clear_rest[s]``: it attached
+    there and backed off), at the least cost over which finger is left free; its bound reads
+    slot 3 of ``by_slot`` (a park behind a sample). A whole grasp is passed over by the least
+    such cost.
 
     :returns: ``(rows, g, bound, park)`` of the chosen lift states in order of ``(bound, row)``,
         and the next bound (the least over the others; ``inf`` when none is left).
@@ -848,6 +856,36 @@ def lift_select(
         if not np.isfinite(bnd):
             continue
         _keep_least(heap, take, bnd, i)
+    base = n3 + 3 * n2
+    reach = repark_reach(to, rows, contact, accessible, clear_rest, detach_cost)
+    if repark:
+        reach_min = np.empty(3)
+        for f in range(3):
+            reach_min[f] = reach[f].min()
+        others = np.empty(3)
+        for p in range(n2):
+            i2 = n3 + 3 * p
+            repark_others(to, lift2[p, 0], lift2[p, 1], others)
+            lb = min(others[0] + reach_min[0], others[1] + reach_min[1], others[2] + reach_min[2])
+            if not np.isfinite(lb):
+                continue
+            covered = -pos[i2] - 1 <= d <= length[i2] - 1 - pos[i2]
+            t = np.float64(by_slot[3, 3 * p])
+            if not covered:
+                lb += t if t > 0.0 else 0.0  # max(t, one edge) ≥ max(t, 0)
+            if len(heap) > take and lb > -heap[0][0]:
+                continue  # no re-park of this grasp can enter the heap
+            for s in range(l):
+                g = min(others[0] + reach[0, s], others[1] + reach[1, s], others[2] + reach[2, s])
+                if not np.isfinite(g):
+                    continue
+                bnd = g
+                if not covered:
+                    one = pair_out_cost[node[i2], s]
+                    bnd += t if t > one else one
+                if not np.isfinite(bnd):
+                    continue
+                _keep_least(heap, take, bnd, base + p * l + s)
     m = len(heap)
     out_rows = np.empty(m, dtype=np.int64)
     out_b = np.empty(m)
@@ -869,7 +907,41 @@ def lift_select(
             b0, b1, b2 = to[1, s0], to[1, s1], to[1, s2]
             c0, c1, c2 = to[2, s0], to[2, s1], to[2, s2]
             out_g[j] = min(a0 + min(b1 + c2, b2 + c1), a1 + min(b0 + c2, b2 + c0), a2 + min(b0 + c1, b1 + c0))
-        else:
+        elif i < base:
             out_g[j] = g2[i - n3]
-        out_park[j] = -1 if i < n3 else rows[(i - n3) % 3]
+        else:
+            p, s = (i - base) // l, (i - base) % l
+            repark_others(to, lift2[p, 0], lift2[p, 1], cost)
+            out_g[j] = min(cost[0] + reach[0, s], cost[1] + reach[1, s], cost[2] + reach[2, s])
+        if i < n3:
+            out_park[j] = -1
+        elif i < base:
+            out_park[j] = rows[(i - n3) % 3]
+        else:
+            out_park[j] = (i - base) % l
     return rows_k, out_g, out_b[:m], out_park, nxt
+
+
+@njit
+def repark_reach(to: np.ndarray, rows: np.ndarray, contact: np.ndarray, accessible: np.ndarray,
+                 clear_rest: np.ndarray, detach_cost: float) -> np.ndarray:
+    """``reach[f, s]``: the least cost of parking finger ``f`` of a resting start again behind
+    sample ``s`` — its straight move there (``to[f, s]``) and its back-off ``C`` — where it can
+    (``accessible[s]`` and ``clear_rest[s]``); ``inf`` elsewhere, and at its own contact (the
+    closed form's lift state of a contact left free)."""
+    l = to.shape[1]
+    reach = np.full((3, l), np.inf)
+    for f in range(3):
+        for s in range(l):
+            if accessible[s] and clear_rest[s] and not (contact[f] and rows[f] == s):
+                reach[f, s] = to[f, s] + detach_cost
+    return reach
+
+
+@njit
+def repark_others(to: np.ndarray, s0: int, s1: int, out: np.ndarray) -> None:
+    """``out[free]``: the least cost of sending the two fingers other than ``free`` to ``s0, s1``."""
+    for free in range(3):
+        a = 1 if free == 0 else 0
+        b = 1 if free == 2 else 2
+        out[free] = min(to[a, s0] + to[b, s1], to[b, s0] + to[a, s1])

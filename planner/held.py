@@ -203,17 +203,19 @@ class CompiledSearch(SearchQuery):
             lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, tree.clear, rules.attach_cost_resting,
             rules.detach_cost,
             values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples, d,
-            self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra)
+            self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra,
+            tree.reparks, rules.tables.accessible, rules.detach_clear_resting)
         self.lift_rows = chosen
         theta_h0 = self._theta_h(start.k)
         frontier = nxt + theta_h0
         if math.isfinite(frontier):
             frontier -= 1e-9 * max(1.0, abs(frontier))
-        tri = lifts["tri"][chosen]
-        node = lifts["node"][chosen]
+        grasp = tree.grasp_row(chosen)  # a re-parked lift state reads its 2-finger grasp's row
+        tri = lifts["tri"][grasp]
+        node = lifts["node"][grasp]
         out = np.where(tri, rules.detach_cost, graph.pair_out_cost[np.where(tri, 0, node), np.maximum(park, 0)])
         return kernels.LiftSeeds(
-            g=g, tri=tri, node=node, pos=lifts["pos"][chosen], park=park, one_edge=out, length=lifts["length"][chosen],
+            g=g, tri=tri, node=node, pos=lifts["pos"][grasp], park=park, one_edge=out, length=lifts["length"][grasp],
             order=np.arange(len(chosen), dtype=np.int64), lower=lower, use_order=True, theta_h0=theta_h0,
             start_k=start.k, frontier=frontier, held_start=False)
 

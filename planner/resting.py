@@ -375,13 +375,20 @@ class RestingLifts:
         tests do.
     """
 
-    def __init__(self, rules: LatticeRules, graph, root: RestingKey, exact_only: bool = True) -> None:
+    def __init__(self, rules: LatticeRules, graph, root: RestingKey, exact_only: bool = True,
+                 reparks: bool = False) -> None:
         if exact_only and not graph.resting_is_simple(root):
             raise ValueError(f"the closed form is exact only from a resting start where no finger can meet another "
                              f"(StableRotationGraph.resting_is_simple); {root} is not one")
+        if reparks and exact_only:
+            raise ValueError("reparks=True is for the closed form as lower bounds (exact_only=False)")
         self.rules = rules
         self.root = root
         self.detaches = True
+        #: the 2-finger lift states whose free finger was parked again behind a sample take part
+        #: (rows past the closed form's, :func:`planner._search_kernels.lift_select`; the
+        #: compiled search with the gait table reads them)
+        self.reparks = bool(reparks)
         present, parks = root
         self._rows = np.array([*present, *parks], dtype=np.int64)
         self._contact = np.array([True] * len(present) + [False] * len(parks))
@@ -448,8 +455,24 @@ class RestingLifts:
         computed for this)."""
         return len(self._lifts["tri"])
 
+    @property
+    def repark_base(self) -> int:
+        """The first re-parked lift state's row: ``n3 + 3·n2 + p·l + s`` is 2-finger grasp ``p``
+        with its free finger parked behind sample ``s``."""
+        return len(self._lifts["tri"])
+
+    def grasp_row(self, rows: np.ndarray) -> np.ndarray:
+        """Per lift state row, the closed form's row of its grasp (a re-parked one: its
+        2-finger grasp's first row; the others are their own)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        base, n3, l = self.repark_base, len(self._lifts["tri3"]), self.rules.n_samples
+        return np.where(rows < base, rows, n3 + 3 * ((rows - base) // l))
+
     def key_of(self, row: int) -> RestingKey:
         """The label-free key ``(contacts, park rows)`` of lift state ``row``."""
+        if row >= self.repark_base:
+            p, s = divmod(row - self.repark_base, self.rules.n_samples)
+            return tuple(int(x) for x in self._lifts["pair2"][p]), (int(s),)
         targets = tuple(int(x) for x in self._lifts["targets"][row] if x >= 0)
         parks = () if self.tri[row] else (int(self._rows[self._lifts["free"][row]]),)
         return targets, parks
@@ -482,6 +505,8 @@ class RestingLifts:
 
     def seed_table(self, graph=None) -> dict[str, np.ndarray]:
         """The settled lift states as arrays, in order of cost (see :meth:`RestingTree.seed_table`)."""
+        if self.reparks:
+            raise ValueError("the re-parked lift states are read by the compiled search with the gait table only")
         if self._table is None:
             rows = self._settled
             self._table = {"g": self.g[rows], "tri": self.tri[rows], "node": self.node[rows], "pos": self.pos[rows],
@@ -514,12 +539,11 @@ class RestingLifts:
         return self.moves_from(row)
 
     def moves_from(self, row: int) -> list[tuple]:
-        """The resting moves from the root to lift state ``row``: the detaches of the contacts
-        that move or are left free, then the attaches."""
+        """The resting moves from the root to lift state ``row``: per finger, its detach if it
+        leaves a contact, its attach to its target (a re-parked free finger: its attach and its
+        back-off there), the fingers' moves interleaved in a legal order (:meth:`_legal_order`)."""
         rows, contact, clear = self._rows.tolist(), self._contact.tolist(), self._clear.tolist()
-        targets = [int(x) for x in self._lifts["targets"][row] if x >= 0]
-        free = None if self.tri[row] else int(self._lifts["free"][row])
-        rest, c = self.rules.attach_cost_resting, self.rules.detach_cost
+        rest, c, l = self.rules.attach_cost_resting, self.rules.detach_cost, self.rules.n_samples
 
         def to(f: int, t: int) -> float:  # as planner._kernels.finger_costs
             if contact[f] and rows[f] == t:
@@ -528,39 +552,89 @@ class RestingLifts:
                 return math.inf
             return float(rest[rows[f], t]) + (c if contact[f] else 0.0)
 
+        repark = None
+        if row >= self.repark_base:  # the free finger parks again behind a sample
+            p, repark = divmod(row - self.repark_base, l)
+            targets = [int(x) for x in self._lifts["pair2"][p]]
+
+            def parked_again(f: int) -> float:  # as planner._search_kernels.repark_reach and repark_others
+                a, b = (g for g in range(3) if g != f)
+                reach = math.inf if contact[f] and rows[f] == repark else to(f, repark) + c
+                return min(to(a, targets[0]) + to(b, targets[1]), to(b, targets[0]) + to(a, targets[1])) + reach
+
+            free = min(range(3), key=parked_again)
+        else:
+            targets = [int(x) for x in self._lifts["targets"][row] if x >= 0]
+            free = None if self.tri[row] else int(self._lifts["free"][row])
         fingers = [f for f in range(3) if f != free]
         best = min(itertools.permutations(fingers), key=lambda order: sum(map(to, order, targets)))
         assigned = dict(zip(best, targets, strict=True))
-        moving = [f for f in range(3) if not (contact[f] and assigned.get(f) == rows[f])]
-        moves: list[tuple] = [("detach", rows[f]) for f in moving if contact[f]]
-        moves += [("attach", rows[f], assigned[f]) for f in moving if f in assigned]
-        return self._legal_order(moves)
+        if repark is not None:
+            assigned[free] = repark
+        chains: list[list[tuple]] = []
+        for f in range(3):
+            if contact[f] and assigned.get(f) == rows[f]:
+                continue  # stays on its contact
+            chain: list[tuple] = [("detach", rows[f])] if contact[f] else []
+            if f in assigned:
+                chain.append(("attach", rows[f], assigned[f]))
+            if f == free and repark is not None:
+                chain.append(("detach", repark))
+            if chain:
+                chains.append(chain)
+        return self._legal_order(chains)
 
-    def _legal_order(self, moves: list[tuple]) -> list[tuple]:
-        """``moves`` in the first order (of their permutations, the given one first) whose every
-        move is legal with the fingers as obstacles of each other (a finger's detach before its
-        attach, back-offs and attach ends ``2r`` clear of the other fingers, attach ends separated
-        from the contacts); ``moves`` as given when no order is (the replay then refuses it)."""
+    def _legal_order(self, chains: list[list[tuple]]) -> list[tuple]:
+        """The fingers' move chains interleaved, each in its order, in the first order (depth
+        first, earlier chains first) whose every move is legal with the fingers as obstacles of
+        each other (back-offs and attach ends ``2r`` clear of the other fingers, attach ends
+        separated from the contacts); the chains one after the other when none is (the replay
+        then refuses it)."""
         rules, l = self.rules, self.rules.n_samples
-        start = [int(r) if c else l + int(r) for r, c in zip(self._rows, self._contact, strict=True)]
-        for order in itertools.permutations(moves):
-            places = list(start)
-            for move in order:
-                if move[0] == "detach":
-                    i = places.index(move[1]) if move[1] in places else -1
-                    if i < 0 or any(rules.near[move[1], q] & BACKOFF for k, q in enumerate(places) if k != i):
-                        break
-                    places[i] = l + move[1]
-                else:
-                    _, row, t = move
-                    i = places.index(l + row) if l + row in places else -1
-                    if i < 0 or any(not rules.separated[t, q] if q < l else rules.near[t, q] & CLOSE
-                                    for k, q in enumerate(places) if k != i):
-                        break
-                    places[i] = t
-            else:
-                return list(order)
-        return moves
+        start = tuple(int(r) if c else l + int(r) for r, c in zip(self._rows, self._contact, strict=True))
+        failed: set[tuple[int, ...]] = set()
+        order: list[tuple] = []
+
+        def legal(places: list[int], move: tuple) -> bool:
+            if move[0] == "detach":
+                if move[1] not in places:
+                    return False
+                i = places.index(move[1])
+                if any(rules.near[move[1], q] & BACKOFF for k, q in enumerate(places) if k != i):
+                    return False
+                places[i] = l + move[1]
+                return True
+            _, row, t = move
+            if l + row not in places:
+                return False
+            i = places.index(l + row)
+            if any(not rules.separated[t, q] if q < l else rules.near[t, q] & CLOSE
+                   for k, q in enumerate(places) if k != i):
+                return False
+            places[i] = t
+            return True
+
+        def search(progress: tuple[int, ...], places: tuple[int, ...]) -> bool:
+            if all(k == len(ch) for k, ch in zip(progress, chains, strict=True)):
+                return True
+            if progress in failed:
+                return False
+            for n, ch in enumerate(chains):
+                k = progress[n]
+                if k == len(ch):
+                    continue
+                now = list(places)
+                if legal(now, ch[k]):
+                    order.append(ch[k])
+                    if search(progress[:n] + (k + 1,) + progress[n + 1:], tuple(now)):
+                        return True
+                    order.pop()
+            failed.add(progress)
+            return False
+
+        if search((0,) * len(chains), start):
+            return order
+        return [move for ch in chains for move in ch]
 
     def repark_bound(self, held: np.ndarray | None = None) -> float:
         """A lower bound of the cost of every plan through a lift state whose free finger is

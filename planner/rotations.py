@@ -35,7 +35,7 @@ import numpy as np
 from micromanip_env.hand import HandModel
 from micromanip_env.lattice import IllegalActionError, LatticeState, decode_action
 
-from ._search_kernels import lift_covered, read_clock
+from ._search_kernels import read_clock
 from .graph import StableRotationGraph
 from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
 from .heuristic import GaitHeuristic, default_max_goal
@@ -44,7 +44,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
-from .resting import CompiledRestingTree, RestingLifts, RestingTree, lift_grasps, resting_root
+from .resting import CompiledRestingTree, RestingLifts, RestingTree, resting_root
 from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
@@ -184,46 +184,33 @@ class StableRotationPlanner(PlannerSettings):
 
     def _bounded_query(self, theta_goal: float, start: LatticeState, bounds, stats: dict) -> tuple | None:
         """A resting start whose resting phase the closed form does not answer exactly (fingers
-        can meet there): first the search over the closed form's costs as lower bounds (the fingers'
-        straight moves without the obstacles; exact where resting detaches never pay, and no dearer
-        than any way to the same lift state). Its plan is optimal when its actions replay legally
-        at its cost (its resting moves in a legal order) and no lift state the closed form lacks —
-        a free finger parked behind a sample it touched — can be cheaper
-        (:meth:`RestingLifts.repark_bound` plus the rotation still to do). Returns ``(actions,
-        cost, search)`` then, ``(None, inf, search)`` where it spent the budget, else ``None`` (the
-        caller searches the resting phase state by state)."""
+        can meet there): first the search over lower bounds of the resting phase — every lift
+        state the fingers' straight moves reach without the obstacles, the 2-finger ones whose
+        free finger was parked again behind a sample included (a park changes which rollings it
+        cuts), each at the closed form's cost (exact where resting detaches never pay, and no
+        dearer than any way to the same lift state). Its "no plan" is final; its plan is optimal
+        when its actions replay legally at its cost (its resting moves in a legal order,
+        :meth:`RestingLifts.moves_from`). Returns ``(actions, cost, search)`` then, ``(None, inf,
+        search)`` for no plan or a spent budget, else ``None`` (the caller searches the resting
+        phase state by state)."""
         graph = self.graph
         if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
             return None
         root = resting_root(self.rules, start)
         if graph.resting_is_simple(root):
             return None
-        lifts = self._bound_lifts.pop(root, None) or RestingLifts(self.rules, graph, root, exact_only=False)
+        lifts = self._bound_lifts.pop(root, None) or RestingLifts(self.rules, graph, root, exact_only=False,
+                                                                  reparks=True)
         self._bound_lifts[root] = lifts
         while len(self._bound_lifts) > _KEPT_TREES:
             self._bound_lifts.pop(next(iter(self._bound_lifts)))
         search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True, max_expansions=self.max_expansions,
                                 time_budget=self.time_budget, gait=self.gait)
         result = search.run(start, lifts)
-        if result is None and search.exhausted:  # the budget is spent: no second search
-            stats["bounded_search"] = "budget exhausted"
+        if result is None:  # no plan even without the obstacles, or the budget is spent: no second search
+            stats["bounded_search"] = "budget exhausted" if search.exhausted else "no plan"
             return None, math.inf, search
-        stats["bounded_search"] = "no plan" if result is None else "found"
-        if result is None:
-            return None
         actions, cost = result
-        rotation = self.rules.w_rot * self.rules.rho * abs(theta_goal - start.theta)
-        held = None
-        if search.gait is not None:  # the gait table's bound of a 2-finger lift state parked behind a sample
-            d = search.goal_index - start.k
-            by_slot = lift_gait_row(graph, search.gait, d)[1]
-            grasps = lift_grasps(graph)
-            n3 = len(grasps["tri3"])
-            covered = lift_covered(grasps["pos"][n3:], grasps["length"][n3:], d)
-            held = np.where(covered, 0.0, np.maximum(by_slot[3].astype(np.float64), 0.0))
-        if cost > lifts.repark_bound(held) + rotation + 1e-9 * max(1.0, cost):
-            stats["bounded_search"] = "a re-parked lift state may be cheaper"
-            return None
         state, replayed = start, 0.0
         for a in actions:
             try:
@@ -233,7 +220,8 @@ class StableRotationPlanner(PlannerSettings):
                 return None
             replayed += c
         if not math.isclose(replayed, cost, rel_tol=1e-9, abs_tol=1e-9) or not self.rules.at_goal(state, theta_goal):
-            return None  # pragma: no cover - the replay of a found plan reaches the goal at its cost
+            stats["bounded_search"] = "its replay differs"
+            return None
         stats["bounded_search"] = "optimal"
         return actions, cost, search
 
@@ -284,7 +272,7 @@ class StableRotationPlanner(PlannerSettings):
             return float(self.plan(theta_goal, start).cost)
         t0 = time.perf_counter()
         if start.resting and (bounded := self._bounded_query(theta_goal, start, bounds, {})) is not None:
-            if bounded[0] is None:
+            if bounded[0] is None and bounded[2].exhausted:
                 self.oracle_stats["budget_exhausted"] += 1
             return float(bounded[1])
         search = CompiledSearch(

@@ -321,7 +321,7 @@ def test_lift_select_kernel_matches_seed_orders(model):
                 rules.attach_cost_resting,
                 rules.detach_cost, values, by_slot, lifts.lifts["node"], lifts.lifts["pos"], lifts.lifts["length"],
                 graph.pair_out_cost, rules.n_samples, d, take, groups["start"], groups["s0"], groups["s1"],
-                groups["s2_min"], group_extra)
+                groups["s2_min"], group_extra, False, rules.tables.accessible, rules.detach_clear_resting)
             assert rows.tolist() == idx[:take].tolist()
             np.testing.assert_array_equal(lower, bound[:take])
             np.testing.assert_array_equal(g, full["g"][rows])
