@@ -237,11 +237,9 @@ class CompiledRestingTree(RestingTree):
         return tuple(p for p in places if p < l), tuple(p - l for p in places if p >= l)
 
     @property
-    def seeds(self) -> list[tuple[float, RestingKey]]:  # type: ignore[override]
-        """Settled lift states in order of cost: ``(g, key)``."""
-        ar = self._ar
-        rows = ar.seeds[: int(ar.counts[self._rk.N_SEEDS])]
-        return [(float(ar.g[s]), self._key_of(int(s))) for s in rows.tolist()]
+    def seeds(self) -> Sequence[tuple[float, RestingKey]]:  # type: ignore[override]
+        """Settled lift states in order of cost: ``(g, key)`` (a view: an item is decoded when read)."""
+        return _CompiledSeedView(self)
 
     def seed_table(self, graph) -> dict[str, np.ndarray]:
         done = len(self._table["g"])
@@ -288,6 +286,25 @@ class CompiledRestingTree(RestingTree):
             out.append(("detach", a) if kind == 1 else ("attach", a, b))
             state = int(ar.parent[state])
         return out[::-1]
+
+
+class _CompiledSeedView(Sequence):
+    """``seeds[i]`` of a :class:`CompiledRestingTree`: ``(g, key)`` of its ``i``-th settled lift state."""
+
+    def __init__(self, tree: CompiledRestingTree) -> None:
+        self._tree = tree
+
+    def __len__(self) -> int:
+        return int(self._tree._ar.counts[self._tree._rk.N_SEEDS])
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"seed {i} out of range: {n} settled lift states")
+        state = int(self._tree._ar.seeds[i % n])
+        return float(self._tree._ar.g[state]), self._tree._key_of(state)
 
 
 def lift_grasps(graph) -> dict[str, np.ndarray]:

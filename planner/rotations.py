@@ -206,6 +206,8 @@ class StableRotationPlanner(PlannerSettings):
             self._bound_lifts.pop(next(iter(self._bound_lifts)))
         search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True, max_expansions=self.max_expansions,
                                 time_budget=self.time_budget, gait=self.gait)
+        if search.gait is None:  # a goal past the gait table: the lower bounds are read with it only
+            return None
         result = search.run(start, lifts)
         if result is None:  # no plan even without the obstacles, or the budget is spent: no second search
             stats["bounded_search"] = "budget exhausted" if search.exhausted else "no plan"

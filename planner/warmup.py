@@ -54,8 +54,10 @@ def _exercise_gait() -> None:
 def _exercise_search() -> None:
     """The compiled search: a query from the rest start (lift states ordered by the gait table),
     then from the first resting state of its plan after the rest start (lift states in closed
-    form, :func:`planner._search_kernels.lift_select`)."""
+    form, :func:`planner._search_kernels.lift_select`), and that state's resting phase grown
+    state by state (:class:`planner.resting.CompiledRestingTree`)."""
     from ._search_kernels import read_clock
+    from .resting import CompiledRestingTree, resting_root
     from .rotations import StableRotationPlanner
 
     read_clock()  # called from Python by prepare(), and from the search
@@ -64,6 +66,10 @@ def _exercise_search() -> None:
     later = [s for s in plan.states[1:] if s.resting]
     if later:
         planner.plan(-math.radians(100), start=later[0])
+        # the resting phase state by state, where the search over its lower bounds cannot decide
+        tree = CompiledRestingTree(planner.rules, resting_root(planner.rules, later[0]), True)
+        tree.grow(planner.rules.detach_cost)
+        tree.frontier()
 
 
 #: The planner's kernel groups.
@@ -71,7 +77,8 @@ GAIT = KernelGroup("gait", ("planner._kernels:backward_gait_dijkstra", "planner.
                    f"{__name__}:_exercise_gait", 1.0, (TABLES, PATHS))
 SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner._search_kernels:seed_table_values",
                                 "planner._search_kernels:seed_orders", "planner._search_kernels:lift_select",
-                                "planner._search_kernels:read_clock"),
+                                "planner._search_kernels:read_clock", "planner._resting_kernels:grow",
+                                "planner._resting_kernels:frontier"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
 PLANNER_GROUPS = (GAIT, SEARCH)
 #: Every kernel group, in the order they are compiled.

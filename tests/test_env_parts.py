@@ -72,9 +72,9 @@ def test_parts_drawn_per_reset_with_info_part_and_shape(test_env) -> None:
 
 
 def test_same_seed_same_rollout(test_env) -> None:
-    one = masked_rollout(gym.make("MicroHandParts-v0", split="test", num_parts=POOL), seed=4, n_steps=120)
-    two = masked_rollout(gym.make("MicroHandParts-v0", split="test", num_parts=POOL), seed=4, n_steps=120)
-    assert len(one) == len(two) > 120  # 120 steps and the resets
+    one = masked_rollout(gym.make("MicroHandParts-v0", split="test", num_parts=POOL), seed=4, n_steps=300)
+    two = masked_rollout(gym.make("MicroHandParts-v0", split="test", num_parts=POOL), seed=4, n_steps=300)
+    assert len(one) == len(two) > 300  # 300 steps and the resets
     assert len({event[-1]["part"] for event in one}) >= 2
     for a, b in zip(one, two, strict=True):
         for x, y in zip(a, b, strict=True):
@@ -195,6 +195,7 @@ def test_vector_env_a_part_per_copy() -> None:
     rng = np.random.default_rng(0)
     for _ in range(30):
         masks = envs.action_masks()
-        actions = np.array([rng.choice(np.flatnonzero(m)) for m in masks])
+        # a copy whose episode ended (a dead end leaves no feasible action) ignores its next action
+        actions = np.array([rng.choice(np.flatnonzero(m)) if m.any() else 0 for m in masks])
         _, _, _, _, infos = envs.step(actions)
         assert len(infos["part"]) == 3

@@ -135,13 +135,13 @@ def test_compiled_resting_tree_matches_its_python_twin(model, detaches):
         for limit in (rules.detach_cost, 4 * rules.detach_cost, 8 * rules.detach_cost):
             twin.grow(limit)
             tree.grow(limit)
-            assert tree.seeds == twin.seeds, root
+            assert list(tree.seeds) == twin.seeds and tree.seeds[-1:] == twin.seeds[-1:], root
             assert (tree.size, tree.expansions, tree.relaxed) == (twin.size, twin.expansions, twin.relaxed)
             assert tree.frontier() == twin.frontier()
         if math.isfinite(twin.frontier()):
             twin.settle_one()
             tree.settle_one()
-        assert tree.seeds == twin.seeds and tree.expansions == twin.expansions
+        assert list(tree.seeds) == twin.seeds and tree.expansions == twin.expansions
         for _, key in twin.seeds[:: max(1, len(twin.seeds) // 12)]:
             assert tree.moves_to(key) == twin.moves_to(key)
         seeds += len(twin.seeds)
@@ -329,6 +329,91 @@ def test_lift_select_kernel_matches_seed_orders(model):
             assert nxt == (bound[take] if take < len(bound) else math.inf)
             compared += len(rows)
     assert compared > 0
+
+
+def _repark_bounds(lifts: RestingLifts, graph, by_slot: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Plain numpy twin of :func:`planner._search_kernels.lift_select`'s re-parked lift states:
+    per row ``n3 + 3·n2 + p·l + s`` its cost (the two other fingers' straight moves to grasp
+    ``p``, the free finger's straight move to ``s`` and its back-off) and its ``f`` bound."""
+    rules = lifts.rules
+    rows, contact, clear = lifts.rows, lifts.contact, lifts.clear
+    rest, c, l = rules.attach_cost_resting, rules.detach_cost, rules.n_samples
+    to = rest[rows] + np.where(contact, c, 0.0)[:, None]
+    for f in range(3):
+        if contact[f]:
+            if not clear[f]:
+                to[f] = np.inf
+            to[f, rows[f]] = 0.0
+    ok = rules.tables.accessible & rules.detach_clear_resting
+    reach = np.where(ok[None], to + c, np.inf)
+    for f in range(3):
+        if contact[f]:
+            reach[f, rows[f]] = np.inf
+    pair = lifts.lifts["pair2"]
+    g = np.full((len(pair), l), np.inf)
+    for f in range(3):
+        a, b = (x for x in range(3) if x != f)
+        others = np.minimum(to[a, pair[:, 0]] + to[b, pair[:, 1]], to[b, pair[:, 0]] + to[a, pair[:, 1]])
+        g = np.minimum(g, others[:, None] + reach[f][None])
+    n3 = len(lifts.lifts["tri3"])
+    first = n3 + 3 * np.arange(len(pair))
+    pos, length, node = lifts.lifts["pos"][first], lifts.lifts["length"][first], lifts.lifts["node"][first]
+    covered = (-pos - 1 <= d) & (d <= length - 1 - pos)
+    t = by_slot[3, 3 * np.arange(len(pair))].astype(np.float64)
+    bound = g + np.where(covered[:, None], 0.0, np.maximum(t[:, None], graph.pair_out_cost[node][:, :l]))
+    return g.ravel(), bound.ravel()
+
+
+def test_lift_select_reparks_match_their_numpy_twin(model):
+    """With the re-parked lift states (a free finger parked again behind a sample, the resting
+    phase's lower bounds from a start where fingers can meet), :func:`lift_select` chooses the
+    least bounds over the closed form's rows and the re-parked ones, as a plain numpy
+    enumeration of both sorts them; :meth:`RestingLifts.key_of` and :meth:`grasp_row` name them."""
+    from planner import _search_kernels as kernels
+    from planner.held import lift_gait_row, lift_groups
+
+    planner = StableRotationPlanner(model)
+    graph, gait, rules = planner.graph, planner.gait, planner.rules
+    rng = np.random.default_rng(5)
+    chosen_reparks = 0
+    for d in (-4, 0, 3):
+        lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, rng)), exact_only=False,
+                             reparks=True)
+        full = lifts.full_table(graph)
+        values, by_slot, group_extra = lift_gait_row(graph, gait, d)
+        groups = lift_groups(graph)
+        table = kernels.seed_table_values(gait.tri, gait.pair_seed, full["tri"], np.where(full["tri"], full["node"], 0),
+                                          np.where(full["tri"], 0, full["node"]), full["slot"], full["pos"], d, 1,
+                                          gait.offset_lo)
+        _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
+        g_re, b_re = _repark_bounds(lifts, graph, by_slot, d)
+        keep = np.isfinite(b_re)
+        all_rows = np.concatenate([idx, lifts.repark_base + np.flatnonzero(keep)])
+        all_bounds = np.concatenate([bound, b_re[keep]])
+        order = np.lexsort((all_rows, all_bounds))
+        all_rows, all_bounds = all_rows[order], all_bounds[order]
+        g_of = dict(zip(idx.tolist(), full["g"][idx].tolist(), strict=True))
+        g_of.update(zip((lifts.repark_base + np.flatnonzero(keep)).tolist(), g_re[keep].tolist(), strict=True))
+        for take in (1, 16, 200):
+            rows, g, lower, park, nxt = kernels.lift_select(
+                lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, lifts.clear,
+                rules.attach_cost_resting, rules.detach_cost, values, by_slot, lifts.lifts["node"],
+                lifts.lifts["pos"], lifts.lifts["length"], graph.pair_out_cost, rules.n_samples, d, take,
+                groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra, True,
+                rules.tables.accessible, rules.detach_clear_resting)
+            assert rows.tolist() == all_rows[:take].tolist()
+            np.testing.assert_array_equal(lower, all_bounds[:take])
+            np.testing.assert_array_equal(g, [g_of[r] for r in rows.tolist()])
+            assert nxt == (all_bounds[take] if take < len(all_bounds) else math.inf)
+            for r, pk, grasp in zip(rows.tolist(), park.tolist(), lifts.grasp_row(rows).tolist(), strict=True):
+                key = lifts.key_of(r)
+                if r >= lifts.repark_base:
+                    chosen_reparks += 1
+                    assert pk == key[1][0] and len(key[0]) == 2
+                    assert key[0] == lifts.key_of(grasp)[0]
+                else:
+                    assert pk == full["park"][r] and grasp == r
+    assert chosen_reparks > 0
 
 
 def test_lift_groups_are_runs_of_one_first_pair(model):
