@@ -20,23 +20,24 @@ from micromanip_env._kernels import JIT, njit  # noqa: F401 - one policy for eve
 
 @njit
 def backward_gait_dijkstra(
-    lengths: np.ndarray, rev_start: np.ndarray, rev_src: np.ndarray, rev_shift: np.ndarray,
+    cover_lo: np.ndarray, cover_hi: np.ndarray, rev_start: np.ndarray, rev_src: np.ndarray, rev_shift: np.ndarray,
     rev_cost: np.ndarray, offset_lo: int, n_offsets: int,
 ) -> np.ndarray:
     """Least gait cost ``H[u, Δ − offset_lo]`` from chain ``u`` placed with anchor offset ``Δ``
-    (goal index minus anchor) to any chain that covers the goal (``0 ≤ Δ ≤ length − 1``).
+    (goal index minus anchor) to any chain that covers the goal (``cover_lo ≤ Δ < cover_hi``:
+    the offsets its rolling reaches).
 
     A forward edge ``u → v`` with shift ``s`` (the anchor of ``v`` is the anchor of ``u`` plus
     ``s``) and cost ``c`` is listed under ``v``: ``rev_src``, ``rev_shift``, ``rev_cost`` from
     ``rev_start[v]`` to ``rev_start[v + 1]``. Offsets outside ``[offset_lo, offset_lo +
     n_offsets)`` are not visited. Unreachable states hold ``inf``.
     """
-    n = len(lengths)
+    n = len(cover_lo)
     out = np.full((n, n_offsets), np.inf)
     heap = [(0.0, np.int64(0))]
     heap.pop()
     for v in range(n):
-        for d in range(max(0, offset_lo), min(lengths[v], offset_lo + n_offsets)):
+        for d in range(max(cover_lo[v], offset_lo), min(cover_hi[v], offset_lo + n_offsets)):
             i = d - offset_lo
             out[v, i] = 0.0
             heap.append((0.0, np.int64(v * n_offsets + i)))

@@ -189,7 +189,7 @@ def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, 
     seeds, counts = ar.seeds, ar.counts
     while settled < max_settle:
         top = _frontier(st[4], heap[0], heap[1], heap[2], counts)
-        if not top <= limit:
+        if counts[N_HEAP] == 0 or not top <= limit:  # settled to the end, or up to the limit
             break
         s = heap[2][0]
         g = heap[0][0]

@@ -79,7 +79,9 @@ class GaitTable(NamedTuple):
     use_gait: bool
     tri: np.ndarray
     pair: np.ndarray
-    pair_index: np.ndarray
+    pair_index: np.ndarray  #: first row of a (2-finger chain, park row)'s runs, −1 for none
+    pair_stop: np.ndarray  #: one past its last row
+    pair_run: np.ndarray  #: per row, the run of positions ``[a, b]`` rolling reaches
     offset_lo: int
 
 
@@ -214,6 +216,33 @@ def pair_run(pair_block, pair_offset, node, park, entry, lo, hi):
     while b < hi and row[base + b + 1] == 0:
         b += 1
     return a, b
+
+
+@njit
+def pair_runs(pair_block, pair_offset, pair_length, node, park, entry):
+    """:func:`pair_run` over a whole chain for arrays of ``(node, park, entry)``: ``(n, 2)``."""
+    out = np.empty((len(node), 2), dtype=np.int64)
+    for i in range(len(node)):
+        out[i, 0], out[i, 1] = pair_run(pair_block, pair_offset, node[i], park[i], entry[i], 0,
+                                        pair_length[node[i]] - 1)
+    return out
+
+
+@njit
+def gait_pair_row(pair_index, pair_stop, pair_run_rows, pair_block, pair_offset, pair_length, node, park, entry):
+    """The gait table's row of 2-finger chain ``node`` with a finger parked at row ``park``,
+    entered at position ``entry``: the row of the run rolling reaches from there; −1 where the
+    table has none."""
+    first = pair_index[node, park]
+    if first < 0:
+        return -1
+    n = pair_length[node]
+    e = min(max(entry, 0), n - 1)
+    a, b = pair_run(pair_block, pair_offset, node, park, e, 0, n - 1)
+    for r in range(first, pair_stop[node, park]):
+        if pair_run_rows[r, 0] == a and pair_run_rows[r, 1] == b:
+            return r
+    return -1
 
 
 @njit
@@ -671,7 +700,8 @@ def _pair_h(node, park, k0, k_entry, gr, gt, hq):
     if _covered(k0 + lo, k0 + hi, dtheta, theta_goal, goal_eps):
         return h
     if gt.use_gait:
-        row = gt.pair_index[node, park]
+        row = gait_pair_row(gt.pair_index, gt.pair_stop, gt.pair_run, gr.pair_block, gr.pair_offset, lengths, node,
+                            park, k_entry - k0)
         if row >= 0:
             return h + np.float64(gt.pair[row, goal_index - k0 - offset_lo])
         a, b = gr.a_start[node], gr.a_start[node + 1]

@@ -156,6 +156,7 @@ class CompiledSearch(SearchQuery):
         self.lift_take = 64  #: lift states of a closed-form resting phase given to the kernel
         self.cost_only = False  #: :meth:`run` returns the cost alone (no labelled actions)
         self.lift_rows = np.zeros(0, dtype=np.int64)  #: the lift states given to the kernel (rows)
+        self.seed_row = -1
 
     def _seeds(self, start: LatticeState) -> kernels.LiftSeeds:
         """The kernel's lift-state arguments: the tree's settled lift states, or the held start."""
@@ -205,6 +206,15 @@ class CompiledSearch(SearchQuery):
             values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples, d,
             self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra,
             tree.reparks, rules.tables.accessible, rules.detach_clear_resting)
+        if tree.overrides:  # lift states whose least cost with the obstacles is known: that cost
+            for j, row in enumerate(chosen.tolist()):
+                known = tree.overrides.get(row)
+                if known is not None:
+                    lower[j] += known[0] - g[j]
+                    g[j] = known[0]
+            keep = np.flatnonzero(np.isfinite(g))
+            keep = keep[np.lexsort((chosen[keep], lower[keep]))]
+            chosen, g, lower, park = chosen[keep], g[keep], lower[keep], park[keep]
         self.lift_rows = chosen
         theta_h0 = self._theta_h(start.k)
         frontier = nxt + theta_h0
@@ -230,11 +240,12 @@ class CompiledSearch(SearchQuery):
             self.use_tree(tree)
         if gait is not None:
             table = kernels.GaitTable(use_gait=True, tri=gait.tri, pair=gait.pair, pair_index=gait.pair_index,
-                                      offset_lo=int(gait.offset_lo))
+                                      pair_stop=gait.pair_stop, pair_run=gait.pair_run, offset_lo=int(gait.offset_lo))
         else:
             table = kernels.GaitTable(
                 use_gait=False, tri=np.zeros((1, 1), dtype=np.float32), pair=np.zeros((1, 1), dtype=np.float32),
-                pair_index=np.full((1, 1), -1, dtype=np.int64), offset_lo=0)
+                pair_index=np.full((1, 1), -1, dtype=np.int64), pair_stop=np.zeros((1, 1), dtype=np.int64),
+                pair_run=np.zeros((1, 2), dtype=np.int64), offset_lo=0)
         deadline = time.perf_counter() + self.time_budget
         while True:
             self.runs += 1
@@ -247,6 +258,7 @@ class CompiledSearch(SearchQuery):
                 deadline=deadline)
             out = kernels.held_search(graph.kernel_arrays, table, query, self._seeds(start))
             status, cost, moves, seed = out.status, out.cost, out.moves, out.seed
+            self.seed_row = int(seed)  #: the kernel's seed index of the plan found (−1: a held start)
             expansions, relaxed, nodes, level = out.expansions, out.relaxed, out.nodes, out.stop_level
             self.expansions += int(expansions)
             self.relaxed += int(relaxed)

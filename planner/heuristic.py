@@ -18,9 +18,10 @@ cost plus its rotation cost, so
 ``h = table[chain, K − a] + w_rot·ρ·|θ_goal − θ|``
 
 is admissible, and consistent (each edge lowers the table by at most its gait cost). 2-finger
-states, whose park row fixes the next attach cost, read the same table's rows of the chain
-graph's ``(2-finger chain, park row)`` nodes (:attr:`GaitHeuristic.pair`, indexed by
-:attr:`GaitHeuristic.pair_index`); those it lacks (lift states and starts parked elsewhere)
+states, whose park row fixes the next attach cost and whose parked finger may cut their rolling
+short, read the same table's rows of the chain graph's ``(2-finger chain, park row, run)`` nodes
+(:attr:`GaitHeuristic.pair`, found by :meth:`GaitHeuristic.pair_row` from the state's entry
+position); those it lacks (lift states and starts parked elsewhere)
 look one attach ahead (:func:`planner._kernels.pair_lookahead`). Values are stored as
 ``float32``, scaled down by a relative margin that keeps them consistent despite the rounding.
 
@@ -46,11 +47,12 @@ from micromanip_env.lattice import LatticeRules
 from micromanip_env.tables import cache_path
 
 from . import _kernels
+from ._search_kernels import pair_runs
 from .graph import StableRotationGraph
 
 __all__ = ["GaitHeuristic", "chain_graph", "default_max_goal"]
 
-HEURISTIC_VERSION = 5
+HEURISTIC_VERSION = 6
 DEFAULT_MAX_GOAL = 4 * math.pi  #: rad
 MAX_TABLE_TURNS = 10  #: the widest goal range a planner's gait table covers, turns
 GAIT_TABLE_BYTES = 96e6  #: the largest gait table a planner builds for a wider range (:func:`default_max_goal`)
@@ -58,52 +60,67 @@ GAIT_TABLE_BYTES = 96e6  #: the largest gait table a planner builds for a wider 
 
 def chain_graph(graph: StableRotationGraph) -> dict[str, np.ndarray]:
     """The chain graph: nodes ``0 … n_tri − 1`` are the 3-finger chains, then one node per
-    2-finger chain and park row that a detach edge leads to (the park fixes the next attach
-    cost); one edge per ``(source, target, anchor shift)`` with its least gait cost: ``C`` for a
-    detach, the attach cost from the node's park row for an attach.
+    2-finger chain, park row and *run* that a detach edge leads to (the park fixes the next
+    attach cost, and cuts the chain's rolling to the run of positions around the landing that
+    no parked finger blocks, :meth:`StableRotationGraph.pair_run`); one edge per ``(source,
+    target, anchor shift)`` with its least gait cost: ``C`` for a detach, the attach cost from the
+    node's park row for an attach from a position of its run.
 
-    :returns: ``src``, ``dst``, ``shift``, ``cost`` arrays, ``lengths`` per node and, per
-        2-finger node, its ``pair_chain`` and ``park`` row.
+    :returns: ``src``, ``dst``, ``shift``, ``cost`` arrays, per node the offsets it covers
+        (``cover_lo ≤ Δ < cover_hi``: a goal between two lattice indices its rolling reaches,
+        ``lengths`` the chain's length) and, per 2-finger node, its ``pair_chain``, ``park`` row
+        and run ``run_lo … run_hi``.
     """
     rules = graph.rules
     n_tri, n_pair = len(graph.tri_length), len(graph.pair_length)
     held = rules.attach_cost_held
     d, a = graph.detach_edges, graph.attach_edges
     d_src = d["src"]
-    pair_park = np.unique(np.column_stack([d["chain"], d["park"]]), axis=0).reshape(-1, 2)
-    node_of = {(int(b), int(x)): n_tri + i for i, (b, x) in enumerate(pair_park.tolist())}
-    d_dst = np.array([node_of[(b, x)] for b, x in zip(d["chain"].tolist(), d["park"].tolist(), strict=True)],
-                     dtype=np.int64)
+    runs = pair_runs(graph.pair_block, graph.pair_offset, graph.pair_length.astype(np.int64),
+                     d["chain"].astype(np.int64), d["park"].astype(np.int64), d["pos"].astype(np.int64))
+    keys = np.column_stack([d["chain"], d["park"], runs]).astype(np.int64).reshape(-1, 4)
+    pair_node, inverse = np.unique(keys, axis=0, return_inverse=True)
+    pair_node = pair_node.reshape(-1, 4)
+    d_dst = (n_tri + inverse.reshape(-1)).astype(np.int64)
     detaches = _least_per_edge(d_src, d_dst, d["q"] - d["pos"], np.full(len(d_src), rules.detach_cost))
     src, dst, shift, cost = ([part] for part in detaches)
     # attach edges of each 2-finger chain, grouped by (target chain, shift): from park row x,
-    # the group costs the cheapest of its samples
+    # the group costs the cheapest of its samples attachable from the node's run
     a_src = a["src"]
     a_shift = a["q"] - a["pos"]
     order = np.lexsort((a_shift, a["chain"], a_src))
-    g_src, g_dst, g_shift, g_sample = a_src[order], a["chain"][order], a_shift[order], a["sample"][order]
+    g_src, g_dst, g_shift, g_sample, g_q = a_src[order], a["chain"][order], a_shift[order], a["sample"][order], \
+        a["q"][order]
     new_group = np.ones(len(order), dtype=bool)
     new_group[1:] = (g_src[1:] != g_src[:-1]) | (g_dst[1:] != g_dst[:-1]) | (g_shift[1:] != g_shift[:-1])
     heads = np.flatnonzero(new_group)
     chain_heads = np.searchsorted(g_src[heads], np.arange(n_pair + 1))
     edge_start = np.searchsorted(g_src, np.arange(n_pair + 1))
-    parks_start = np.searchsorted(pair_park[:, 0], np.arange(n_pair + 1))
+    parks_start = np.searchsorted(pair_node[:, 0], np.arange(n_pair + 1))
     for chain in range(n_pair):
         nodes = np.arange(parks_start[chain], parks_start[chain + 1])
         groups = heads[chain_heads[chain]:chain_heads[chain + 1]]
         if not len(nodes) or not len(groups):
             continue
         lo, hi = edge_start[chain], edge_start[chain + 1]
-        costs = np.minimum.reduceat(held[pair_park[nodes, 1]][:, g_sample[lo:hi]], groups - lo, axis=1)
-        src.append(np.repeat(n_tri + nodes, len(groups)))
-        dst.append(np.tile(g_dst[groups], len(nodes)))
-        shift.append(np.tile(g_shift[groups], len(nodes)))
-        cost.append(costs.ravel())
-    lengths = np.concatenate([graph.tri_length, graph.pair_length[pair_park[:, 0]]]).astype(np.int64)
+        q = g_q[lo:hi]
+        usable = (q[None] >= pair_node[nodes, 2][:, None]) & (q[None] <= pair_node[nodes, 3][:, None])
+        costs = np.where(usable, held[pair_node[nodes, 1]][:, g_sample[lo:hi]], np.inf)
+        costs = np.minimum.reduceat(costs, groups - lo, axis=1).ravel()
+        keep = np.isfinite(costs)
+        src.append(np.repeat(n_tri + nodes, len(groups))[keep])
+        dst.append(np.tile(g_dst[groups], len(nodes))[keep])
+        shift.append(np.tile(g_shift[groups], len(nodes))[keep])
+        cost.append(costs[keep])
+    lengths = np.concatenate([graph.tri_length, graph.pair_length[pair_node[:, 0]]]).astype(np.int64)
+    cover_lo = np.concatenate([np.zeros(n_tri, dtype=np.int64), pair_node[:, 2]]).astype(np.int64)
+    cover_hi = np.concatenate([graph.tri_length - 1, pair_node[:, 3]]).astype(np.int64)
     return {
         "src": np.concatenate(src).astype(np.int64), "dst": np.concatenate(dst).astype(np.int64),
         "shift": np.concatenate(shift).astype(np.int64), "cost": np.concatenate(cost).astype(np.float64),
-        "lengths": lengths, "pair_chain": pair_park[:, 0].astype(np.int64), "park": pair_park[:, 1].astype(np.int64),
+        "lengths": lengths, "cover_lo": cover_lo, "cover_hi": cover_hi,
+        "pair_chain": pair_node[:, 0].copy(), "park": pair_node[:, 1].copy(),
+        "run_lo": pair_node[:, 2].copy(), "run_hi": pair_node[:, 3].copy(),
     }
 
 
@@ -170,11 +187,11 @@ class GaitHeuristic:
         loaded = self._load(path) if path is not None else None
         self.from_cache = loaded is not None
         if loaded is None:
-            self.tri, self.pair_seed, self.pair, self.pair_index = self._build()
+            self.tri, self.pair_seed, self.pair, self.pair_index, self.pair_stop, self.pair_run = self._build()
             if path is not None:
                 self._save(path)
         else:
-            self.tri, self.pair_seed, self.pair, self.pair_index = loaded
+            self.tri, self.pair_seed, self.pair, self.pair_index, self.pair_stop, self.pair_run = loaded
         self.build_seconds = time.perf_counter() - t0
 
     # -- build -----------------------------------------------------------------------------------
@@ -183,13 +200,18 @@ class GaitHeuristic:
         n = len(g["lengths"])
         rev = _reverse_csr(n, g["src"], g["dst"], g["shift"], g["cost"])
         # a goal between lattice indices K and K + 1 is held by chains covering both
-        full = _kernels.backward_gait_dijkstra(g["lengths"] - 1, *rev, self.offset_lo, self.n_offsets)
+        full = _kernels.backward_gait_dijkstra(g["cover_lo"], g["cover_hi"], *rev, self.offset_lo, self.n_offsets)
         tri = _round_down(full[: self.n_tri], g["cost"])
-        # 2-finger states reached by a detach: the chain graph's (2-finger chain, park row) nodes
+        # 2-finger states reached by a detach: the chain graph's (2-finger chain, park row, run)
+        # nodes, the runs of one (chain, park) in consecutive rows
         pair = _round_down(full[self.n_tri:], g["cost"])
-        pair_index = np.full((len(self.graph.pair_length), self.graph.rules.attach_cost_held.shape[0]), -1,
-                             dtype=np.int64)
-        pair_index[g["pair_chain"], g["park"]] = np.arange(len(g["pair_chain"]))
+        shape = (len(self.graph.pair_length), self.graph.rules.attach_cost_held.shape[0])
+        pair_index = np.full(shape, -1, dtype=np.int64)
+        pair_stop = np.zeros(shape, dtype=np.int64)
+        rows = np.arange(len(g["pair_chain"]))
+        pair_index[g["pair_chain"][::-1], g["park"][::-1]] = rows[::-1]  # the first row of each
+        pair_stop[g["pair_chain"], g["park"]] = rows + 1  # one past the last
+        pair_run = np.column_stack([g["run_lo"], g["run_hi"]]).astype(np.int64).reshape(-1, 2)
         # 2-finger lift states: the first attach from each home, or the cheapest from any row
         a = self.graph.attach_edges
         rules = self.graph.rules
@@ -206,9 +228,24 @@ class GaitHeuristic:
                 table, start, dst, shift, cost, self.graph.pair_length.astype(np.int64) - 1, self.offset_lo,
             )
             pair_seed[:, slot] = _round_down(bound, g["cost"])
-        return tri, pair_seed, pair, pair_index
+        return tri, pair_seed, pair, pair_index, pair_stop, pair_run
 
     # -- queries ---------------------------------------------------------------------------------
+    def pair_row(self, node: int, park: int, entry: int) -> int:
+        """The row of :attr:`pair` of 2-finger chain ``node`` with a finger parked at row
+        ``park``, entered at position ``entry`` (the run of positions its rolling reaches from
+        there, :meth:`StableRotationGraph.pair_run`); −1 where the table has none (plain twin
+        of :func:`planner._search_kernels.gait_pair_row`)."""
+        first = int(self.pair_index[node, park])
+        if first < 0:
+            return -1
+        n = int(self.graph.pair_length[node])
+        run = self.graph.pair_run(node, park, min(max(entry, 0), n - 1), 0, n - 1)
+        for r in range(first, int(self.pair_stop[node, park])):
+            if tuple(int(x) for x in self.pair_run[r]) == run:
+                return r
+        return -1
+
     def covers(self, goal_index: int, k_min: int, k_max: int) -> bool:
         """Whether every state of a query with floor goal index ``goal_index`` (a goal between
         it and the next index) and lattice bound ``[k_min, k_max]`` has its offset in the table."""
@@ -230,6 +267,7 @@ class GaitHeuristic:
             "tri": int(self.n_tri), "pair": len(g.pair_length),
             "detach_edges": len(g.detach_edges["q"]), "attach_edges": len(g.attach_edges["q"]),
             "attach_costs": hashlib.sha256(g.rules.attach_cost_held.tobytes()).hexdigest()[:20],
+            "pair_block": hashlib.sha256(np.ascontiguousarray(g.pair_block).tobytes()).hexdigest()[:20],
         }
 
     def _load(self, path: Path) -> tuple[np.ndarray, ...] | None:
@@ -238,20 +276,25 @@ class GaitHeuristic:
                 if json.loads(str(data["meta"])) != self._meta():
                     return None
                 tri, pair_seed, pair, pair_index = data["tri"], data["pair_seed"], data["pair"], data["pair_index"]
+                pair_stop, pair_run = data["pair_stop"], data["pair_run"]
         except (OSError, ValueError, KeyError, json.JSONDecodeError):
             return None
         n_pair, n_rows = len(self.graph.pair_length), self.graph.rules.attach_cost_held.shape[0]
         if (tri.shape != (self.n_tri, self.n_offsets) or pair_seed.shape != (n_pair, 4, self.n_offsets)
                 or pair.ndim != 2 or pair.shape[1] != self.n_offsets or pair_index.shape != (n_pair, n_rows)
-                or pair_index.dtype != np.int64 or pair_index.max(initial=-1) >= len(pair)):
+                or pair_index.dtype != np.int64 or pair_index.max(initial=-1) >= len(pair)
+                or pair_stop.shape != (n_pair, n_rows) or pair_stop.dtype != np.int64
+                or pair_stop.max(initial=0) > len(pair) or pair_run.shape != (len(pair), 2)
+                or pair_run.dtype != np.int64):
             return None
-        return tri, pair_seed, pair, pair_index
+        return tri, pair_seed, pair, pair_index, pair_stop, pair_run
 
     def _save(self, path: Path) -> None:
         meta = np.array(json.dumps(self._meta()))
         with contextlib.suppress(OSError):  # the cache is optional: a failed write keeps the table in memory
             write_atomic(path, lambda fh: np.savez(fh, meta=meta, tri=self.tri, pair_seed=self.pair_seed,
-                                                   pair=self.pair, pair_index=self.pair_index))
+                                                   pair=self.pair, pair_index=self.pair_index,
+                                                   pair_stop=self.pair_stop, pair_run=self.pair_run))
 
 
 def _round_down(values: np.ndarray, edge_costs: np.ndarray) -> np.ndarray:

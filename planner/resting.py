@@ -23,7 +23,8 @@ from micromanip_env.lattice import BACKOFF, CLOSE, LatticeRules, LatticeState
 
 from . import _kernels
 
-__all__ = ["RestingKey", "RestingLifts", "RestingTree", "lift_grasps", "resting_root"]
+__all__ = ["CompiledRestingTree", "RestingKey", "RestingLifts", "RestingTree", "lift_grasps", "RestingPath",
+           "resting_moves", "resting_root"]
 
 RestingKey = tuple[tuple[int, ...], tuple[int, ...]]
 
@@ -34,6 +35,156 @@ def resting_root(rules: LatticeRules, start: LatticeState) -> RestingKey:
     present = tuple(sorted(j for j in start.contacts if j is not None))
     parks = tuple(sorted(rules.park_row(f, p) for f, p in enumerate(start.parks) if start.contacts[f] is None))
     return present, parks
+
+
+def resting_moves(rules: LatticeRules, key: RestingKey, detaches: bool = True) -> list[tuple[RestingKey, float, tuple]]:
+    """The legal resting moves out of resting state ``key``, with the fingers as obstacles of
+    each other: ``(next key, cost, move)``, the detaches first (``("detach", j)``: a contact
+    whose straight back-off is clear of the part, the substrate and every other finger), then per
+    distinct park row the attaches (``("attach", row, j)``: an accessible sample separated from
+    the contacts, not within ``2r`` of another parked finger)."""
+    present, parks = key
+    near, l = rules.near, rules.n_samples
+    out: list[tuple[RestingKey, float, tuple]] = []
+    for j in present if detaches else ():
+        if not rules.detach_clear_resting[j]:
+            continue
+        others = [x for x in present if x != j] + [l + row for row in parks]
+        if any(near[j, q] & BACKOFF for q in others):  # the back-off passes another finger
+            continue
+        out.append(((tuple(x for x in present if x != j), tuple(sorted((*parks, j)))), rules.detach_cost, ("detach", j)))
+    if not parks:
+        return out
+    samples = np.flatnonzero(rules.resting_attach_mask(present))
+    for i, row in enumerate(parks):
+        if i and row == parks[i - 1]:
+            continue
+        rest = parks[:i] + parks[i + 1:]
+        ends = samples
+        for other in rest:  # no attach ends within 2r of a parked finger
+            ends = ends[(near[ends, l + other] & CLOSE) == 0]
+        costs = rules.attach_cost_resting[row, ends].tolist()
+        for j, c in zip(ends.tolist(), costs, strict=True):
+            out.append(((tuple(sorted((*present, j))), rest), c, ("attach", row, j)))
+    return out
+
+
+class RestingPath:
+    """The cheapest legal resting moves from ``root`` to resting state ``target``, with the
+    fingers as obstacles of each other: A* over resting states (:func:`resting_moves`) guided by
+    the fingers' straight moves without the obstacles, least over the assignments of fingers to
+    the target's places (consistent where resting detaches never pay,
+    :attr:`StableRotationGraph.resting_detach_useless`: each finger's straight cost obeys the
+    triangle inequality), resumable: :meth:`advance` runs it on, and between runs :attr:`bound`
+    is a lower bound of the answer (the least ``f`` still open).
+
+    A target no legal move can enter last (an attach ending ``2r`` clear of its parked fingers,
+    or a clear back-off into one of its parks) is unreachable at once.
+    """
+
+    def __init__(self, rules: LatticeRules, root: RestingKey, target: RestingKey) -> None:
+        self.rules, self.root, self.target = rules, root, target
+        l = rules.n_samples
+        self._goal = [*target[0], *(l + row for row in target[1])]
+        self.best = {root: 0.0}
+        self.parent: dict[RestingKey, tuple[RestingKey | None, tuple]] = {root: (None, ("start",))}
+        self.closed: set[RestingKey] = set()
+        self.heap: list[tuple[float, int, RestingKey]] = []
+        self.counter = 0
+        #: ``(cost, moves)`` once settled (``(inf, [])``: unreachable), else ``None``
+        self.result: tuple[float, list[tuple]] | None = None
+        h0 = self._h(root) if self._enterable() else math.inf
+        if math.isfinite(h0):
+            self.heap.append((h0, 0, root))
+        else:
+            self.result = (math.inf, [])
+
+    def _enterable(self) -> bool:
+        rules, (present, parks) = self.rules, self.target
+        near, l = rules.near, rules.n_samples
+        if (present, parks) == self.root:
+            return True
+        for t in present:  # the last move attached ``t``
+            if not any(near[t, l + row] & CLOSE for row in parks):
+                return True
+        for i, row in enumerate(parks):  # the last move backed off into park ``row``
+            if row < l and rules.detach_clear_resting[row]:
+                others = list(present) + [l + r for k, r in enumerate(parks) if k != i]
+                if not any(near[row, q] & BACKOFF for q in others):
+                    return True
+        return False
+
+    def _to(self, place: int, want: int) -> float:
+        """One finger's straight cost (places and targets as in :attr:`LatticeRules.near`)."""
+        if place == want:
+            return 0.0
+        rules = self.rules
+        l = rules.n_samples
+        if want < l:  # a contact
+            if place < l:
+                return rules.detach_cost + float(rules.attach_cost_resting[place, want]) \
+                    if rules.detach_clear_resting[place] else math.inf
+            return float(rules.attach_cost_resting[place - l, want])
+        row = want - l  # parked behind sample ``row``: touch it, then back off
+        if row >= l or not (rules.detach_clear_resting[row] and rules.tables.accessible[row]):
+            return math.inf
+        if place == row:
+            return rules.detach_cost
+        return self._to(place, row) + rules.detach_cost
+
+    def _h(self, key: RestingKey) -> float:
+        l = self.rules.n_samples
+        places = [*key[0], *(l + row for row in key[1])]
+        return min(sum(self._to(p, t) for p, t in zip(places, order, strict=True))
+                   for order in itertools.permutations(self._goal))
+
+    @property
+    def bound(self) -> float:
+        """A lower bound of the cost (the cost once settled)."""
+        if self.result is not None:
+            return self.result[0]
+        heap = self.heap
+        while heap and heap[0][2] in self.closed:
+            heapq.heappop(heap)
+        return heap[0][0] if heap else math.inf
+
+    def advance(self, max_expansions: int, deadline: float = math.inf) -> tuple[float, list[tuple]] | None:
+        """Run on for at most ``max_expansions`` states (or until ``deadline``); the
+        :attr:`result` once settled, else ``None``."""
+        heap, closed, best = self.heap, self.closed, self.best
+        done = 0
+        while self.result is None:
+            if not heap:
+                self.result = (math.inf, [])
+                break
+            _, _, key = heapq.heappop(heap)
+            if key in closed:
+                continue
+            if key == self.target:
+                moves = []
+                cur: RestingKey | None = key
+                while cur is not None:
+                    prev, move = self.parent[cur]
+                    moves.append(move)
+                    cur = prev
+                self.result = (best[key], moves[::-1][1:])
+                break
+            closed.add(key)
+            g = best[key]
+            for new, cost, move in resting_moves(self.rules, key):
+                ng = g + cost
+                if ng < best.get(new, math.inf) and new not in closed:
+                    hn = self._h(new)
+                    if not math.isfinite(hn):
+                        continue
+                    best[new] = ng
+                    self.parent[new] = (key, move)
+                    self.counter += 1
+                    heapq.heappush(heap, (ng + hn, self.counter, new))
+            done += 1
+            if done >= max_expansions or (done % 16 == 0 and time.perf_counter() > deadline):
+                break
+        return self.result
 
 
 class RestingTree:
@@ -117,31 +268,10 @@ class RestingTree:
         g, _, key = heapq.heappop(self.heap)
         self.closed.add(key)
         self.expansions += 1
-        present, parks = key
-        if rules.model._can_pick_up(present):
+        if rules.model._can_pick_up(key[0]):
             self.seeds.append((g, key))
-        near, l = rules.near, rules.n_samples
-        for j in present if self.detaches else ():
-            if not rules.detach_clear_resting[j]:
-                continue
-            others = [x for x in present if x != j] + [l + row for row in parks]
-            if any(near[j, q] & BACKOFF for q in others):  # the back-off passes another finger
-                continue
-            new = (tuple(x for x in present if x != j), tuple(sorted((*parks, j))))
-            self._push(new, g + rules.detach_cost, key, ("detach", j))
-        if not parks:
-            return
-        samples = np.flatnonzero(rules.resting_attach_mask(present))
-        for i, row in enumerate(parks):
-            if i and row == parks[i - 1]:
-                continue
-            rest = parks[:i] + parks[i + 1:]
-            ends = samples
-            for other in rest:  # no attach ends within 2r of a parked finger
-                ends = ends[(near[ends, l + other] & CLOSE) == 0]
-            costs = (g + rules.attach_cost_resting[row, ends]).tolist()
-            for j, c in zip(ends.tolist(), costs, strict=True):
-                self._push((tuple(sorted((*present, j))), rest), c, key, ("attach", row, j))
+        for new, c, move in resting_moves(rules, key, self.detaches):
+            self._push(new, g + c, key, move)
 
     def _push(self, key: RestingKey, g: float, parent: RestingKey, move: tuple) -> None:
         self.relaxed += 1
@@ -406,6 +536,11 @@ class RestingLifts:
         #: (rows past the closed form's, :func:`planner._search_kernels.lift_select`; the
         #: compiled search with the gait table reads them)
         self.reparks = bool(reparks)
+        #: lift state rows whose straight moves have no legal order, searched with the obstacles
+        #: (:class:`RestingPath`): ``row -> (cost or lower bound so far, resting moves or None)``
+        self.overrides: dict[int, tuple[float, list[tuple] | None]] = {}
+        #: their searches, kept to run on
+        self.paths: dict[int, RestingPath] = {}
         present, parks = root
         self._rows = np.array([*present, *parks], dtype=np.int64)
         self._contact = np.array([True] * len(present) + [False] * len(parks))
@@ -559,6 +694,9 @@ class RestingLifts:
         """The resting moves from the root to lift state ``row``: per finger, its detach if it
         leaves a contact, its attach to its target (a re-parked free finger: its attach and its
         back-off there), the fingers' moves interleaved in a legal order (:meth:`_legal_order`)."""
+        known = self.overrides.get(row)
+        if known is not None and known[1] is not None:  # its least cost with the obstacles, searched
+            return list(known[1])
         rows, contact, clear = self._rows.tolist(), self._contact.tolist(), self._clear.tolist()
         rest, c, l = self.rules.attach_cost_resting, self.rules.detach_cost, self.rules.n_samples
 

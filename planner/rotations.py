@@ -44,7 +44,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
-from .resting import CompiledRestingTree, RestingLifts, RestingTree, resting_root
+from .resting import CompiledRestingTree, RestingLifts, RestingPath, RestingTree, resting_root
 from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
@@ -184,15 +184,16 @@ class StableRotationPlanner(PlannerSettings):
 
     def _bounded_query(self, theta_goal: float, start: LatticeState, bounds, stats: dict) -> tuple | None:
         """A resting start whose resting phase the closed form does not answer exactly (fingers
-        can meet there): first the search over lower bounds of the resting phase — every lift
-        state the fingers' straight moves reach without the obstacles, the 2-finger ones whose
-        free finger was parked again behind a sample included (a park changes which rollings it
-        cuts), each at the closed form's cost (exact where resting detaches never pay, and no
-        dearer than any way to the same lift state). Its "no plan" is final; its plan is optimal
-        when its actions replay legally at its cost (its resting moves in a legal order,
-        :meth:`RestingLifts.moves_from`). Returns ``(actions, cost, search)`` then, ``(None, inf,
-        search)`` for no plan or a spent budget, else ``None`` (the caller searches the resting
-        phase state by state)."""
+        can meet there): the search over lower bounds of the resting phase — every lift state the
+        fingers' straight moves reach without the obstacles, the 2-finger ones whose free finger
+        was parked again behind a sample included (a park changes which rollings it cuts), each
+        at the closed form's cost (exact where resting detaches never pay, and no dearer than any
+        way to the same lift state). Its "no plan" is final. Where its plan's resting moves have a
+        legal order it is optimal; where they have none, that lift state's least cost with the
+        obstacles is searched (:class:`~planner.resting.RestingPath`, a chunk at a time: its open
+        bound, then its cost, replaces the straight cost) and the search runs again. Returns
+        ``(actions, cost, search)``, ``(None, inf, search)`` for no plan or a spent budget, else
+        ``None`` (the caller searches the resting phase state by state)."""
         graph = self.graph
         if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
             return None
@@ -204,28 +205,56 @@ class StableRotationPlanner(PlannerSettings):
         self._bound_lifts[root] = lifts
         while len(self._bound_lifts) > _KEPT_TREES:
             self._bound_lifts.pop(next(iter(self._bound_lifts)))
-        search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True, max_expansions=self.max_expansions,
-                                time_budget=self.time_budget, gait=self.gait)
-        if search.gait is None:  # a goal past the gait table: the lower bounds are read with it only
-            return None
-        result = search.run(start, lifts)
-        if result is None:  # no plan even without the obstacles, or the budget is spent: no second search
-            stats["bounded_search"] = "budget exhausted" if search.exhausted else "no plan"
-            return None, math.inf, search
-        actions, cost = result
-        state, replayed = start, 0.0
-        for a in actions:
-            try:
-                state, c = self.rules.apply(state, a, theta_goal)
-            except IllegalActionError:
-                stats["bounded_search"] = "its resting moves have no legal order"
+        deadline = time.perf_counter() + self.time_budget
+        expansions = 0
+        while True:
+            search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True,
+                                    max_expansions=max(1, self.max_expansions - expansions),
+                                    time_budget=max(1e-3, deadline - time.perf_counter()), gait=self.gait)
+            if search.gait is None:  # a goal past the gait table: the lower bounds are read with it only
                 return None
-            replayed += c
-        if not math.isclose(replayed, cost, rel_tol=1e-9, abs_tol=1e-9) or not self.rules.at_goal(state, theta_goal):
-            stats["bounded_search"] = "its replay differs"
-            return None
-        stats["bounded_search"] = "optimal"
-        return actions, cost, search
+            result = search.run(start, lifts)
+            expansions += search.expansions
+            if result is None:  # no plan even without the obstacles, or the budget is spent
+                stats["bounded_search"] = "budget exhausted" if search.exhausted else "no plan"
+                return None, math.inf, search
+            actions, cost = result
+            row = int(search.lift_rows[search.seed_row]) if search.seed_row >= 0 else -1
+            known = lifts.overrides.get(row)
+            legal = known is None or known[1] is not None  # a lower bound only: search that lift state on
+            state, replayed = start, 0.0
+            for a in actions if legal else ():
+                try:
+                    state, c = self.rules.apply(state, a, theta_goal)
+                except IllegalActionError:
+                    legal = False
+                    break
+                replayed += c
+            if legal:
+                if not math.isclose(replayed, cost, rel_tol=1e-9, abs_tol=1e-9) or \
+                        not self.rules.at_goal(state, theta_goal):
+                    stats["bounded_search"] = "its replay differs"  # pragma: no cover - a found plan replays
+                    return None
+                stats["bounded_search"] = "optimal"
+                stats["resting_paths"] = len(lifts.paths)
+                return actions, cost, search
+            if row < 0 or (known is not None and known[1] is not None):  # pragma: no cover
+                stats["bounded_search"] = "a searched resting path does not replay"
+                return None
+            # its straight moves have no legal order: search that lift state's resting phase with
+            # the obstacles, a chunk at a time (its open bound replaces the straight cost meanwhile)
+            path = lifts.paths.get(row)
+            if path is None:
+                path = lifts.paths[row] = RestingPath(self.rules, root, lifts.key_of(row))
+                chunk = 64
+            else:
+                chunk = 4 * path.counter + 64
+            path.advance(chunk, deadline)
+            if time.perf_counter() > deadline:
+                stats["bounded_search"] = "budget exhausted"
+                search.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                return None, math.inf, search
+            lifts.overrides[row] = path.result if path.result is not None else (path.bound, None)
 
     def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
         """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm

@@ -235,7 +235,7 @@ class LabelFreeSearch(SearchQuery):
         if self.bounds.covered(k0 + lo, k0 + hi):
             return h
         if self.gait is not None:
-            row = int(self.gait.pair_index[node, park])
+            row = self.gait.pair_row(node, park, k_entry - k0)
             if row >= 0:  # a (2-finger chain, park row) node of the chain graph
                 return h + float(self.gait.pair[row, self.goal_index - k0 - self.gait.offset_lo])
             e = g.attach_edges

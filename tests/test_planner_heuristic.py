@@ -25,15 +25,15 @@ def planner(request) -> StableRotationPlanner:
     return StableRotationPlanner(small_model(name, samples))
 
 
-def reference_backward(lengths, src, dst, shift, cost, offset_lo, n_offsets) -> np.ndarray:
+def reference_backward(cover_lo, cover_hi, src, dst, shift, cost, offset_lo, n_offsets) -> np.ndarray:
     """Plain heapq twin of :func:`planner._kernels.backward_gait_dijkstra` over forward edges."""
     into: dict[int, list[tuple[int, int, float]]] = {}
     for u, v, s, c in zip(src.tolist(), dst.tolist(), shift.tolist(), cost.tolist(), strict=True):
         into.setdefault(v, []).append((u, s, c))
-    out = np.full((len(lengths), n_offsets), math.inf)
+    out = np.full((len(cover_lo), n_offsets), math.inf)
     heap = []
-    for v, length in enumerate(lengths.tolist()):
-        for d in range(length):
+    for v, (lo, hi) in enumerate(zip(cover_lo.tolist(), cover_hi.tolist(), strict=True)):
+        for d in range(lo, hi):
             if 0 <= d - offset_lo < n_offsets:
                 out[v, d - offset_lo] = 0.0
                 heap.append((0.0, v, d - offset_lo))
@@ -54,8 +54,9 @@ def test_backward_dijkstra_matches_reference(planner):
     g = chain_graph(planner.graph)
     offset_lo, n_offsets = -40, 100
     rev = _reverse_csr(len(g["lengths"]), g["src"], g["dst"], g["shift"], g["cost"])
-    fast = _kernels.backward_gait_dijkstra(g["lengths"], *rev, offset_lo, n_offsets)
-    slow = reference_backward(g["lengths"], g["src"], g["dst"], g["shift"], g["cost"], offset_lo, n_offsets)
+    fast = _kernels.backward_gait_dijkstra(g["cover_lo"], g["cover_hi"], *rev, offset_lo, n_offsets)
+    slow = reference_backward(g["cover_lo"], g["cover_hi"], g["src"], g["dst"], g["shift"], g["cost"], offset_lo,
+                              n_offsets)
     assert np.array_equal(np.isinf(fast), np.isinf(slow))
     assert np.allclose(fast[np.isfinite(fast)], slow[np.isfinite(slow)], rtol=1e-12, atol=0)
     assert np.isfinite(fast).any() and np.isinf(fast).any()
@@ -123,7 +124,7 @@ def test_heuristic_never_exceeds_the_cost_to_go(planner, w_rot):
             row = rules.park_row(2, park)
             e = graph.attach_edges
             a, b = e["start"][node], e["start"][node + 1]
-            table_row = int(gait.pair_index[node, row])
+            table_row = gait.pair_row(node, row, pos)
             bound = float(gait.pair[table_row, goal_index - (k - pos) - gait.offset_lo]) if table_row >= 0 else \
                 _kernels.pair_lookahead(gait.tri, e["q"][a:b], e["pos"][a:b], e["chain"][a:b],
                                         rules.attach_cost_held[row], e["sample"][a:b], 0,
@@ -183,9 +184,13 @@ def test_goals_beyond_the_table_fall_back_exactly():
 
 
 def test_pair_rows_are_the_one_attach_lookahead(planner):
-    """Each (2-finger chain, park row) row of the table is, off the chain's own span, the
-    cheapest attach plus the 3-finger value it leads to (the lookahead kernel over the whole
-    chain), rounded down by the table's margin; 0 where the chain itself holds the goal."""
+    """Each (2-finger chain, park row, run) row of the table is, off the run's own span, the
+    cheapest attach from a position of the run plus the 3-finger value it leads to (the
+    lookahead kernel over the run), rounded down by the table's margin; 0 where the run itself
+    holds the goal. Its run is the one :meth:`StableRotationGraph.pair_run` gives from a
+    position inside it, and the compiled row lookup agrees with the plain one."""
+    from planner._search_kernels import gait_pair_row
+
     gait, graph, rules = planner.gait, planner.graph, planner.rules
     e = graph.attach_edges
     nodes, parks = np.nonzero(gait.pair_index >= 0)
@@ -194,17 +199,26 @@ def test_pair_rows_are_the_one_attach_lookahead(planner):
     checked = 0
     for i in rng.choice(len(nodes), size=min(60, len(nodes)), replace=False):
         node, park = int(nodes[i]), int(parks[i])
-        row = int(gait.pair_index[node, park])
-        a, b = e["start"][node], e["start"][node + 1]
+        rows = range(int(gait.pair_index[node, park]), int(gait.pair_stop[node, park]))
+        assert len(rows) >= 1
+        row = int(rng.choice(rows))
+        lo, hi = (int(x) for x in gait.pair_run[row])
         length = int(graph.pair_length[node])
+        assert 0 <= lo <= hi <= length - 1
+        for entry in range(lo, hi + 1):
+            if graph.pair_run(node, park, entry, 0, length - 1) == (lo, hi):
+                assert gait.pair_row(node, park, entry) == row
+                assert gait_pair_row(gait.pair_index, gait.pair_stop, gait.pair_run, graph.pair_block,
+                                     graph.pair_offset, graph.pair_length, node, park, entry) == row
+        a, b = e["start"][node], e["start"][node + 1]
         for col in rng.integers(0, gait.n_offsets, 8):
             delta = int(col) + gait.offset_lo
             got = float(gait.pair[row, col])
-            if 0 <= delta <= length - 2:
+            if lo <= delta <= hi - 1:
                 assert got == 0.0
                 continue
             want = _kernels.pair_lookahead(gait.tri, e["q"][a:b], e["pos"][a:b], e["chain"][a:b],
-                                           rules.attach_cost_held[park], e["sample"][a:b], 0, length - 1, delta,
+                                           rules.attach_cost_held[park], e["sample"][a:b], lo, hi, delta,
                                            gait.offset_lo)
             if math.isinf(want):
                 assert math.isinf(got)

@@ -17,7 +17,14 @@ from planner import StableGraspPlanner, StableRotationPlanner
 from planner.bench import random_walk_starts as random_walk_states
 from planner.graph import StableRotationGraph
 from planner.plan import labelled_actions
-from planner.resting import CompiledRestingTree, RestingLifts, RestingTree, resting_root
+from planner.resting import (
+    CompiledRestingTree,
+    RestingLifts,
+    RestingPath,
+    RestingTree,
+    resting_moves,
+    resting_root,
+)
 
 from strategies import random_planar_object, small_model
 
@@ -171,6 +178,47 @@ def test_bounded_resting_queries_match_the_resting_tree(model):
         kind = str(a.stats.get("bounded_search"))
         kinds[kind] = kinds.get(kind, 0) + 1
     assert kinds.get("optimal", 0) >= 5, kinds
+
+
+def test_resting_path_matches_the_whole_resting_tree(model):
+    """:class:`RestingPath` (A* from a resting start to one resting state, with the fingers as
+    obstacles of each other) against the Dijkstra tree over every resting state grown to the
+    end: the same least cost, ``inf`` where the tree never reaches the target, moves that replay
+    at that cost; run in chunks, its open bound never exceeds the cost."""
+    rules = LatticeRules(model, 0.01)
+    graph = StableRotationGraph(rules)
+    rng = np.random.default_rng(17 + model.n_samples)
+    lifts_of = RestingLifts(rules, graph, resting_root(rules, rules.initial_state()), exact_only=False)
+    compared = unreachable = chunked = 0
+    for _ in range(4):
+        root = resting_root(rules, random_resting_start(rules, rng))
+        tree = CompiledRestingTree(rules, root, True)
+        tree.grow(math.inf)
+        reached = {key: g for g, key in tree.seeds}
+        for row in rng.choice(lifts_of.size, size=min(12, lifts_of.size), replace=False).tolist():
+            target = lifts_of.key_of(row)
+            want = reached.get(target, math.inf)
+            path = RestingPath(rules, root, target)
+            bounds = []
+            while path.result is None:
+                bounds.append(path.bound)
+                path.advance(3)
+            cost, moves = path.result
+            assert all(b <= cost + 1e-9 * max(1.0, cost) for b in bounds)
+            chunked += len(bounds) > 1
+            if math.isinf(want):
+                assert math.isinf(cost)
+                unreachable += 1
+                continue
+            assert math.isclose(cost, want, rel_tol=1e-9, abs_tol=1e-9), (root, target)
+            key, total = root, 0.0
+            for move in moves:
+                nxt = {m: (k, c) for k, c, m in resting_moves(rules, key)}
+                key, c = nxt[move]
+                total += c
+            assert key == target and math.isclose(total, cost, rel_tol=1e-9, abs_tol=1e-9)
+            compared += 1
+    assert compared >= 10 and chunked >= 3, (compared, unreachable, chunked)
 
 
 def _reference(model, w_rot: float) -> StableRotationPlanner:
