@@ -100,10 +100,29 @@ class RestingPath:
             self.result = (math.inf, [])
 
     def _enterable(self) -> bool:
+        """A necessary condition for reaching the target: some legal move can enter it last, and
+        every two of its fingers could have come together — the later of the two arrived by an
+        attach that ends ``2r`` clear of a parked finger, or by a back-off clear of the other
+        finger — unless they were together at the root already."""
         rules, (present, parks) = self.rules, self.target
         near, l = rules.near, rules.n_samples
         if (present, parks) == self.root:
             return True
+        root = [*self.root[0], *(l + row for row in self.root[1])]
+        places = [*present, *(l + row for row in parks)]
+
+        def arrives_beside(p: int, q: int) -> bool:  # p arrives (attach or back-off) while q is there
+            if p < l:
+                return not (q >= l and near[p, q] & CLOSE)
+            row = p - l
+            return row < l and bool(rules.detach_clear_resting[row]) and not near[row, q] & BACKOFF
+
+        for a in range(3):
+            for b in range(a + 1, 3):
+                p, q = places[a], places[b]
+                together = p in root and q in root and (p != q or root.count(p) > 1)
+                if not (together or arrives_beside(p, q) or arrives_beside(q, p)):
+                    return False
         for t in present:  # the last move attached ``t``
             if not any(near[t, l + row] & CLOSE for row in parks):
                 return True
