@@ -23,8 +23,16 @@ from micromanip_env.lattice import BACKOFF, CLOSE, LatticeRules, LatticeState
 
 from . import _kernels
 
-__all__ = ["CompiledRestingTree", "RestingKey", "RestingLifts", "RestingTree", "lift_grasps", "RestingPath",
-           "resting_moves", "resting_root"]
+__all__ = [
+    "CompiledRestingTree",
+    "RestingKey",
+    "RestingLifts",
+    "RestingPath",
+    "RestingTree",
+    "lift_grasps",
+    "resting_moves",
+    "resting_root",
+]
 
 RestingKey = tuple[tuple[int, ...], tuple[int, ...]]
 
@@ -52,7 +60,8 @@ def resting_moves(rules: LatticeRules, key: RestingKey, detaches: bool = True) -
         others = [x for x in present if x != j] + [l + row for row in parks]
         if any(near[j, q] & BACKOFF for q in others):  # the back-off passes another finger
             continue
-        out.append(((tuple(x for x in present if x != j), tuple(sorted((*parks, j)))), rules.detach_cost, ("detach", j)))
+        new = (tuple(x for x in present if x != j), tuple(sorted((*parks, j))))
+        out.append((new, rules.detach_cost, ("detach", j)))
     if not parks:
         return out
     samples = np.flatnonzero(rules.resting_attach_mask(present))
@@ -800,7 +809,7 @@ class RestingLifts:
                 now = list(places)
                 if legal(now, ch[k]):
                     order.append(ch[k])
-                    if search(progress[:n] + (k + 1,) + progress[n + 1:], tuple(now)):
+                    if search((*progress[:n], k + 1, *progress[n + 1:]), tuple(now)):
                         return True
                     order.pop()
             failed.add(progress)
@@ -809,30 +818,3 @@ class RestingLifts:
         if search((0,) * len(chains), start):
             return order
         return [move for ch in chains for move in ch]
-
-    def repark_bound(self, held: np.ndarray | None = None) -> float:
-        """A lower bound of the cost of every plan through a lift state whose free finger is
-        parked behind a sample it touched on the way (a lift state the closed form has not):
-        that finger's cheapest straight move to another sample and its detach, plus the other two
-        fingers' cheapest straight moves to the 2-finger lift grasp (each finger's moves cost at
-        least its straight move where detaches never pay,
-        :attr:`StableRotationGraph.resting_detach_useless`), plus ``held`` — per 2-finger lift
-        state row (``3·n2``: grasp-major, the finger left free minor) a lower bound of the held
-        part with the free finger parked behind a sample (default 0); ``inf`` where there is none."""
-        lifts, rules = self._lifts, self.rules
-        to = _kernels.finger_costs(self._rows, self._contact, self._clear, rules.attach_cost_resting,
-                                   rules.detach_cost)
-        acc = rules.tables.accessible
-        pair = lifts["pair2"]
-        if not len(pair):
-            return math.inf
-        held = np.zeros(3 * len(pair)) if held is None else np.asarray(held, dtype=np.float64)
-        best = math.inf
-        for f in range(3):
-            reach = np.where(acc, to[f], np.inf)
-            if self._contact[f]:
-                reach[self._rows[f]] = np.inf  # staying on its contact parks it where the closed form does
-            a, b = (g for g in range(3) if g != f)
-            others = np.minimum(to[a, pair[:, 0]] + to[b, pair[:, 1]], to[b, pair[:, 0]] + to[a, pair[:, 1]])
-            best = min(best, float(reach.min()) + rules.detach_cost + float((others + held[f::3]).min()))
-        return best
