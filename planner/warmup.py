@@ -57,6 +57,7 @@ def _exercise_search() -> None:
     form, :func:`planner._search_kernels.lift_select`), and that state's resting phase grown
     state by state (:class:`planner.resting.CompiledRestingTree`)."""
     from ._search_kernels import read_clock
+    from .held import seed_orders
     from .resting import CompiledRestingTree, resting_root
     from .rotations import StableRotationPlanner
 
@@ -67,9 +68,11 @@ def _exercise_search() -> None:
     if later:
         planner.plan(-math.radians(100), start=later[0])
         # the resting phase state by state, where the search over its lower bounds cannot decide
+        # (where resting detaches can pay), its lift states then ordered by their gait bound
         tree = CompiledRestingTree(planner.rules, resting_root(planner.rules, later[0]), True)
-        tree.grow(planner.rules.detach_cost)
+        tree.grow(4 * planner.rules.detach_cost)
         tree.frontier()
+        seed_orders(tree, planner.gait, planner.graph, range(0, 1))
 
 
 #: The planner's kernel groups.
