@@ -208,9 +208,9 @@ class GaitHeuristic:
         shape = (len(self.graph.pair_length), self.graph.rules.attach_cost_held.shape[0])
         pair_index = np.full(shape, -1, dtype=np.int64)
         pair_stop = np.zeros(shape, dtype=np.int64)
-        rows = np.arange(len(g["pair_chain"]))
-        pair_index[g["pair_chain"][::-1], g["park"][::-1]] = rows[::-1]  # the first row of each
-        pair_stop[g["pair_chain"], g["park"]] = rows + 1  # one past the last
+        _, first, count = np.unique(g["pair_chain"] * shape[1] + g["park"], return_index=True, return_counts=True)
+        pair_index[g["pair_chain"][first], g["park"][first]] = first  # rows sorted by (chain, park, run)
+        pair_stop[g["pair_chain"][first], g["park"][first]] = first + count
         pair_run = np.column_stack([g["run_lo"], g["run_hi"]]).astype(np.int64).reshape(-1, 2)
         # 2-finger lift states: the first attach from each home, or the cheapest from any row
         a = self.graph.attach_edges

@@ -249,7 +249,13 @@ class StableRotationPlanner(PlannerSettings):
                 chunk = 64
             else:
                 chunk = 4 * path.counter + 64
+            settled = len(path.closed)
             path.advance(chunk, deadline)
+            expansions += len(path.closed) - settled  # its states count toward the budget too
+            if expansions >= self.max_expansions:
+                stats["bounded_search"] = "budget exhausted"
+                search.exhausted = f"budget exhausted: {self.max_expansions} expansions"
+                return None, math.inf, search
             if time.perf_counter() > deadline:
                 stats["bounded_search"] = "budget exhausted"
                 search.exhausted = f"budget exhausted: {self.time_budget:g} s"
