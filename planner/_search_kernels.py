@@ -887,7 +887,7 @@ def lift_select(
             continue
         _keep_least(heap, take, bnd, i)
     base = n3 + 3 * n2
-    reach = repark_reach(to, rows, contact, accessible, clear_rest, detach_cost)
+    reach = repark_reach(to, rows, contact, accessible, clear_rest, detach_cost) if repark else np.empty((3, 0))
     if repark:
         reach_min = np.empty(3)
         for f in range(3):

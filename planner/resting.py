@@ -45,6 +45,47 @@ def resting_root(rules: LatticeRules, start: LatticeState) -> RestingKey:
     return present, parks
 
 
+def _empty_seed_table() -> dict[str, np.ndarray]:
+    return {"g": np.zeros(0), "tri": np.zeros(0, dtype=bool), "node": np.zeros(0, dtype=np.int64),
+            "pos": np.zeros(0, dtype=np.int64), "park": np.zeros(0, dtype=np.int64)}
+
+
+def backoff_clear(rules: LatticeRules, j: int, others: Sequence[int]) -> bool:
+    """Whether a resting detach from sample ``j`` is legal with the other fingers at places
+    ``others`` (as in :attr:`LatticeRules.near`): its straight back-off clear of the part and
+    the substrate, and not within ``2r`` of another finger."""
+    return bool(rules.detach_clear_resting[j]) and not any(rules.near[j, q] & BACKOFF for q in others)
+
+
+def attach_end_clear(rules: LatticeRules, t: int, others: Sequence[int]) -> bool:
+    """Whether a resting attach may end at accessible sample ``t`` with the other fingers at
+    places ``others``: separated from every contact, not within ``2r`` of a parked finger."""
+    l = rules.n_samples
+    return not any(not rules.separated[t, q] if q < l else rules.near[t, q] & CLOSE for q in others)
+
+
+def straight_cost(rules: LatticeRules, place: int, want: int) -> float:
+    """One finger's straight cost from place ``place`` to place ``want`` (as in
+    :attr:`LatticeRules.near`) while the object rests, without the other fingers: to a contact,
+    its detach (if it touches another sample) and the attach; to the park behind sample ``s``,
+    its straight cost to ``s`` and the back-off (``inf`` where ``s`` is not accessible or its
+    back-off is blocked, or ``want`` is a home). The closed form's ``finger_costs``, per place."""
+    if place == want:
+        return 0.0
+    l = rules.n_samples
+    if want < l:  # a contact
+        if place < l:
+            return rules.detach_cost + float(rules.attach_cost_resting[place, want]) \
+                if rules.detach_clear_resting[place] else math.inf
+        return float(rules.attach_cost_resting[place - l, want])
+    row = want - l  # parked behind sample ``row``: touch it, then back off
+    if row >= l or not (rules.detach_clear_resting[row] and rules.tables.accessible[row]):
+        return math.inf
+    if place == row:
+        return rules.detach_cost
+    return straight_cost(rules, place, row) + rules.detach_cost
+
+
 def resting_moves(rules: LatticeRules, key: RestingKey, detaches: bool = True) -> list[tuple[RestingKey, float, tuple]]:
     """The legal resting moves out of resting state ``key``, with the fingers as obstacles of
     each other: ``(next key, cost, move)``, the detaches first (``("detach", j)``: a contact
@@ -55,10 +96,7 @@ def resting_moves(rules: LatticeRules, key: RestingKey, detaches: bool = True) -
     near, l = rules.near, rules.n_samples
     out: list[tuple[RestingKey, float, tuple]] = []
     for j in present if detaches else ():
-        if not rules.detach_clear_resting[j]:
-            continue
-        others = [x for x in present if x != j] + [l + row for row in parks]
-        if any(near[j, q] & BACKOFF for q in others):  # the back-off passes another finger
+        if not backoff_clear(rules, j, [x for x in present if x != j] + [l + row for row in parks]):
             continue
         new = (tuple(x for x in present if x != j), tuple(sorted((*parks, j))))
         out.append((new, rules.detach_cost, ("detach", j)))
@@ -136,34 +174,14 @@ class RestingPath:
             if not any(near[t, l + row] & CLOSE for row in parks):
                 return True
         for i, row in enumerate(parks):  # the last move backed off into park ``row``
-            if row < l and rules.detach_clear_resting[row]:
-                others = list(present) + [l + r for k, r in enumerate(parks) if k != i]
-                if not any(near[row, q] & BACKOFF for q in others):
-                    return True
+            if row < l and backoff_clear(rules, row, list(present) + [l + r for k, r in enumerate(parks) if k != i]):
+                return True
         return False
-
-    def _to(self, place: int, want: int) -> float:
-        """One finger's straight cost (places and targets as in :attr:`LatticeRules.near`)."""
-        if place == want:
-            return 0.0
-        rules = self.rules
-        l = rules.n_samples
-        if want < l:  # a contact
-            if place < l:
-                return rules.detach_cost + float(rules.attach_cost_resting[place, want]) \
-                    if rules.detach_clear_resting[place] else math.inf
-            return float(rules.attach_cost_resting[place - l, want])
-        row = want - l  # parked behind sample ``row``: touch it, then back off
-        if row >= l or not (rules.detach_clear_resting[row] and rules.tables.accessible[row]):
-            return math.inf
-        if place == row:
-            return rules.detach_cost
-        return self._to(place, row) + rules.detach_cost
 
     def _h(self, key: RestingKey) -> float:
         l = self.rules.n_samples
         places = [*key[0], *(l + row for row in key[1])]
-        return min(sum(self._to(p, t) for p, t in zip(places, order, strict=True))
+        return min(sum(straight_cost(self.rules, p, t) for p, t in zip(places, order, strict=True))
                    for order in itertools.permutations(self._goal))
 
     @property
@@ -234,10 +252,7 @@ class RestingTree:
         self.closed: set[RestingKey] = set()
         #: settled lift states in order of cost: ``(g, key)``
         self.seeds: list[tuple[float, RestingKey]] = []
-        self._table = {
-            "g": np.zeros(0), "tri": np.zeros(0, dtype=bool), "node": np.zeros(0, dtype=np.int64),
-            "pos": np.zeros(0, dtype=np.int64), "park": np.zeros(0, dtype=np.int64),
-        }
+        self._table = _empty_seed_table()
         self.counter = 0
         self.expansions = 0
         self.relaxed = 0
@@ -369,10 +384,7 @@ class CompiledRestingTree(RestingTree):
         self._ar.counts[rk.N_HEAP] = 1  # the root, cost 0, counter 0
         self._index = Dict.empty(key_type=types.int64, value_type=types.int64)
         self._index[key] = 0
-        self._table = {
-            "g": np.zeros(0), "tri": np.zeros(0, dtype=bool), "node": np.zeros(0, dtype=np.int64),
-            "pos": np.zeros(0, dtype=np.int64), "park": np.zeros(0, dtype=np.int64),
-        }
+        self._table = _empty_seed_table()
         self.derived: dict = {}
 
     # -- the twin's counters and views -------------------------------------------------------------
@@ -398,27 +410,6 @@ class CompiledRestingTree(RestingTree):
     def seeds(self) -> Sequence[tuple[float, RestingKey]]:  # type: ignore[override]
         """Settled lift states in order of cost: ``(g, key)`` (a view: an item is decoded when read)."""
         return _CompiledSeedView(self)
-
-    def seed_table(self, graph) -> dict[str, np.ndarray]:
-        done = len(self._table["g"])
-        ar = self._ar
-        n = int(ar.counts[self._rk.N_SEEDS])
-        if done < n:
-            rows = {"g": [], "tri": [], "node": [], "pos": [], "park": []}
-            for s in ar.seeds[done:n].tolist():
-                present, parks = self._key_of(int(s))
-                if len(present) == 3:
-                    node, pos = graph.tri_at(present)
-                    park = -1
-                else:
-                    node, pos = graph.pair_at(present)
-                    park = parks[0]
-                for name, value in zip(rows, (float(ar.g[s]), len(present) == 3, node, pos, park), strict=True):
-                    rows[name].append(value)
-            for name, values in rows.items():
-                old = self._table[name]
-                self._table[name] = np.concatenate([old, np.asarray(values, dtype=old.dtype)])
-        return self._table
 
     def frontier(self) -> float:
         return float(self._rk.frontier(self._ar))
@@ -725,15 +716,12 @@ class RestingLifts:
         known = self.overrides.get(row)
         if known is not None and known[1] is not None:  # its least cost with the obstacles, searched
             return list(known[1])
-        rows, contact, clear = self._rows.tolist(), self._contact.tolist(), self._clear.tolist()
-        rest, c, l = self.rules.attach_cost_resting, self.rules.detach_cost, self.rules.n_samples
+        rows, contact = self._rows.tolist(), self._contact.tolist()
+        rules, l = self.rules, self.rules.n_samples
+        places = [r if k else l + r for r, k in zip(rows, contact, strict=True)]
 
         def to(f: int, t: int) -> float:  # as planner._kernels.finger_costs
-            if contact[f] and rows[f] == t:
-                return 0.0
-            if contact[f] and not clear[f]:
-                return math.inf
-            return float(rest[rows[f], t]) + (c if contact[f] else 0.0)
+            return straight_cost(rules, places[f], t)
 
         repark = None
         if row >= self.repark_base:  # the free finger parks again behind a sample
@@ -742,7 +730,7 @@ class RestingLifts:
 
             def parked_again(f: int) -> float:  # as planner._search_kernels.repark_reach and repark_others
                 a, b = (g for g in range(3) if g != f)
-                reach = math.inf if contact[f] and rows[f] == repark else to(f, repark) + c
+                reach = math.inf if contact[f] and rows[f] == repark else straight_cost(rules, places[f], l + repark)
                 return min(to(a, targets[0]) + to(b, targets[1]), to(b, targets[0]) + to(a, targets[1])) + reach
 
             free = min(range(3), key=parked_again)
@@ -779,22 +767,15 @@ class RestingLifts:
         order: list[tuple] = []
 
         def legal(places: list[int], move: tuple) -> bool:
-            if move[0] == "detach":
-                if move[1] not in places:
-                    return False
-                i = places.index(move[1])
-                if any(rules.near[move[1], q] & BACKOFF for k, q in enumerate(places) if k != i):
-                    return False
-                places[i] = l + move[1]
-                return True
-            _, row, t = move
-            if l + row not in places:
+            here, there = (move[1], l + move[1]) if move[0] == "detach" else (l + move[1], move[2])
+            if here not in places:
                 return False
-            i = places.index(l + row)
-            if any(not rules.separated[t, q] if q < l else rules.near[t, q] & CLOSE
-                   for k, q in enumerate(places) if k != i):
+            i = places.index(here)
+            others = places[:i] + places[i + 1:]
+            ok = backoff_clear(rules, here, others) if move[0] == "detach" else attach_end_clear(rules, there, others)
+            if not ok:
                 return False
-            places[i] = t
+            places[i] = there
             return True
 
         def search(progress: tuple[int, ...], places: tuple[int, ...]) -> bool:
