@@ -222,3 +222,116 @@ def shortest_path(edges, nodes, weights, radius, floor, use_floor, ax, ay, bx, b
             h += 1
             node = pred[node]
     return chain[:h][::-1].copy(), length
+
+
+# -- other fingers as obstacles ----------------------------------------------------------------
+
+
+@njit
+def disc_nodes(centres, reach, step):
+    """Vertices of the circumscribed polygons of the circles of radius ``reach`` around
+    ``centres`` (``(k, 2)``): ``N = ⌈2π/step⌉`` per circle at distance ``reach/cos(π/N)``, at
+    the middle angles of ``N`` equal sectors (every side tangent to its circle)."""
+    count = max(3, int(math.ceil(2.0 * math.pi / step - 1e-9)))  # noqa: RUF046 (numba's ceil)
+    half = math.pi / count
+    far = reach / math.cos(half)
+    out = np.empty((centres.shape[0] * count, 2))
+    for c in range(centres.shape[0]):
+        for i in range(count):
+            a = (2 * i + 1) * half
+            out[c * count + i, 0] = centres[c, 0] + far * math.cos(a)
+            out[c * count + i, 1] = centres[c, 1] + far * math.sin(a)
+    return out
+
+
+@njit
+def _clear_of(centres, limit2, ax, ay, bx, by):
+    """The segment ``AB`` keeps a squared distance ``≥ limit2`` from every centre."""
+    for c in range(centres.shape[0]):
+        if _point_segment_d2(centres[c, 0], centres[c, 1], ax, ay, bx, by) < limit2:
+            return False
+    return True
+
+
+@njit
+def detour_path(edges, nodes, weights, radius, floor, use_floor, ax, ay, bx, by, centres, step):
+    """The shortest path from ``A`` to ``B`` that keeps the part rule and stays ``≥ 2r`` from
+    every one of ``centres`` (other fingers): A* (straight-line heuristic) over the part's nodes
+    and the circumscribed polygons of the circles of radius ``2r`` around the centres, edges
+    tested as they are relaxed. Returns the nodes visited (``(k, 2)``, ``A`` and ``B`` excluded)
+    and the length; length ``inf`` when there is none (also when ``A`` or ``B`` breaks a rule)."""
+    limit = 2.0 * radius
+    limit2 = (limit - TOL) * (limit - TOL)
+    extra = disc_nodes(centres, limit, step)
+    n_part = nodes.shape[0]
+    total = n_part + extra.shape[0] + 2
+    # the nodes that keep both rules, then A and B: their point, part-node index (-1: other)
+    pts = np.empty((total, 2))
+    part = np.empty(total, np.int64)
+    n = 0
+    for i in range(total - 2):
+        if i < n_part:
+            x, y = nodes[i, 0], nodes[i, 1]
+        else:
+            x, y = extra[i - n_part, 0], extra[i - n_part, 1]
+        if _clear_of(centres, limit2, x, y, x, y) and point_free(edges, radius, floor, use_floor, x, y):
+            pts[n, 0], pts[n, 1] = x, y
+            part[n] = i if i < n_part else -1
+            n += 1
+    empty = np.zeros((0, 2))
+    for x, y in ((ax, ay), (bx, by)):
+        if not (_clear_of(centres, limit2, x, y, x, y) and point_free(edges, radius, floor, use_floor, x, y)):
+            return empty, np.inf
+    start, goal = n, n + 1
+    pts[start, 0], pts[start, 1] = ax, ay
+    pts[goal, 0], pts[goal, 1] = bx, by
+    part[start] = part[goal] = -1
+    m = n + 2
+    h = np.empty(m)
+    for i in range(m):
+        h[i] = math.hypot(bx - pts[i, 0], by - pts[i, 1])
+    dist = np.full(m, np.inf)
+    pred = np.full(m, -1, np.int64)
+    done = np.zeros(m, np.bool_)
+    dist[start] = 0.0
+    while True:
+        u = -1
+        best = np.inf
+        for i in range(m):
+            if not done[i] and dist[i] + h[i] < best:
+                best = dist[i] + h[i]
+                u = i
+        if u < 0:
+            return empty, np.inf
+        if u == goal:
+            break
+        done[u] = True
+        ux, uy, pu, du = pts[u, 0], pts[u, 1], part[u], dist[u]
+        for v in range(m):
+            if done[v] or v == start:
+                continue
+            pv = part[v]
+            if pu >= 0 and pv >= 0:
+                d = weights[pu, pv]
+                if du + d >= dist[v]:  # also where the part blocks the segment (d = inf)
+                    continue
+            else:
+                d = math.hypot(pts[v, 0] - ux, pts[v, 1] - uy)
+                if du + d >= dist[v] or not segment_free(edges, radius, floor, use_floor, ux, uy,
+                                                          pts[v, 0], pts[v, 1]):
+                    continue
+            if not _clear_of(centres, limit2, ux, uy, pts[v, 0], pts[v, 1]):
+                continue
+            dist[v] = du + d
+            pred[v] = u
+    hops = 0
+    node = pred[goal]
+    while node != start:
+        hops += 1
+        node = pred[node]
+    out = np.empty((hops, 2))
+    node = pred[goal]
+    for k in range(hops - 1, -1, -1):
+        out[k] = pts[node]
+        node = pred[node]
+    return out, dist[goal]

@@ -9,15 +9,16 @@ graph of those polyline vertices. The length of a path exceeds the exact shortes
 ``tan(δ/2)/(δ/2) − 1`` (``δ`` = :data:`NODE_STEP`: 1.0e-4 relative).
 
 Paths around the part alone are tabulated by :class:`~micromanip_env.lattice.LatticeRules`
-(per park point, sample and resting flag). Other fingers are not obstacles of these paths;
-:func:`path_clearance_to_fingers` tells how close a path comes to given finger centres, so a
-caller can find where a finger blocks the tabulated path (a blocked path needs a detour around
-that finger: ``≥ 2r`` from its centre).
+(per park point, sample and resting flag). Other fingers are obstacles too: a moving finger's
+centre keeps ``≥ 2r`` from every other finger's centre. :meth:`FingerPaths.path` with
+``fingers`` returns the part-only path where it keeps that distance (it is then the shortest) and
+otherwise the exact detour: the same visibility graph, with the circles of radius ``2r`` around the
+other centres as further obstacles, their circumscribed polygons as further nodes.
+:func:`path_clearance_to_fingers` tells how close a path comes to given finger centres.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 
@@ -65,16 +66,18 @@ def path_clearance_to_fingers(path: np.ndarray, centres: np.ndarray) -> float:
     """Smallest distance (µm) from the polyline ``path`` to the finger centres ``centres``
     (``(k, 2)``); a moving finger is blocked by another where this is below ``2r``.
     ``inf`` for no centres."""
-    p = np.asarray(path, dtype=float)
+    p = np.asarray(path, dtype=float).reshape(-1, 2)
     c = np.asarray(centres, dtype=float).reshape(-1, 2)
-    best = math.inf
-    for x, y in c:
-        if len(p) == 1:
-            best = min(best, math.hypot(p[0, 0] - x, p[0, 1] - y))
-            continue
-        for a, b in itertools.pairwise(p):
-            best = min(best, math.sqrt(_path_kernels._point_segment_d2(x, y, a[0], a[1], b[0], b[1])))
-    return best
+    if len(c) == 0 or len(p) == 0:
+        return math.inf
+    a, d = p[:-1], np.diff(p, axis=0)
+    if len(d) == 0:
+        return float(np.linalg.norm(c - p[0], axis=1).min())
+    den = np.maximum((d * d).sum(axis=1), 1e-300)
+    w = c[:, None, :] - a[None]
+    t = np.clip((w * d[None]).sum(axis=2) / den, 0.0, 1.0)
+    gap = a[None] + t[..., None] * d[None] - c[:, None, :]
+    return float(np.sqrt((gap * gap).sum(axis=2).min()))
 
 
 class FingerPaths:
@@ -83,7 +86,8 @@ class FingerPaths:
     :param obj: the part.
     :param radius: finger radius ``r``, µm (> 0).
     :param floor: ``y`` of the substrate line while the part rests (default: its lowest point).
-    :param step: node angle step on the arcs, rad (``0 < step ≤ π/8``).
+    :param step: node angle step on the arcs, rad (``0 < step ≤ π/8``); also the step of the
+        circumscribed polygons around other fingers.
     """
 
     def __init__(self, obj: PlanarObject, radius: float, floor: float | None = None,
@@ -100,6 +104,7 @@ class FingerPaths:
         v = np.asarray(obj.vertices, dtype=float)
         self.edges = np.ascontiguousarray(np.hstack([v, np.roll(v, -1, axis=0)]))
         self.nodes = arc_nodes(v, self.radius, step)
+        self.finger_step = float(step)
         self._weights = {
             resting: _path_kernels.visibility_weights(self.edges, self.nodes, self.radius, self.floor, resting)
             for resting in (False, True)
@@ -138,13 +143,34 @@ class FingerPaths:
                                         self.radius, self.floor, bool(resting))
 
     def path(self, a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
-             resting: bool) -> tuple[np.ndarray, float]:
+             resting: bool, fingers: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """The shortest path ``a → b`` as a polyline ``(k, 2)`` (``a`` first, ``b`` last) and its
-        length; ``(empty (0, 2) array, inf)`` when there is none."""
+        length; ``(empty (0, 2) array, inf)`` when there is none.
+
+        :param fingers: centres ``(k, 2)`` (µm) of the other fingers; the path keeps ``≥ 2r``
+            from each (none: the part-only path).
+        """
         ax, ay = self._point(a, "a")
         bx, by = self._point(b, "b")
-        chain, length = _path_kernels.shortest_path(self.edges, self.nodes, self._weights[bool(resting)],
+        weights = self._weights[bool(resting)]
+        chain, length = _path_kernels.shortest_path(self.edges, self.nodes, weights,
                                                     self.radius, self.floor, bool(resting), ax, ay, bx, by)
         if not math.isfinite(length):
             return np.zeros((0, 2)), math.inf
-        return np.vstack([[ax, ay], self.nodes[chain], [bx, by]]), float(length)
+        path = np.vstack([[ax, ay], self.nodes[chain], [bx, by]])
+        centres = self._fingers(fingers)
+        if len(centres) == 0 or path_clearance_to_fingers(path, centres) >= 2 * self.radius - _path_kernels.TOL:
+            return path, float(length)
+        via, length = _path_kernels.detour_path(self.edges, self.nodes, weights, self.radius, self.floor,
+                                                bool(resting), ax, ay, bx, by, centres, self.finger_step)
+        if not math.isfinite(length):
+            return np.zeros((0, 2)), math.inf
+        return np.vstack([[ax, ay], via, [bx, by]]), float(length)
+
+    def _fingers(self, fingers: np.ndarray | None) -> np.ndarray:
+        if fingers is None:
+            return np.zeros((0, 2))
+        c = np.asarray(fingers, dtype=float)
+        if c.ndim != 2 or c.shape[1] != 2 or not np.all(np.isfinite(c)):
+            raise ValueError(f"fingers must be a (k, 2) array of finite finger centres in µm, got shape {c.shape}")
+        return np.ascontiguousarray(c)

@@ -273,10 +273,13 @@ def _exercise_grasps() -> None:
 
 
 def _exercise_paths() -> None:
-    """Finger path kernels: the attach-cost tables of the lattice rules."""
+    """Finger path kernels: the attach-cost tables of the lattice rules, a path and a detour
+    around a finger that blocks it."""
     from .lattice import LatticeRules
 
-    LatticeRules(exercise_model())
+    rules = LatticeRules(exercise_model())
+    path, _ = rules.paths.path(rules.home[0], rules.park_points[0], False)
+    rules.paths.path(rules.home[0], rules.park_points[0], False, path[len(path) // 2][None])  # blocked
 
 
 def _exercise_env() -> None:
@@ -331,7 +334,8 @@ TABLES = KernelGroup("tables", _kernels_of("micromanip_env._kernels", "wrench_tr
 GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_ids", "grasp_quality", "contains",
                                            "batch_quality"),
                      f"{__name__}:_exercise_grasps", 5.0, (TABLES,))
-PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "visibility_weights", "path_table"),
+PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "visibility_weights", "path_table",
+                                          "shortest_path", "detour_path"),
                     f"{__name__}:_exercise_paths", 4.0, (TABLES,))
 ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh")
                   + _kernels_of("micromanip_env.envs._env_kernels", "step_quiet", "restart", "settle")

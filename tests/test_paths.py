@@ -31,13 +31,20 @@ class Twin:
     ``floor``): Dijkstra over the vertices of shapely's buffer (points on the arcs), visibility
     tested against a slightly thinner buffer so the buffer's own chords stay visible."""
 
-    def __init__(self, vertices, radius: float, floor: float) -> None:
+    def __init__(self, vertices, radius: float, floor: float, fingers=()) -> None:
+        """``fingers``: centres of other fingers, each the centre of a further obstacle of radius
+        ``2r`` (a moving centre keeps ``≥ 2r`` from it)."""
         self.part = Polygon(vertices)
         self.radius, self.floor = radius, floor
+        self.fingers = np.asarray(fingers, dtype=float).reshape(-1, 2)
         sag = radius * (1 - math.cos(math.pi / (4 * QUAD_SEGS)))
         outer = self.part.buffer(radius, quad_segs=QUAD_SEGS)
         inner = self.part.buffer(radius - 2 * sag - 1e-6, quad_segs=QUAD_SEGS)
-        rings = [outer.exterior, *outer.interiors]
+        for c in self.fingers:
+            disc = Point(c)
+            outer = outer.union(disc.buffer(2 * radius, quad_segs=QUAD_SEGS // 2))
+            inner = inner.union(disc.buffer(2 * radius - 16 * sag - 1e-6, quad_segs=QUAD_SEGS // 2))
+        rings = [r for g in getattr(outer, "geoms", [outer]) for r in (g.exterior, *g.interiors)]
         self.base = np.unique(np.vstack([np.asarray(r.coords)[:-1] for r in rings]), axis=0)
         minx, _, maxx, _ = self.part.bounds
         self.obstacle = {False: inner,
@@ -49,16 +56,25 @@ class Twin:
         p = Point(xy)
         if resting and xy[1] < self.floor + self.radius - 1e-6:
             return False
+        if len(self.fingers) and np.linalg.norm(self.fingers - np.asarray(xy), axis=1).min() < 2 * self.radius - 1e-6:
+            return False
         return not self.part.contains(p) and self.part.distance(p) >= self.radius - 1e-6
 
     def lengths(self, a, ends, resting: bool) -> np.ndarray:
         """Shortest lengths from ``a`` to each of ``ends`` (``inf``: none)."""
+        return self.table(np.asarray(a, dtype=float)[None], ends, resting)[0]
+
+    def table(self, starts, ends, resting: bool) -> np.ndarray:
+        """Shortest lengths ``(len(starts), len(ends))`` over one visibility graph (any valid
+        point may be a node of another's path)."""
         nodes = self.base if not resting else self.base[self.base[:, 1] >= self.floor + self.radius - 1e-9]
-        pts = np.vstack([[a], ends, nodes])
-        ok = np.array([self.valid(p, resting) for p in pts[: 1 + len(ends)]] + [True] * len(nodes))
+        starts, ends = np.asarray(starts, dtype=float).reshape(-1, 2), np.asarray(ends, dtype=float).reshape(-1, 2)
+        pts = np.vstack([starts, ends, nodes])
+        k = len(starts) + len(ends)
+        ok = np.array([self.valid(p, resting) for p in pts[:k]] + [True] * len(nodes))
         n = len(pts)
         i, j = np.triu_indices(n, 1)
-        keep = ok[i] & ok[j] & ~((i >= 1) & (i <= len(ends)) & (j >= 1) & (j <= len(ends)))
+        keep = ok[i] & ok[j]
         i, j = i[keep], j[keep]
         lines = shapely.linestrings(np.stack([pts[i], pts[j]], axis=1))
         free = ~shapely.intersects(lines, self.obstacle[resting])
@@ -66,10 +82,9 @@ class Twin:
         d = np.maximum(np.linalg.norm(pts[i] - pts[j], axis=1), 1e-12)
         w[i[free], j[free]] = d[free]
         w[j[free], i[free]] = d[free]
-        out = dijkstra(w, directed=False, indices=0)[1 : 1 + len(ends)]
-        out[~ok[1 : 1 + len(ends)]] = np.inf
-        if not ok[0]:
-            out[:] = np.inf
+        out = dijkstra(w, directed=False, indices=np.arange(len(starts)))[:, len(starts):k]
+        out[:, ~ok[len(starts):k]] = np.inf
+        out[~ok[:len(starts)]] = np.inf
         return out
 
 
@@ -119,6 +134,118 @@ def test_paths_around_random_concave_polygons(vertices, seed):
         for a, row in zip(starts, table, strict=True):
             compared += _compare(row, twin.lengths(a, ends, resting)) + 1
     assert compared >= 6
+
+
+def _detour_lengths(paths: FingerPaths, a, ends, resting: bool, fingers) -> np.ndarray:
+    return np.array([paths.path(a, b, resting, fingers)[1] for b in ends])
+
+
+def _check_detour(paths: FingerPaths, part: Polygon, a, b, resting: bool, fingers) -> float:
+    """The detour's polyline: from ``a`` to ``b``, ``≥ r`` from the part (above the floor while
+    resting), ``≥ 2r`` from every finger, as long as its reported length; returns the length."""
+    path, length = paths.path(a, b, resting, fingers)
+    if not math.isfinite(length):
+        assert len(path) == 0
+        return length
+    assert polyline_length(path) == pytest.approx(length, rel=1e-9)
+    np.testing.assert_allclose(path[[0, -1]], [a, b])
+    line = LineString(path) if len(path) > 1 else Point(path[0])
+    assert part.distance(line) >= paths.radius - 1e-6
+    for c in np.asarray(fingers).reshape(-1, 2):
+        assert line.distance(Point(c)) >= 2 * paths.radius - 1e-6
+    if resting:
+        assert path[:, 1].min() >= paths.floor + paths.radius - 1e-6
+    return length
+
+
+def _held_cases(model, rules, rng, count):
+    """(park row, target, the two contacts' centres) of held attaches onto stable pairs that keep
+    the attach-end rule, from a park point ``≥ 2r`` from both contacts."""
+    l, r = model.n_samples, model.params.finger_radius
+    pairs = np.argwhere(np.triu(model.tables.stable2))
+    out = []
+    while len(out) < count:
+        a, b = pairs[rng.integers(len(pairs))]
+        row, j = int(rng.integers(len(rules.park_points))), int(rng.integers(l))
+        fingers = model.centres[[a, b]]
+        if (not np.isfinite(rules.attach_cost_held[row, j]) or j in (a, b)
+                or np.linalg.norm(fingers - model.centres[j], axis=1).min() < 2 * r
+                or np.linalg.norm(fingers - rules.park_points[row], axis=1).min() < 2 * r):
+            continue
+        out.append((row, j, fingers))
+    return out
+
+
+@pytest.mark.parametrize("name", ["a", "b", "c"])
+def test_detours_around_contact_fingers_match_shapely_twin(models, name):
+    """Held attaches onto a stable pair, the pair's fingers as obstacles: the kernel's length
+    against the twin's (part ∪ two discs of radius 2r), and the detour polylines keep every
+    rule; a detour is never shorter than the part-only path, and many are longer."""
+    model = models[name]
+    rules = LatticeRules(model)
+    part = Polygon(model.obj.vertices)
+    rng = np.random.default_rng(3)
+    longer = compared = 0
+    for row, j, fingers in _held_cases(model, rules, rng, 20):
+        a, b = rules.park_points[row], model.centres[j]
+        twin = Twin(model.obj.vertices, model.params.finger_radius, model.obj.rest_line(), fingers)
+        got = _check_detour(rules.paths, part, a, b, False, fingers)
+        compared += _compare(np.array([got]), twin.lengths(a, b[None], False))
+        assert got >= rules.attach_cost_held[row, j] - 1e-9
+        longer += got > rules.attach_cost_held[row, j] * (1 + 1e-6)
+    assert compared >= 15 and longer >= 4
+
+
+@settings(max_examples=15, deadline=None)
+@given(star_polygons(min_vertices=4, max_vertices=9), st.integers(0, 2**32 - 1))
+def test_detours_around_random_concave_polygons(vertices, seed):
+    """Random parts, two fingers touching random edges and a third parked off the part: the
+    detours of random moves to contact centres, resting and held, against the twin."""
+    obj = PlanarObject.from_vertices(vertices)
+    paths = FingerPaths(obj, R)
+    part = Polygon(obj.vertices)
+    rng = np.random.default_rng(seed)
+    v = obj.vertices
+    edge = rng.integers(0, len(v), 8)
+    t = rng.uniform(0.05, 0.95, (8, 1))
+    tangent = np.roll(v, -1, axis=0)[edge] - v[edge]
+    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.linalg.norm(tangent, axis=1)[:, None]
+    contacts = v[edge] + t * tangent + R * normal
+    contacts = contacts[[paths.is_free(c, False) for c in contacts]]
+    if len(contacts) < 3:
+        return
+    fingers = np.vstack([contacts[:2], rng.uniform(-450, 450, (1, 2))])
+    ends = contacts[2:]
+    starts = rng.uniform(-450, 450, (3, 2))
+    compared = 0
+    twin = Twin(obj.vertices, R, obj.rest_line(), fingers)
+    for resting in (False, True):
+        want = twin.table(starts, ends, resting)
+        for a, row in zip(starts, want, strict=True):
+            got = np.array([_check_detour(paths, part, a, b, resting, fingers) for b in ends])
+            compared += _compare(got, row) + 1
+            assert np.all(got >= paths.table(a[None], ends, resting)[0] - 1e-9)
+    assert compared >= 6
+
+
+def test_detour_around_one_finger_in_the_open_is_exact():
+    """Far from the part, around one finger's circle of radius 2r: two tangents and the arc."""
+    sq = PlanarObject.from_vertices([[0, 0], [20, 0], [20, 20], [0, 20]])
+    paths = FingerPaths(sq, 10.0)
+    c = np.array([0.0, 300.0])
+    a, b = c + np.array([-100.0, 0.0]), c + np.array([100.0, 0.0])
+    length = paths.path(a, b, False, c[None])[1]
+    rho = 20.0  # 2r
+    exact = 2 * math.sqrt(100.0**2 - rho**2) + rho * (math.pi - 2 * math.acos(rho / 100.0))
+    assert length >= exact - 1e-9
+    assert length == pytest.approx(exact, rel=2e-4)
+    assert paths.path(a, b, False)[1] == pytest.approx(200.0)  # straight without the finger
+    assert paths.path(a, b, False, np.zeros((0, 2)))[1] == pytest.approx(200.0)
+    assert paths.path(a, c + np.array([10.0, 0.0]), False, c[None])[1] == math.inf  # the end within 2r
+    walled = c + np.array([[0.0, 30.0 * k] for k in range(-12, 13)])  # a wall of fingers
+    assert paths.path(a, b, False, walled)[1] > 400.0
+    with pytest.raises(ValueError, match=r"fingers must be a \(k, 2\) array"):
+        paths.path(a, b, False, np.array([1.0, 2.0, 3.0]))
 
 
 @pytest.mark.parametrize("name", ["a", "c"])
