@@ -791,19 +791,51 @@ def _keep_least(heap, take, bnd, i):
 
 
 @njit
+def lift_pair_part(part: float, gr: HeldGraph, gt: GaitTable, node: int, park: int, pos: int, d: int,
+                   memo: Dict) -> float:
+    """The larger of ``part`` and what :func:`_pair_h` gives a 2-finger lift state (chain
+    ``node`` entered at ``pos``, a finger parked at row ``park``) beyond its rotation term for
+    goal offset ``d`` where the chain does not hold the goal: its gait-table row's value, or
+    the one-attach lookahead over the whole chain where the table has none (no more than the
+    search's, which looks over the chain's span within the query's bound), kept in ``memo``
+    per ``(node, park, d + pos)``."""
+    if not gt.use_gait:
+        return part
+    row = gait_pair_row(gt.pair_index, gt.pair_stop, gt.pair_run, gr.pair_block, gr.pair_offset, gr.pair_length,
+                        node, park, pos)
+    if row >= 0:
+        col = d + pos - gt.offset_lo
+        exact = np.float64(gt.pair[row, col]) if 0 <= col < gt.pair.shape[1] else 0.0
+    else:
+        key = (np.int64(node) * gr.attach_held.shape[0] + park) * (1 << 24) + (d + pos + (1 << 23))
+        if key in memo:
+            exact = memo[key]
+        else:
+            a, b = gr.a_start[node], gr.a_start[node + 1]
+            exact = pair_lookahead(gt.tri, gr.a_q[a:b], gr.a_pos[a:b], gr.a_chain[a:b], gr.attach_held[park],
+                                   gr.a_sample[a:b], 0, gr.pair_length[node] - 1, d + pos, gt.offset_lo)
+            memo[key] = exact
+    return exact if exact > part else part
+
+
+@njit
 def lift_select(
     lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, clear: np.ndarray, rest: np.ndarray,
     detach_cost: float, values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
     pair_out_cost: np.ndarray, n_samples: int, d: int, take: int, group_start: np.ndarray, group_s0: np.ndarray,
     group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray, repark: bool,
-    accessible: np.ndarray, clear_rest: np.ndarray,
+    accessible: np.ndarray, clear_rest: np.ndarray, gr: HeldGraph, gt: GaitTable, memo: Dict,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """The ``take`` lift states of least ``f`` bound from one resting start, in one pass:
     :func:`planner._kernels.resting_lifts` (the costs ``g``) and the bounds of
     :func:`seed_orders` for goal offset ``d`` (a 2-finger row reading ``by_slot`` at its park's
     slot and its one-edge bound from ``pair_out_cost``) fused, the smallest kept in a bounded
-    heap. Once the heap is full, a 3-finger row whose bound cannot enter it — its gait part plus
-    the least finger cost of each of its samples, a lower bound of its ``g`` — is passed over
+    heap. A 2-finger row whose free finger is parked behind a sample reads, beyond slot 3 of
+    ``by_slot`` (the least over such parks), the value the search gives it
+    (:func:`lift_pair_part`, its lookaheads kept in ``memo``, a typed ``int64 → float64``
+    dict the caller keeps per graph and gait table). Once the heap is full, a 3-finger row
+    whose bound cannot enter it — its gait part plus the least finger cost of each of its
+    samples, a lower bound of its ``g`` — is passed over
     without its ``g``, and so is a whole run of rows of one ``(s0, s1)``
     (:func:`planner.held.lift_groups`: ``group_*``, with the least gait part of the run
     ``group_extra``) by the same bound over the run; the runs of least bound go first (they
@@ -813,8 +845,7 @@ def lift_select(
     (:func:`repark_costs`): row ``n3 + 3·n2 + p·l + s`` is 2-finger grasp ``p`` with the free
     finger parked behind sample ``s`` (``accessible[s]`` and ``clear_rest[s]``: it attached
     there and backed off), at the least cost over which finger is left free; its bound reads
-    slot 3 of ``by_slot`` (a park behind a sample). A whole grasp is passed over by the least
-    such cost.
+    :func:`lift_pair_part` too. A whole grasp is passed over by the least such cost and slot 3.
 
     :returns: ``(rows, g, bound, park)`` of the chosen lift states in order of ``(bound, row)``,
         and the next bound (the least over the others; ``inf`` when none is left).
@@ -882,7 +913,10 @@ def lift_select(
         one = pair_out_cost[node[i], park]
         bnd = g
         if not (-pos[i] - 1 <= d <= length[i] - 1 - pos[i]):
-            bnd += t if t > one else one
+            part = t if t > one else one
+            if park < n_samples and not (len(heap) > take and g + part > -heap[0][0]):
+                part = lift_pair_part(part, gr, gt, node[i], park, pos[i], d, memo)
+            bnd += part
         if not np.isfinite(bnd):
             continue
         _keep_least(heap, take, bnd, i)
@@ -912,7 +946,10 @@ def lift_select(
                 bnd = g
                 if not covered:
                     one = pair_out_cost[node[i2], s]
-                    bnd += t if t > one else one
+                    part = t if t > one else one
+                    if len(heap) > take and g + part > -heap[0][0]:
+                        continue
+                    bnd += lift_pair_part(part, gr, gt, node[i2], s, pos[i2], d, memo)
                 if not np.isfinite(bnd):
                     continue
                 _keep_least(heap, take, bnd, base + p * l + s)

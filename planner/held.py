@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from typing import Any
 
 import numpy as np
+from numba import types
+from numba.typed import Dict
 
 from micromanip_env.lattice import LatticeRules, LatticeState
 
@@ -119,6 +122,24 @@ def lift_gait_row(graph: StableRotationGraph, gait: GaitHeuristic, d: int) -> tu
     return row
 
 
+#: lookaheads kept per graph (:func:`lookahead_memo`) before the memo starts again
+_MEMO_SIZE = 1 << 20
+
+
+_MEMOS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def lookahead_memo(graph: StableRotationGraph, gait: GaitHeuristic) -> Dict:
+    """The one-attach lookaheads :func:`planner._search_kernels.lift_select` has computed for
+    2-finger lift states the gait table has no row of: a typed dict per graph and gait table,
+    emptied past :data:`_MEMO_SIZE` entries (kept beside the graph, not in it: a typed dict
+    does not pickle)."""
+    cached = _MEMOS.get(graph)
+    if cached is None or cached[0] is not gait or len(cached[1]) > _MEMO_SIZE:
+        cached = _MEMOS[graph] = (gait, Dict.empty(key_type=types.int64, value_type=types.float64))
+    return cached[1]
+
+
 def lift_groups(graph: StableRotationGraph) -> dict[str, np.ndarray]:
     """The 3-finger lift states in runs of one ``(s0, s1)`` (their first two samples; the rows
     of :func:`planner.resting.lift_grasps` are in lexicographic order): ``start`` (CSR, ``n + 1``),
@@ -190,6 +211,17 @@ class CompiledSearch(SearchQuery):
             one_edge=columns["out"], length=columns["length"], order=order, lower=lower, use_order=use_order,
             theta_h0=self._theta_h(start.k), start_k=start.k, frontier=tree.frontier(), held_start=False)
 
+    def _gait_table(self) -> kernels.GaitTable:
+        """The gait table as the kernels read it (placeholders without one)."""
+        gait = self.gait
+        if gait is not None:
+            return kernels.GaitTable(use_gait=True, tri=gait.tri, pair=gait.pair, pair_index=gait.pair_index,
+                                     pair_stop=gait.pair_stop, pair_run=gait.pair_run, offset_lo=int(gait.offset_lo))
+        return kernels.GaitTable(
+            use_gait=False, tri=np.zeros((1, 1), dtype=np.float32), pair=np.zeros((1, 1), dtype=np.float32),
+            pair_index=np.full((1, 1), -1, dtype=np.int64), pair_stop=np.zeros((1, 1), dtype=np.int64),
+            pair_run=np.zeros((1, 2), dtype=np.int64), offset_lo=0)
+
     def _lift_seeds(self, tree: RestingLifts, start: LatticeState) -> kernels.LiftSeeds:
         """The kernel's lift-state arguments from a closed-form resting phase with the gait table:
         the ``self.lift_take`` lift states of least ``f`` bound (the bounds of
@@ -205,7 +237,8 @@ class CompiledSearch(SearchQuery):
             rules.detach_cost,
             values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples, d,
             self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra,
-            tree.reparks, rules.tables.accessible, rules.detach_clear_resting)
+            tree.reparks, rules.tables.accessible, rules.detach_clear_resting, graph.kernel_arrays, self._gait_table(),
+            lookahead_memo(graph, gait))
         if tree.overrides:  # lift states whose least cost with the obstacles is known: that cost
             for j, row in enumerate(chosen.tolist()):
                 known = tree.overrides.get(row)
@@ -235,17 +268,10 @@ class CompiledSearch(SearchQuery):
         :param start: the start state.
         :param tree: the resting tree rooted at ``start`` when it rests (kept by the caller).
         """
-        rules, graph, b, gait = self.rules, self.graph, self.bounds, self.gait
+        rules, graph, b = self.rules, self.graph, self.bounds
         if start.resting:
             self.use_tree(tree)
-        if gait is not None:
-            table = kernels.GaitTable(use_gait=True, tri=gait.tri, pair=gait.pair, pair_index=gait.pair_index,
-                                      pair_stop=gait.pair_stop, pair_run=gait.pair_run, offset_lo=int(gait.offset_lo))
-        else:
-            table = kernels.GaitTable(
-                use_gait=False, tri=np.zeros((1, 1), dtype=np.float32), pair=np.zeros((1, 1), dtype=np.float32),
-                pair_index=np.full((1, 1), -1, dtype=np.int64), pair_stop=np.zeros((1, 1), dtype=np.int64),
-                pair_run=np.zeros((1, 2), dtype=np.int64), offset_lo=0)
+        table = self._gait_table()
         deadline = time.perf_counter() + self.time_budget
         while True:
             self.runs += 1

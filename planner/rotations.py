@@ -37,7 +37,7 @@ from micromanip_env.lattice import IllegalActionError, LatticeState, decode_acti
 
 from ._search_kernels import read_clock
 from .graph import StableRotationGraph
-from .held import CompiledSearch, gait_offsets, lift_gait_row, seed_orders
+from .held import CompiledSearch, gait_offsets, lift_gait_row, lookahead_memo, seed_orders
 from .heuristic import GaitHeuristic, default_max_goal
 from .plan import (
     Plan,
@@ -137,6 +137,7 @@ class StableRotationPlanner(PlannerSettings):
                 if self.graph.resting_detach_useless:  # other resting starts: their lift states' gait values
                     for d in gait_offsets(self.gait, 0):
                         lift_gait_row(self.graph, self.gait, d)
+                    lookahead_memo(self.graph, self.gait)  # (a first typed dict compiles its methods)
             self._warm_other_start(float(warm_up[0]))
         return time.perf_counter() - t0
 

@@ -353,7 +353,7 @@ def test_lift_select_kernel_matches_seed_orders(model):
     planner = StableRotationPlanner(model)
     graph, gait, rules = planner.graph, planner.gait, planner.rules
     rng = np.random.default_rng(2)
-    compared = 0
+    compared = raised = 0
     for d in (-5, -1, 0, 2, 7):
         lifts = RestingLifts(rules, graph, resting_root(rules, random_resting_start(rules, rng)), exact_only=False)
         full = lifts.full_table(graph)
@@ -363,26 +363,85 @@ def test_lift_select_kernel_matches_seed_orders(model):
         table = kernels.seed_table_values(gait.tri, gait.pair_seed, full["tri"], np.where(full["tri"], full["node"], 0),
                                           pair_node, full["slot"], full["pos"], d, 1, gait.offset_lo)
         _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
+        idx, bound, up = _refined_orders(full, idx, bound, gait, graph, d)
+        raised += up
         for take in (1, 10, 64, len(full["g"])):
             rows, g, lower, park, nxt = kernels.lift_select(
                 lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, lifts.clear,
                 rules.attach_cost_resting,
                 rules.detach_cost, values, by_slot, lifts.lifts["node"], lifts.lifts["pos"], lifts.lifts["length"],
                 graph.pair_out_cost, rules.n_samples, d, take, groups["start"], groups["s0"], groups["s1"],
-                groups["s2_min"], group_extra, False, rules.tables.accessible, rules.detach_clear_resting)
+                groups["s2_min"], group_extra, False, rules.tables.accessible, rules.detach_clear_resting,
+                *_gait_args(gait, graph))
             assert rows.tolist() == idx[:take].tolist()
             np.testing.assert_array_equal(lower, bound[:take])
             np.testing.assert_array_equal(g, full["g"][rows])
             np.testing.assert_array_equal(park, full["park"][rows])
             assert nxt == (bound[take] if take < len(bound) else math.inf)
             compared += len(rows)
-    assert compared > 0
+    assert compared > 0 and raised > 0  # some 2-finger rows read more than the least over parks
 
 
-def _repark_bounds(lifts: RestingLifts, graph, by_slot: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+def _gait_args(gait, graph) -> tuple:
+    """:func:`planner._search_kernels.lift_select`'s graph and gait-table arguments."""
+    from planner import _search_kernels as kernels
+    from planner.held import lookahead_memo
+
+    return graph.kernel_arrays, kernels.GaitTable(use_gait=True, tri=gait.tri, pair=gait.pair,
+                                                  pair_index=gait.pair_index, pair_stop=gait.pair_stop,
+                                                  pair_run=gait.pair_run, offset_lo=int(gait.offset_lo)), \
+        lookahead_memo(graph, gait)
+
+
+def _pair_part(gait, graph, part: float, node: int, park: int, pos: int, d: int) -> float:
+    """Plain twin of :func:`planner._search_kernels.lift_pair_part`: the larger of ``part`` and
+    the gait-table row's value of (chain ``node``, park row ``park``, the run entered at
+    ``pos``), or where the table has none the least attach cost plus 3-finger value over the
+    chain's attach edges."""
+    row = gait.pair_row(node, park, pos)
+    col = d + pos - int(gait.offset_lo)
+    if row >= 0:
+        exact = float(gait.pair[row, col]) if 0 <= col < gait.pair.shape[1] else 0.0
+    else:
+        gr = graph.kernel_arrays
+        exact = math.inf
+        for e in range(int(gr.a_start[node]), int(gr.a_start[node + 1])):
+            i = col - (int(gr.a_q[e]) - int(gr.a_pos[e]))
+            if 0 <= i < gait.tri.shape[1]:
+                c = float(graph.rules.attach_cost_held[park, gr.a_sample[e]])
+                exact = min(exact, c + float(gait.tri[gr.a_chain[e], i]))
+    return max(part, exact)
+
+
+def _refined_orders(full, idx, bound, gait, graph, d) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`seed_orders`' order and bounds with the 2-finger rows parked behind a sample read
+    as :func:`_pair_part` reads them (what :func:`lift_select` does), and how many it raised."""
+    l = graph.rules.n_samples
+    before = bound
+    bound = bound.copy()
+    for k, r in enumerate(idx.tolist()):
+        if full["tri"][r] or full["park"][r] >= l:
+            continue
+        pos, length = int(full["pos"][r]), int(full["length"][r])
+        if -pos - 1 <= d <= length - 1 - pos:
+            continue
+        slot_value = float(gait.pair_seed[full["node"][r], 3, d + pos - int(gait.offset_lo)]) \
+            if 0 <= d + pos - int(gait.offset_lo) < gait.pair_seed.shape[2] else 0.0
+        part = max(slot_value, float(full["out"][r]))
+        bound[k] = full["g"][r] + _pair_part(gait, graph, part, int(full["node"][r]), int(full["park"][r]), pos, d)
+    raised = int(np.sum(bound > before))
+    keep = np.isfinite(bound)
+    idx, bound = idx[keep], bound[keep]
+    order = np.lexsort((idx, bound))
+    return idx[order], bound[order], raised
+
+
+def _repark_bounds(lifts: RestingLifts, graph, gait, by_slot: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
     """Plain numpy twin of :func:`planner._search_kernels.lift_select`'s re-parked lift states:
     per row ``n3 + 3·n2 + p·l + s`` its cost (the two other fingers' straight moves to grasp
-    ``p``, the free finger's straight move to ``s`` and its back-off) and its ``f`` bound."""
+    ``p``, the free finger's straight move to ``s`` and its back-off) and its ``f`` bound (the
+    gait table's row of park ``s`` where it has one, :meth:`GaitHeuristic.pair_row`; at least
+    slot 3 of ``by_slot`` and the one-edge bound)."""
     rules = lifts.rules
     rows, contact, clear = lifts.rows, lifts.contact, lifts.clear
     rest, c, l = rules.attach_cost_resting, rules.detach_cost, rules.n_samples
@@ -408,7 +467,10 @@ def _repark_bounds(lifts: RestingLifts, graph, by_slot: np.ndarray, d: int) -> t
     pos, length, node = lifts.lifts["pos"][first], lifts.lifts["length"][first], lifts.lifts["node"][first]
     covered = (-pos - 1 <= d) & (d <= length - 1 - pos)
     t = by_slot[3, 3 * np.arange(len(pair))].astype(np.float64)
-    bound = g + np.where(covered[:, None], 0.0, np.maximum(t[:, None], graph.pair_out_cost[node][:, :l]))
+    part = np.maximum(t[:, None], graph.pair_out_cost[node][:, :l])
+    for p, s in zip(*np.nonzero(np.isfinite(g) & ~covered[:, None]), strict=True):
+        part[p, s] = _pair_part(gait, graph, float(part[p, s]), int(node[p]), int(s), int(pos[p]), d)
+    bound = g + np.where(covered[:, None], 0.0, part)
     return g.ravel(), bound.ravel()
 
 
@@ -434,7 +496,8 @@ def test_lift_select_reparks_match_their_numpy_twin(model):
                                           np.where(full["tri"], 0, full["node"]), full["slot"], full["pos"], d, 1,
                                           gait.offset_lo)
         _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
-        g_re, b_re = _repark_bounds(lifts, graph, by_slot, d)
+        idx, bound, _ = _refined_orders(full, idx, bound, gait, graph, d)
+        g_re, b_re = _repark_bounds(lifts, graph, gait, by_slot, d)
         keep = np.isfinite(b_re)
         all_rows = np.concatenate([idx, lifts.repark_base + np.flatnonzero(keep)])
         all_bounds = np.concatenate([bound, b_re[keep]])
@@ -448,7 +511,7 @@ def test_lift_select_reparks_match_their_numpy_twin(model):
                 rules.attach_cost_resting, rules.detach_cost, values, by_slot, lifts.lifts["node"],
                 lifts.lifts["pos"], lifts.lifts["length"], graph.pair_out_cost, rules.n_samples, d, take,
                 groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra, True,
-                rules.tables.accessible, rules.detach_clear_resting)
+                rules.tables.accessible, rules.detach_clear_resting, *_gait_args(gait, graph))
             assert rows.tolist() == all_rows[:take].tolist()
             np.testing.assert_array_equal(lower, all_bounds[:take])
             np.testing.assert_array_equal(g, [g_of[r] for r in rows.tolist()])
