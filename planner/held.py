@@ -135,8 +135,11 @@ def lookahead_memo(graph: StableRotationGraph, gait: GaitHeuristic) -> Dict:
     emptied past :data:`_MEMO_SIZE` entries (kept beside the graph, not in it: a typed dict
     does not pickle)."""
     cached = _MEMOS.get(graph)
-    if cached is None or cached[0] is not gait or len(cached[1]) > _MEMO_SIZE:
-        cached = _MEMOS[graph] = (gait, Dict.empty(key_type=types.int64, value_type=types.float64))
+    if cached is not None and cached[0] is gait:
+        cached[2][0] += 1
+        if cached[2][0] % 1024 or len(cached[1]) <= _MEMO_SIZE:  # (its size asked now and then: len is slow)
+            return cached[1]
+    cached = _MEMOS[graph] = (gait, Dict.empty(key_type=types.int64, value_type=types.float64), [0])
     return cached[1]
 
 

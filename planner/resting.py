@@ -712,10 +712,21 @@ class RestingLifts:
     def moves_from(self, row: int) -> list[tuple]:
         """The resting moves from the root to lift state ``row``: per finger, its detach if it
         leaves a contact, its attach to its target (a re-parked free finger: its attach and its
-        back-off there), the fingers' moves interleaved in a legal order (:meth:`_legal_order`)."""
+        back-off there), the fingers' moves interleaved in a legal order (:meth:`_legal_order`;
+        the chains one after the other when none is: the replay then refuses them)."""
+        order = self.legal_moves_from(row)
+        return order if order is not None else [move for ch in self._chains(row) for move in ch]
+
+    def legal_moves_from(self, row: int) -> list[tuple] | None:
+        """:meth:`moves_from` where its moves have a legal order with the fingers as obstacles
+        (or lift state ``row``'s moves were searched with them), else ``None``."""
         known = self.overrides.get(row)
-        if known is not None and known[1] is not None:  # its least cost with the obstacles, searched
-            return list(known[1])
+        if known is not None:  # its least cost with the obstacles, searched (or a bound only)
+            return list(known[1]) if known[1] is not None else None
+        return self._legal_order(self._chains(row))
+
+    def _chains(self, row: int) -> list[list[tuple]]:
+        """Per finger that moves, its chain of resting moves to lift state ``row``."""
         rows, contact = self._rows.tolist(), self._contact.tolist()
         rules, l = self.rules, self.rules.n_samples
         places = [r if k else l + r for r, k in zip(rows, contact, strict=True)]
@@ -753,14 +764,13 @@ class RestingLifts:
                 chain.append(("detach", repark))
             if chain:
                 chains.append(chain)
-        return self._legal_order(chains)
+        return chains
 
-    def _legal_order(self, chains: list[list[tuple]]) -> list[tuple]:
+    def _legal_order(self, chains: list[list[tuple]]) -> list[tuple] | None:
         """The fingers' move chains interleaved, each in its order, in the first order (depth
         first, earlier chains first) whose every move is legal with the fingers as obstacles of
         each other (back-offs and attach ends ``2r`` clear of the other fingers, attach ends
-        separated from the contacts); the chains one after the other when none is (the replay
-        then refuses it)."""
+        separated from the contacts); ``None`` when none is."""
         rules, l = self.rules, self.rules.n_samples
         start = tuple(int(r) if c else l + int(r) for r, c in zip(self._rows, self._contact, strict=True))
         failed: set[tuple[int, ...]] = set()
@@ -798,4 +808,4 @@ class RestingLifts:
 
         if search((0,) * len(chains), start):
             return order
-        return [move for ch in chains for move in ch]
+        return None

@@ -183,7 +183,8 @@ class StableRotationPlanner(PlannerSettings):
             self._rest_lifts = RestingLifts(self.rules, graph, root)
         return self._rest_lifts
 
-    def _bounded_query(self, theta_goal: float, start: LatticeState, bounds, stats: dict) -> tuple | None:
+    def _bounded_query(self, theta_goal: float, start: LatticeState, bounds, stats: dict,
+                       cost_only: bool = False) -> tuple | None:
         """A resting start whose resting phase the closed form does not answer exactly (fingers
         can meet there): the search over lower bounds of the resting phase — every lift state the
         fingers' straight moves reach without the obstacles, the 2-finger ones whose free finger
@@ -194,7 +195,9 @@ class StableRotationPlanner(PlannerSettings):
         obstacles is searched (:class:`~planner.resting.RestingPath`, a chunk at a time: its open
         bound, then its cost, replaces the straight cost) and the search runs again. Returns
         ``(actions, cost, search)``, ``(None, inf, search)`` for no plan or a spent budget, else
-        ``None`` (the caller searches the resting phase state by state)."""
+        ``None`` (the caller searches the resting phase state by state). With ``cost_only`` the
+        actions are not built (``[]``): the plan's resting moves are checked by their legal order
+        alone (the held part is the kernel's, legal by construction), not replayed."""
         graph = self.graph
         if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
             return None
@@ -214,6 +217,7 @@ class StableRotationPlanner(PlannerSettings):
                                     time_budget=max(1e-3, deadline - time.perf_counter()), gait=self.gait)
             if search.gait is None:  # a goal past the gait table: the lower bounds are read with it only
                 return None
+            search.cost_only = cost_only
             result = search.run(start, lifts)
             expansions += search.expansions
             if result is None:  # no plan even without the obstacles, or the budget is spent
@@ -222,23 +226,14 @@ class StableRotationPlanner(PlannerSettings):
             actions, cost = result
             row = int(search.lift_rows[search.seed_row]) if search.seed_row >= 0 else -1
             known = lifts.overrides.get(row)
-            legal = known is None or known[1] is not None  # a lower bound only: search that lift state on
-            state, replayed = start, 0.0
-            for a in actions if legal else ():
-                try:
-                    state, c = self.rules.apply(state, a, theta_goal)
-                except IllegalActionError:
-                    legal = False
-                    break
-                replayed += c
-            if legal:
-                if not math.isclose(replayed, cost, rel_tol=1e-9, abs_tol=1e-9) or \
-                        not self.rules.at_goal(state, theta_goal):
-                    stats["bounded_search"] = "its replay differs"  # pragma: no cover - a found plan replays
-                    return None
+            verdict = self._bounded_verdict(lifts, row, actions, cost, start, theta_goal, cost_only)
+            if verdict == "legal":
                 stats["bounded_search"] = "optimal"
                 stats["resting_paths"] = len(lifts.paths)
                 return actions, cost, search
+            if verdict != "illegal":  # pragma: no cover - a found plan replays
+                stats["bounded_search"] = verdict
+                return None
             if row < 0 or (known is not None and known[1] is not None):  # pragma: no cover
                 stats["bounded_search"] = "a searched resting path does not replay"
                 return None
@@ -262,6 +257,29 @@ class StableRotationPlanner(PlannerSettings):
                 search.exhausted = f"budget exhausted: {self.time_budget:g} s"
                 return None, math.inf, search
             lifts.overrides[row] = path.result if path.result is not None else (path.bound, None)
+
+    def _bounded_verdict(self, lifts: RestingLifts, row: int, actions: list[int], cost: float,
+                         start: LatticeState, theta_goal: float, cost_only: bool) -> str:
+        """Whether the bounded search's plan through lift state ``row`` holds with the fingers as
+        obstacles: ``"legal"``, ``"illegal"`` (a lower bound only, or straight moves with no legal
+        order: that lift state is searched on), or why the bounded search gives up. A plan is
+        replayed; a cost alone (no actions) is checked by its resting moves' legal order (its
+        held part is the kernel's, legal by construction)."""
+        known = lifts.overrides.get(row)
+        if known is not None and known[1] is None:
+            return "illegal"
+        if cost_only and row >= 0:
+            return "legal" if lifts.legal_moves_from(row) is not None else "illegal"
+        state, replayed = start, 0.0
+        for a in actions:
+            try:
+                state, c = self.rules.apply(state, a, theta_goal)
+            except IllegalActionError:
+                return "illegal"
+            replayed += c
+        if not math.isclose(replayed, cost, rel_tol=1e-9, abs_tol=1e-9) or not self.rules.at_goal(state, theta_goal):
+            return "its replay differs"  # pragma: no cover - a found plan replays
+        return "legal"
 
     def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
         """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm
@@ -309,7 +327,8 @@ class StableRotationPlanner(PlannerSettings):
         if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
         t0 = time.perf_counter()
-        if start.resting and (bounded := self._bounded_query(theta_goal, start, bounds, {})) is not None:
+        bounded = self._bounded_query(theta_goal, start, bounds, {}, cost_only=True) if start.resting else None
+        if bounded is not None:
             if bounded[0] is None and bounded[2].exhausted:
                 self.oracle_stats["budget_exhausted"] += 1
             return float(bounded[1])
