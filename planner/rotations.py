@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from micromanip_env.hand import HandModel
-from micromanip_env.lattice import IllegalActionError, LatticeState, decode_action
+from micromanip_env.lattice import LatticeState, decode_action
 
 from ._search_kernels import read_clock
 from .graph import StableRotationGraph
@@ -196,8 +196,7 @@ class StableRotationPlanner(PlannerSettings):
         bound, then its cost, replaces the straight cost) and the search runs again. Returns
         ``(actions, cost, search)``, ``(None, inf, search)`` for no plan or a spent budget, else
         ``None`` (the caller searches the resting phase state by state). With ``cost_only`` the
-        actions are not built (``[]``): the plan's resting moves are checked by their legal order
-        alone (the held part is the kernel's, legal by construction), not replayed."""
+        actions are not built (``[]``)."""
         graph = self.graph
         if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
             return None
@@ -226,14 +225,10 @@ class StableRotationPlanner(PlannerSettings):
             actions, cost = result
             row = int(search.lift_rows[search.seed_row]) if search.seed_row >= 0 else -1
             known = lifts.overrides.get(row)
-            verdict = self._bounded_verdict(lifts, row, actions, cost, start, theta_goal, cost_only)
-            if verdict == "legal":
+            if self._bounded_verdict(lifts, row):
                 stats["bounded_search"] = "optimal"
                 stats["resting_paths"] = len(lifts.paths)
                 return actions, cost, search
-            if verdict != "illegal":  # pragma: no cover - a found plan replays
-                stats["bounded_search"] = verdict
-                return None
             if row < 0 or (known is not None and known[1] is not None):  # pragma: no cover
                 stats["bounded_search"] = "a searched resting path does not replay"
                 return None
@@ -258,28 +253,16 @@ class StableRotationPlanner(PlannerSettings):
                 return None, math.inf, search
             lifts.overrides[row] = path.result if path.result is not None else (path.bound, None)
 
-    def _bounded_verdict(self, lifts: RestingLifts, row: int, actions: list[int], cost: float,
-                         start: LatticeState, theta_goal: float, cost_only: bool) -> str:
+    @staticmethod
+    def _bounded_verdict(lifts: RestingLifts, row: int) -> bool:
         """Whether the bounded search's plan through lift state ``row`` holds with the fingers as
-        obstacles: ``"legal"``, ``"illegal"`` (a lower bound only, or straight moves with no legal
-        order: that lift state is searched on), or why the bounded search gives up. A plan is
-        replayed; a cost alone (no actions) is checked by its resting moves' legal order (its
-        held part is the kernel's, legal by construction)."""
+        obstacles: its resting moves have a legal order, or were searched with the obstacles (a
+        lower bound alone does not hold). Its held part is the kernel's, legal by construction;
+        :func:`~planner.plan.plan_from_actions` replays a whole plan."""
         known = lifts.overrides.get(row)
         if known is not None and known[1] is None:
-            return "illegal"
-        if cost_only and row >= 0:
-            return "legal" if lifts.legal_moves_from(row) is not None else "illegal"
-        state, replayed = start, 0.0
-        for a in actions:
-            try:
-                state, c = self.rules.apply(state, a, theta_goal)
-            except IllegalActionError:
-                return "illegal"
-            replayed += c
-        if not math.isclose(replayed, cost, rel_tol=1e-9, abs_tol=1e-9) or not self.rules.at_goal(state, theta_goal):
-            return "its replay differs"  # pragma: no cover - a found plan replays
-        return "legal"
+            return False
+        return row >= 0 and lifts.legal_moves_from(row) is not None
 
     def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
         """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm
