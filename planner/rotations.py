@@ -51,6 +51,7 @@ __all__ = ["StableRotationPlanner"]
 
 _WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
 _KEPT_TREES = 32  #: resting trees kept per planner (the rest start and recent resting starts)
+_MAX_RESTING_PATHS = 16  #: lift states searched with the obstacles before a query turns to the resting tree
 
 
 class StableRotationPlanner(PlannerSettings):
@@ -195,7 +196,9 @@ class StableRotationPlanner(PlannerSettings):
         obstacles is searched (:class:`~planner.resting.RestingPath`, a chunk at a time: its open
         bound, then its cost, replaces the straight cost) and the search runs again. Returns
         ``(actions, cost, search)``, ``(None, inf, search)`` for no plan or a spent budget, else
-        ``None`` (the caller searches the resting phase state by state). With ``cost_only`` the
+        ``None`` (the caller searches the resting phase state by state: also where more than
+        :data:`_MAX_RESTING_PATHS` lift states needed a search with the obstacles, a start whose
+        straight moves are far from its resting costs). With ``cost_only`` the
         actions are not built (``[]``)."""
         graph = self.graph
         if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
@@ -235,6 +238,10 @@ class StableRotationPlanner(PlannerSettings):
             # its straight moves have no legal order: search that lift state's resting phase with
             # the obstacles, a chunk at a time (its open bound replaces the straight cost meanwhile)
             path = lifts.paths.get(row)
+            if path is None and len(lifts.paths) >= _MAX_RESTING_PATHS:
+                stats["bounded_search"] = f"over {_MAX_RESTING_PATHS} lift states without a legal order"
+                stats["resting_paths"] = len(lifts.paths)
+                return None  # the lower bounds are far off here: the resting phase state by state
             if path is None:
                 path = lifts.paths[row] = RestingPath(self.rules, root, lifts.key_of(row))
                 chunk = 64

@@ -561,3 +561,25 @@ def test_oracle_from_the_rest_start_matches_plans(model):
     np.testing.assert_allclose(costs[found], want[found], rtol=1e-12)
     assert found.sum() >= 3
     assert planner.graph.resting_is_simple(resting_root(planner.rules, rest)) == (planner._rest_lifts is not None)
+
+
+def test_bounded_search_hands_far_off_starts_to_the_resting_tree(models):
+    """On the L, from all three fingers resting on 50, 71 and 90 (and from the first of them
+    parked behind 50), the straight moves of lift state after lift state have no legal order
+    with the fingers as obstacles: past 16 of them the bounded search hands the query to the
+    resting tree (it once searched one lift state after another until its budget ran out). Same
+    costs as the planner without the gait table (the resting phase state by state, Dijkstra),
+    in plan() and in the oracle."""
+    model = models["a"]
+    planner = StableRotationPlanner(model)
+    reference = StableRotationPlanner(model, heuristic=False, time_budget=120)
+    goal = -1.947
+    starts = [LatticeState(0, (50, 71, 90), (None, None, None), True, 0.0),
+              LatticeState(0, (None, 71, 90), (50, None, None), True, 0.0)]
+    for start in starts:
+        plan = planner.plan(goal, start=start)
+        assert plan.found and plan.stats["bounded_search"].startswith("over 16 lift states")
+        assert plan.stats["resting_paths"] == 16
+        want = reference.plan(goal, start=start)
+        assert plan.cost == pytest.approx(want.cost, rel=1e-9)
+        assert planner.cost_to_go([start], goal)[0] == pytest.approx(want.cost, rel=1e-9)
