@@ -213,6 +213,7 @@ class StableRotationPlanner(PlannerSettings):
             self._bound_lifts.pop(next(iter(self._bound_lifts)))
         deadline = time.perf_counter() + self.time_budget
         expansions = 0
+        kept_paths = len(lifts.paths)  # searched for earlier goals from this start (the cap is per query)
         while True:
             search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True,
                                     max_expansions=max(1, self.max_expansions - expansions),
@@ -238,9 +239,9 @@ class StableRotationPlanner(PlannerSettings):
             # its straight moves have no legal order: search that lift state's resting phase with
             # the obstacles, a chunk at a time (its open bound replaces the straight cost meanwhile)
             path = lifts.paths.get(row)
-            if path is None and len(lifts.paths) >= _MAX_RESTING_PATHS:
+            if path is None and len(lifts.paths) - kept_paths >= _MAX_RESTING_PATHS:
                 stats["bounded_search"] = f"over {_MAX_RESTING_PATHS} lift states without a legal order"
-                stats["resting_paths"] = len(lifts.paths)
+                stats["resting_paths"] = len(lifts.paths) - kept_paths
                 return None  # the lower bounds are far off here: the resting phase state by state
             if path is None:
                 path = lifts.paths[row] = RestingPath(self.rules, root, lifts.key_of(row))

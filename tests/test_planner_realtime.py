@@ -583,3 +583,7 @@ def test_bounded_search_hands_far_off_starts_to_the_resting_tree(models):
         want = reference.plan(goal, start=start)
         assert plan.cost == pytest.approx(want.cost, rel=1e-9)
         assert planner.cost_to_go([start], goal)[0] == pytest.approx(want.cost, rel=1e-9)
+    for other in (-1.5, 2.2):  # the start's lift states searched for the first goal are kept; the cap is per query
+        plan = planner.plan(other, start=starts[0])
+        assert plan.cost == pytest.approx(reference.plan(other, start=starts[0]).cost, rel=1e-9)
+        assert plan.stats.get("resting_paths", 0) <= 16
