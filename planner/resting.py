@@ -86,6 +86,18 @@ def straight_cost(rules: LatticeRules, place: int, want: int) -> float:
     return straight_cost(rules, place, row) + rules.detach_cost
 
 
+def moves_back(parent: dict[RestingKey, tuple[RestingKey | None, tuple]], key: RestingKey) -> list[tuple]:
+    """The moves from the root to ``key`` along ``parent`` (``key → (its parent, the move that
+    reached it)``, the root's parent ``None`` and its move a placeholder left out)."""
+    out = []
+    cur: RestingKey | None = key
+    while cur is not None:
+        prev, move = parent[cur]
+        out.append(move)
+        cur = prev
+    return out[::-1][1:]
+
+
 def resting_moves(rules: LatticeRules, key: RestingKey, detaches: bool = True) -> list[tuple[RestingKey, float, tuple]]:
     """The legal resting moves out of resting state ``key``, with the fingers as obstacles of
     each other: ``(next key, cost, move)``, the detaches first (``("detach", j)``: a contact
@@ -207,13 +219,7 @@ class RestingPath:
             if key in closed:
                 continue
             if key == self.target:
-                moves = []
-                cur: RestingKey | None = key
-                while cur is not None:
-                    prev, move = self.parent[cur]
-                    moves.append(move)
-                    cur = prev
-                self.result = (best[key], moves[::-1][1:])
+                self.result = (best[key], moves_back(self.parent, key))
                 break
             closed.add(key)
             g = best[key]
@@ -326,13 +332,7 @@ class RestingTree:
 
     def moves_to(self, key: RestingKey) -> list[tuple]:
         """The resting moves from the root to a settled state."""
-        out = []
-        cur: RestingKey | None = key
-        while cur is not None:
-            parent, move = self.parent[cur]
-            out.append(move)
-            cur = parent
-        return out[::-1][1:]
+        return moves_back(self.parent, key)
 
 
 class CompiledRestingTree(RestingTree):

@@ -229,7 +229,10 @@ class StableRotationPlanner(PlannerSettings):
             actions, cost = result
             row = int(search.lift_rows[search.seed_row]) if search.seed_row >= 0 else -1
             known = lifts.overrides.get(row)
-            if self._bounded_verdict(lifts, row):
+            # a plan holds where its resting moves have a legal order with the fingers as obstacles
+            # (or were searched with them); its held part is the kernel's, legal by construction,
+            # and plan_from_actions replays a whole plan
+            if row >= 0 and lifts.legal_moves_from(row) is not None:
                 stats["bounded_search"] = "optimal"
                 stats["resting_paths"] = len(lifts.paths)
                 return actions, cost, search
@@ -260,17 +263,6 @@ class StableRotationPlanner(PlannerSettings):
                 search.exhausted = f"budget exhausted: {self.time_budget:g} s"
                 return None, math.inf, search
             lifts.overrides[row] = path.result if path.result is not None else (path.bound, None)
-
-    @staticmethod
-    def _bounded_verdict(lifts: RestingLifts, row: int) -> bool:
-        """Whether the bounded search's plan through lift state ``row`` holds with the fingers as
-        obstacles: its resting moves have a legal order, or were searched with the obstacles (a
-        lower bound alone does not hold). Its held part is the kernel's, legal by construction;
-        :func:`~planner.plan.plan_from_actions` replays a whole plan."""
-        known = lifts.overrides.get(row)
-        if known is not None and known[1] is None:
-            return False
-        return row >= 0 and lifts.legal_moves_from(row) is not None
 
     def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
         """The batched cost-to-go oracle: the optimal cost from each state to its goal, µm

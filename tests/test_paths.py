@@ -113,6 +113,16 @@ def test_attach_costs_match_shapely_twin(models, name):
     assert compared > 8 * model.n_samples  # of 26 rows (held and resting), many have paths
 
 
+def _edge_contacts(v: np.ndarray, rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` finger centres touching random edges of the polygon ``v`` (at ``r`` along the
+    outward normal of a random point of the edge)."""
+    edge = rng.integers(0, len(v), n)
+    t = rng.uniform(0.05, 0.95, (n, 1))
+    tangent = np.roll(v, -1, axis=0)[edge] - v[edge]
+    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.linalg.norm(tangent, axis=1)[:, None]
+    return v[edge] + t * tangent + R * normal
+
+
 @settings(max_examples=25, deadline=None)
 @given(star_polygons(min_vertices=4, max_vertices=9), st.integers(0, 2**32 - 1))
 def test_paths_around_random_concave_polygons(vertices, seed):
@@ -120,12 +130,7 @@ def test_paths_around_random_concave_polygons(vertices, seed):
     paths = FingerPaths(obj, R)
     twin = Twin(obj.vertices, R, obj.rest_line())
     rng = np.random.default_rng(seed)
-    v = obj.vertices
-    edge = rng.integers(0, len(v), 6)
-    t = rng.uniform(0.05, 0.95, (6, 1))
-    tangent = np.roll(v, -1, axis=0)[edge] - v[edge]
-    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.linalg.norm(tangent, axis=1)[:, None]
-    contacts = v[edge] + t * tangent + R * normal  # finger centres touching an edge
+    contacts = _edge_contacts(obj.vertices, rng, 6)
     ends = np.vstack([contacts, rng.uniform(-450, 450, (6, 2))])
     starts = rng.uniform(-450, 450, (3, 2))
     compared = 0
@@ -205,12 +210,7 @@ def test_detours_around_random_concave_polygons(vertices, seed):
     paths = FingerPaths(obj, R)
     part = Polygon(obj.vertices)
     rng = np.random.default_rng(seed)
-    v = obj.vertices
-    edge = rng.integers(0, len(v), 8)
-    t = rng.uniform(0.05, 0.95, (8, 1))
-    tangent = np.roll(v, -1, axis=0)[edge] - v[edge]
-    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.linalg.norm(tangent, axis=1)[:, None]
-    contacts = v[edge] + t * tangent + R * normal
+    contacts = _edge_contacts(obj.vertices, rng, 8)
     contacts = contacts[[paths.is_free(c, False) for c in contacts]]
     if len(contacts) < 3:
         return
