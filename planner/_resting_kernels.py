@@ -1,6 +1,8 @@
-"""numba kernel of the resting phase's Dijkstra tree (private): :func:`grow` settles resting
-states in order of cost, as :meth:`planner.resting.RestingTree.settle_one` does (its plain
-Python twin, compared in the tests), for :class:`planner.resting.CompiledRestingTree`.
+"""numba kernels of the resting phase (private): :func:`grow` settles resting states in order
+of cost, as :meth:`planner.resting.RestingTree.settle_one` does (its plain Python twin, compared
+in the tests), for :class:`planner.resting.CompiledRestingTree`; :func:`path_advance` runs the
+A* toward one resting state of :class:`planner.resting.RestingPath` (its twin) for
+:class:`planner.resting.CompiledRestingPath`. Both read one move generator (:func:`_moves`).
 
 A resting state is label free: the sorted *places* of the three fingers (rows of
 :attr:`micromanip_env.lattice.LatticeRules.places`: a contact sample ``j < l``, or ``l`` + a
@@ -133,9 +135,10 @@ def frontier(ar: TreeArrays) -> float:
 
 
 @njit
-def _push(st, heap, counts, index, key, g, parent, kind, a, b):
-    """The twin's ``_push`` into the state arrays ``st`` and the heap ``heap``; returns both
-    (grown where full)."""
+def _push(st, heap, counts, index, key, g, f, parent, kind, a, b):
+    """The twin's ``_push`` into the state arrays ``st`` (cost ``g``) and the heap ``heap``
+    (ordered by ``f``: ``g`` for the tree, ``g + h`` for the path search); returns both (grown
+    where full)."""
     s_key, s_g, s_parent, s_move, s_closed = st
     hg, hc, hs = heap
     counts[RELAXED] += 1
@@ -162,7 +165,7 @@ def _push(st, heap, counts, index, key, g, parent, kind, a, b):
     n = counts[N_HEAP]
     if n == hg.shape[0]:
         hg, hc, hs = _grow1(hg), _grow1(hc), _grow1(hs)
-    hg[n], hc[n], hs[n] = g, counts[COUNTER], s
+    hg[n], hc[n], hs[n] = f, counts[COUNTER], s
     i = n
     while i > 0:
         up = (i - 1) // 2
@@ -175,6 +178,66 @@ def _push(st, heap, counts, index, key, g, parent, kind, a, b):
 
 
 @njit
+def _moves(md: RestingModel, places, n_present, detaches, out_key, out_cost, out_move) -> int:
+    """The legal resting moves out of the resting state with sorted ``places`` (its first
+    ``n_present`` are contacts), in the twin's order (:func:`planner.resting.resting_moves`):
+    next keys, costs and moves (kind ``1`` detach of sample ``a``, ``2`` attach from park row
+    ``a`` to sample ``b``) written into the ``out_*`` buffers (``3 + 3·l`` rows); returns
+    their count."""
+    l = md.attach.shape[1]
+    base = 2 * l + 3
+    n = 0
+    if detaches:
+        for i in range(n_present):
+            j = places[i]
+            if not md.clear[j]:
+                continue
+            ok = True
+            for o in range(3):
+                if o != i and (md.near[j, places[o]] & _BACKOFF) != 0:
+                    ok = False
+            if not ok:
+                continue
+            a, b = places[(i + 1) % 3], places[(i + 2) % 3]
+            out_key[n], out_cost[n] = encode(a, b, l + j, base), md.detach_cost
+            out_move[n, 0], out_move[n, 1], out_move[n, 2] = 1, j, 0
+            n += 1
+    for i in range(n_present, 3):
+        if i > n_present and places[i] == places[i - 1]:
+            continue  # the same park row twice: the twin relaxes it once
+        row = places[i] - l
+        a, b = places[(i + 1) % 3], places[(i + 2) % 3]
+        for j in range(l):
+            if not md.accessible[j]:
+                continue
+            ok = True
+            for o in range(3):
+                if o == i:
+                    continue
+                q = places[o]
+                if q < l:
+                    if not md.separated[j, q]:
+                        ok = False
+                elif (md.near[j, q] & _CLOSE) != 0:
+                    ok = False
+            if ok:
+                out_key[n], out_cost[n] = encode(a, b, j, base), md.attach[row, j]
+                out_move[n, 0], out_move[n, 1], out_move[n, 2] = 2, row, j
+                n += 1
+    return n
+
+
+@njit
+def _decode(key, base, l, places) -> int:
+    """Write the sorted places of ``key`` into ``places``; returns how many are contacts."""
+    places[0], places[1], places[2] = key // (base * base), (key // base) % base, key % base
+    n_present = 0
+    for i in range(3):
+        n_present += places[i] < l
+    return n_present
+
+
+@njit
 def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, deadline: float,
          max_settle: int) -> TreeArrays:
     """Settle every state of cost ≤ ``limit`` (at most ``max_settle`` of them; stop early past
@@ -184,6 +247,7 @@ def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, 
     base = 2 * l + 3
     settled = 0
     places = np.empty(3, np.int64)
+    out_key, out_cost, out_move = np.empty(3 + 3 * l, np.int64), np.empty(3 + 3 * l), np.empty((3 + 3 * l, 3), np.int64)
     st = (ar.key, ar.g, ar.parent, ar.move, ar.closed)
     heap = (ar.heap_g, ar.heap_c, ar.heap_s)
     seeds, counts = ar.seeds, ar.counts
@@ -197,11 +261,7 @@ def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, 
         st[4][s] = True
         counts[EXPANSIONS] += 1
         settled += 1
-        key = st[0][s]
-        places[0], places[1], places[2] = key // (base * base), (key // base) % base, key % base
-        n_present = 0
-        for i in range(3):
-            n_present += places[i] < l
+        n_present = _decode(st[0][s], base, l, places)
         # the places are sorted: the contacts first
         can_lift = (n_present == 2 and md.pickup2[places[0], places[1]]) or (
             n_present == 3 and md.pickup3[places[0], places[1], places[2]])
@@ -210,40 +270,81 @@ def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, 
                 seeds = _grow1(seeds)
             seeds[counts[N_SEEDS]] = s
             counts[N_SEEDS] += 1
-        if detaches:
-            for i in range(n_present):
-                j = places[i]
-                if not md.clear[j]:
-                    continue
-                ok = True
-                for o in range(3):
-                    if o != i and (md.near[j, places[o]] & _BACKOFF) != 0:
-                        ok = False
-                if not ok:
-                    continue
-                a, b = places[(i + 1) % 3], places[(i + 2) % 3]
-                st, heap = _push(st, heap, counts, index, encode(a, b, l + j, base), g + md.detach_cost, s, 1, j, 0)
-        for i in range(n_present, 3):
-            if i > n_present and places[i] == places[i - 1]:
-                continue  # the same park row twice: the twin relaxes it once
-            row = places[i] - l
-            a, b = places[(i + 1) % 3], places[(i + 2) % 3]
-            for j in range(l):
-                if not md.accessible[j]:
-                    continue
-                ok = True
-                for o in range(3):
-                    if o == i:
-                        continue
-                    q = places[o]
-                    if q < l:
-                        if not md.separated[j, q]:
-                            ok = False
-                    elif (md.near[j, q] & _CLOSE) != 0:
-                        ok = False
-                if ok:
-                    st, heap = _push(st, heap, counts, index, encode(a, b, j, base), g + md.attach[row, j], s, 2,
-                                     row, j)
+        n = _moves(md, places, n_present, detaches, out_key, out_cost, out_move)
+        for m in range(n):
+            ng = g + out_cost[m]
+            st, heap = _push(st, heap, counts, index, out_key[m], ng, ng, s, out_move[m, 0], out_move[m, 1],
+                             out_move[m, 2])
         if settled % 256 == 0 and read_clock() > deadline:
             break
     return TreeArrays(st[0], st[1], st[2], st[3], st[4], heap[0], heap[1], heap[2], seeds, counts)
+
+
+@njit
+def path_h(sc: np.ndarray, p0: int, p1: int, p2: int, goal: np.ndarray) -> float:
+    """The twin's ``RestingPath._h``: the least over the six assignments of the places
+    ``p0, p1, p2`` to the target's places ``goal`` of the sum of straight costs ``sc[place,
+    want]`` (:func:`planner.resting.straight_costs`), summed in the twin's order."""
+    g0, g1, g2 = goal[0], goal[1], goal[2]
+    best = ((0.0 + sc[p0, g0]) + sc[p1, g1]) + sc[p2, g2]
+    best = min(best, ((0.0 + sc[p0, g0]) + sc[p1, g2]) + sc[p2, g1])
+    best = min(best, ((0.0 + sc[p0, g1]) + sc[p1, g0]) + sc[p2, g2])
+    best = min(best, ((0.0 + sc[p0, g1]) + sc[p1, g2]) + sc[p2, g0])
+    best = min(best, ((0.0 + sc[p0, g2]) + sc[p1, g0]) + sc[p2, g1])
+    return min(best, ((0.0 + sc[p0, g2]) + sc[p1, g1]) + sc[p2, g0])
+
+
+#: :func:`path_advance` statuses
+PATH_OPEN, PATH_FOUND, PATH_NONE = 0, 1, 2
+
+
+@njit
+def path_advance(ar: TreeArrays, index, md: RestingModel, sc: np.ndarray, goal: np.ndarray, target: int,
+                 max_expansions: int, deadline: float) -> tuple[TreeArrays, int, int]:
+    """Run the A* of :class:`planner.resting.RestingPath` (its plain twin) on for at most
+    ``max_expansions`` states, or until ``deadline`` (read every 16): the heap holds ``f``,
+    the state arrays ``g``; a state is recorded only where its heuristic (:func:`path_h`
+    toward ``goal``) is finite, and never again once settled. Returns the arrays, the status
+    (:data:`PATH_OPEN`, :data:`PATH_FOUND`, :data:`PATH_NONE`) and the target's state (found)."""
+    l = md.attach.shape[1]
+    base = 2 * l + 3
+    places = np.empty(3, np.int64)
+    nxt = np.empty(3, np.int64)
+    out_key, out_cost, out_move = np.empty(3 + 3 * l, np.int64), np.empty(3 + 3 * l), np.empty((3 + 3 * l, 3), np.int64)
+    st = (ar.key, ar.g, ar.parent, ar.move, ar.closed)
+    heap = (ar.heap_g, ar.heap_c, ar.heap_s)
+    counts = ar.counts
+    done = 0
+    status, found = PATH_OPEN, -1
+    while True:
+        if counts[N_HEAP] == 0:
+            status = PATH_NONE
+            break
+        s = heap[2][0]
+        counts[N_HEAP] = _heap_pop(heap[0], heap[1], heap[2], counts[N_HEAP])
+        if st[4][s]:
+            continue
+        if st[0][s] == target:
+            status, found = PATH_FOUND, s
+            break
+        st[4][s] = True
+        counts[EXPANSIONS] += 1
+        g = st[1][s]
+        n_present = _decode(st[0][s], base, l, places)
+        n = _moves(md, places, n_present, True, out_key, out_cost, out_move)
+        for m in range(n):
+            ng = g + out_cost[m]
+            key = out_key[m]
+            t = index[key] if key in index else -1  # noqa: SIM401 - a typed dict's get does not type here
+            if t >= 0 and (st[4][t] or not ng < st[1][t]):
+                continue
+            _decode(key, base, l, nxt)
+            h = path_h(sc, nxt[0], nxt[1], nxt[2], goal)
+            if not np.isfinite(h):
+                continue
+            st, heap = _push(st, heap, counts, index, key, ng, ng + h, s, out_move[m, 0], out_move[m, 1],
+                             out_move[m, 2])
+        done += 1
+        if done >= max_expansions or (done % 16 == 0 and read_clock() > deadline):
+            break
+    return TreeArrays(st[0], st[1], st[2], st[3], st[4], heap[0], heap[1], heap[2], ar.seeds, counts), status, found

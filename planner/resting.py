@@ -15,6 +15,7 @@ import heapq
 import itertools
 import math
 import time
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -24,6 +25,7 @@ from micromanip_env.lattice import BACKOFF, CLOSE, LatticeRules, LatticeState
 from . import _kernels
 
 __all__ = [
+    "CompiledRestingPath",
     "CompiledRestingTree",
     "RestingKey",
     "RestingLifts",
@@ -32,6 +34,7 @@ __all__ = [
     "lift_grasps",
     "resting_moves",
     "resting_root",
+    "straight_costs",
 ]
 
 RestingKey = tuple[tuple[int, ...], tuple[int, ...]]
@@ -84,6 +87,80 @@ def straight_cost(rules: LatticeRules, place: int, want: int) -> float:
     if place == row:
         return rules.detach_cost
     return straight_cost(rules, place, row) + rules.detach_cost
+
+
+def straight_costs(rules: LatticeRules) -> np.ndarray:
+    """:func:`straight_cost` for every pair of places, ``(2l + 3, 2l + 3)`` (places as in
+    :attr:`LatticeRules.near`: ``[place, want]``), in the same arithmetic."""
+    l, c = rules.n_samples, float(rules.detach_cost)
+    attach = np.asarray(rules.attach_cost_resting, dtype=float)  # [park row, sample], l + 3 rows
+    clear = np.asarray(rules.detach_clear_resting, dtype=bool)
+    n = 2 * l + 3
+    out = np.full((n, n), np.inf)
+    out[:l, :l] = np.where(clear[:, None], c + attach[:l], np.inf)  # contact → contact: detach, attach
+    out[l:, :l] = attach  # park → contact
+    parkable = clear & np.asarray(rules.tables.accessible, dtype=bool)
+    to_row = out[:, :l].copy()
+    np.fill_diagonal(to_row[:l], 0.0)  # the place touching ``row`` already
+    out[:, l:2 * l] = np.where(parkable[None, :], to_row + c, np.inf)  # park behind ``row``: touch, back off
+    out[np.arange(l), l + np.arange(l)] = np.where(parkable, c, np.inf)
+    np.fill_diagonal(out, 0.0)
+    return out
+
+
+_RESTING_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def resting_model(rules: LatticeRules):
+    """The tables the resting kernels read (:class:`planner._resting_kernels.RestingModel`) and
+    the straight-cost matrix (:func:`straight_costs`), made once per rules."""
+    cached = _RESTING_MODELS.get(rules)
+    if cached is None:
+        from . import _resting_kernels as rk
+
+        t = rules.tables
+        model = rk.RestingModel(
+            accessible=np.ascontiguousarray(t.accessible, dtype=np.bool_),
+            separated=np.ascontiguousarray(rules.separated, dtype=np.bool_),
+            pickup2=np.ascontiguousarray(t.pickup2, dtype=np.bool_),
+            pickup3=np.ascontiguousarray(t.pickup3, dtype=np.bool_),
+            clear=np.ascontiguousarray(rules.detach_clear_resting, dtype=np.bool_),
+            near=np.ascontiguousarray(rules.near, dtype=np.uint8),
+            attach=np.ascontiguousarray(rules.attach_cost_resting, dtype=np.float64),
+            detach_cost=float(rules.detach_cost))
+        cached = _RESTING_MODELS[rules] = (model, np.ascontiguousarray(straight_costs(rules)))
+    return cached
+
+
+def _tree_arrays(key: int, size: int = 1024):
+    """Empty :class:`planner._resting_kernels.TreeArrays` holding the root ``key`` (state 0,
+    cost 0, on the heap with counter 0) and its index."""
+    from numba import types
+    from numba.typed import Dict
+
+    from . import _resting_kernels as rk
+
+    ar = rk.TreeArrays(
+        key=np.zeros(size, np.int64), g=np.zeros(size), parent=np.full(size, -1, np.int64),
+        move=np.zeros((size, 3), np.int64), closed=np.zeros(size, np.bool_), heap_g=np.zeros(size),
+        heap_c=np.zeros(size, np.int64), heap_s=np.zeros(size, np.int64), seeds=np.zeros(size, np.int64),
+        counts=np.zeros(6, np.int64))
+    ar.key[0] = key
+    ar.counts[rk.N_STATES] = 1
+    ar.counts[rk.N_HEAP] = 1
+    index = Dict.empty(key_type=types.int64, value_type=types.int64)
+    index[key] = 0
+    return ar, index
+
+
+def _moves_of(ar, state: int) -> list[tuple]:
+    """The resting moves from the root to ``state`` along the compiled arrays' parents."""
+    out = []
+    while ar.parent[state] >= 0:
+        kind, a, b = ar.move[state].tolist()
+        out.append(("detach", a) if kind == 1 else ("attach", a, b))
+        state = int(ar.parent[state])
+    return out[::-1]
 
 
 def moves_back(parent: dict[RestingKey, tuple[RestingKey | None, tuple]], key: RestingKey) -> list[tuple]:
@@ -197,6 +274,11 @@ class RestingPath:
                    for order in itertools.permutations(self._goal))
 
     @property
+    def expansions(self) -> int:
+        """Resting states expanded so far."""
+        return len(self.closed)
+
+    @property
     def bound(self) -> float:
         """A lower bound of the cost (the cost once settled)."""
         if self.result is not None:
@@ -236,6 +318,64 @@ class RestingPath:
             done += 1
             if done >= max_expansions or (done % 16 == 0 and time.perf_counter() > deadline):
                 break
+        return self.result
+
+
+class CompiledRestingPath(RestingPath):
+    """:class:`RestingPath` run by a numba kernel (:func:`planner._resting_kernels.path_advance`,
+    the A* its plain twin): the same states expanded in the same order, the same cost and
+    moves, the same open bound between runs; the planner's search of one lift state's resting
+    phase (:meth:`~planner.rotations.StableRotationPlanner._bounded_query`)."""
+
+    def __init__(self, rules: LatticeRules, root: RestingKey, target: RestingKey) -> None:
+        from . import _resting_kernels as rk
+
+        self.rules, self.root, self.target = rules, root, target
+        self._rk = rk
+        self._model, self._sc = resting_model(rules)
+        l = rules.n_samples
+        self._base = 2 * l + 3
+        places = [*root[0], *(l + row for row in root[1])]
+        goal = [*target[0], *(l + row for row in target[1])]
+        if len(places) != 3 or len(goal) != 3:
+            raise ValueError(f"a resting state places three fingers, got {root} and {target}")
+        self._goal = np.array(goal, dtype=np.int64)
+        self._target = int(rk.encode(*goal, self._base))
+        self._ar, self._index = _tree_arrays(int(rk.encode(*places, self._base)))
+        self.result: tuple[float, list[tuple]] | None = None
+        p = sorted(places)
+        h0 = float(rk.path_h(self._sc, p[0], p[1], p[2], self._goal)) if self._enterable() else math.inf
+        if math.isfinite(h0):
+            self._ar.heap_g[0] = h0
+        else:
+            self._ar.counts[rk.N_HEAP] = 0
+            self.result = (math.inf, [])
+
+    @property
+    def counter(self) -> int:  # type: ignore[override]
+        """States pushed so far (the twin's counter)."""
+        return int(self._ar.counts[self._rk.COUNTER])
+
+    @property
+    def expansions(self) -> int:
+        return int(self._ar.counts[self._rk.EXPANSIONS])
+
+    @property
+    def bound(self) -> float:
+        if self.result is not None:
+            return self.result[0]
+        return float(self._rk.frontier(self._ar))
+
+    def advance(self, max_expansions: int, deadline: float = math.inf) -> tuple[float, list[tuple]] | None:
+        if self.result is not None:
+            return self.result
+        rk = self._rk
+        self._ar, status, found = rk.path_advance(self._ar, self._index, self._model, self._sc, self._goal,
+                                                  self._target, int(max_expansions), float(deadline))
+        if status == rk.PATH_FOUND:
+            self.result = (float(self._ar.g[found]), _moves_of(self._ar, int(found)))
+        elif status == rk.PATH_NONE:
+            self.result = (math.inf, [])
         return self.result
 
 
@@ -347,9 +487,6 @@ class CompiledRestingTree(RestingTree):
     """
 
     def __init__(self, rules: LatticeRules, root: RestingKey, detaches: bool = True) -> None:
-        from numba import types
-        from numba.typed import Dict
-
         from . import _resting_kernels as rk
 
         self.rules = rules
@@ -362,28 +499,8 @@ class CompiledRestingTree(RestingTree):
         places = [*present, *(l + row for row in parks)]
         if len(places) != 3:
             raise ValueError(f"a resting start places three fingers, got {root}")
-        t = rules.tables
-        self._model = rk.RestingModel(
-            accessible=np.ascontiguousarray(t.accessible, dtype=np.bool_),
-            separated=np.ascontiguousarray(rules.separated, dtype=np.bool_),
-            pickup2=np.ascontiguousarray(t.pickup2, dtype=np.bool_),
-            pickup3=np.ascontiguousarray(t.pickup3, dtype=np.bool_),
-            clear=np.ascontiguousarray(rules.detach_clear_resting, dtype=np.bool_),
-            near=np.ascontiguousarray(rules.near, dtype=np.uint8),
-            attach=np.ascontiguousarray(rules.attach_cost_resting, dtype=np.float64),
-            detach_cost=float(rules.detach_cost))
-        key = int(rk.encode(*places, self._base))
-        size = 1024
-        self._ar = rk.TreeArrays(
-            key=np.zeros(size, np.int64), g=np.zeros(size), parent=np.full(size, -1, np.int64),
-            move=np.zeros((size, 3), np.int64), closed=np.zeros(size, np.bool_), heap_g=np.zeros(size),
-            heap_c=np.zeros(size, np.int64), heap_s=np.zeros(size, np.int64), seeds=np.zeros(size, np.int64),
-            counts=np.zeros(6, np.int64))
-        self._ar.key[0] = key
-        self._ar.counts[rk.N_STATES] = 1
-        self._ar.counts[rk.N_HEAP] = 1  # the root, cost 0, counter 0
-        self._index = Dict.empty(key_type=types.int64, value_type=types.int64)
-        self._index[key] = 0
+        self._model = resting_model(rules)[0]
+        self._ar, self._index = _tree_arrays(int(rk.encode(*places, self._base)))
         self._table = _empty_seed_table()
         self.derived: dict = {}
 
@@ -428,13 +545,7 @@ class CompiledRestingTree(RestingTree):
         state = self._index.get(code, -1)
         if state < 0 or not self._ar.closed[state]:
             raise KeyError(f"{key} is not a settled resting state")
-        out = []
-        ar = self._ar
-        while ar.parent[state] >= 0:
-            kind, a, b = ar.move[state].tolist()
-            out.append(("detach", a) if kind == 1 else ("attach", a, b))
-            state = int(ar.parent[state])
-        return out[::-1]
+        return _moves_of(self._ar, state)
 
 
 class _CompiledSeedView(Sequence):

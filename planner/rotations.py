@@ -44,7 +44,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
-from .resting import CompiledRestingTree, RestingLifts, RestingPath, RestingTree, resting_root
+from .resting import CompiledRestingPath, CompiledRestingTree, RestingLifts, RestingTree, resting_root
 from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
@@ -193,7 +193,7 @@ class StableRotationPlanner(PlannerSettings):
         at the closed form's cost (exact where resting detaches never pay, and no dearer than any
         way to the same lift state). Its "no plan" is final. Where its plan's resting moves have a
         legal order it is optimal; where they have none, that lift state's least cost with the
-        obstacles is searched (:class:`~planner.resting.RestingPath`, a chunk at a time: its open
+        obstacles is searched (:class:`~planner.resting.CompiledRestingPath`, a chunk at a time: its open
         bound, then its cost, replaces the straight cost) and the search runs again. Returns
         ``(actions, cost, search)``, ``(None, inf, search)`` for no plan or a spent budget, else
         ``None`` (the caller searches the resting phase state by state: also where more than
@@ -247,13 +247,13 @@ class StableRotationPlanner(PlannerSettings):
                 stats["resting_paths"] = len(lifts.paths) - kept_paths
                 return None  # the lower bounds are far off here: the resting phase state by state
             if path is None:
-                path = lifts.paths[row] = RestingPath(self.rules, root, lifts.key_of(row))
+                path = lifts.paths[row] = CompiledRestingPath(self.rules, root, lifts.key_of(row))
                 chunk = 64
             else:
                 chunk = 4 * path.counter + 64
-            settled = len(path.closed)
+            settled = path.expansions
             path.advance(chunk, deadline)
-            expansions += len(path.closed) - settled  # its states count toward the budget too
+            expansions += path.expansions - settled  # its states count toward the budget too
             if expansions >= self.max_expansions:
                 stats["bounded_search"] = "budget exhausted"
                 search.exhausted = f"budget exhausted: {self.max_expansions} expansions"

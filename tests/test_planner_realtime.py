@@ -18,12 +18,15 @@ from planner.bench import random_walk_starts as random_walk_states
 from planner.graph import StableRotationGraph
 from planner.plan import labelled_actions
 from planner.resting import (
+    CompiledRestingPath,
     CompiledRestingTree,
     RestingLifts,
     RestingPath,
     RestingTree,
     resting_moves,
     resting_root,
+    straight_cost,
+    straight_costs,
 )
 
 from strategies import random_planar_object, small_model
@@ -184,7 +187,9 @@ def test_resting_path_matches_the_whole_resting_tree(model):
     """:class:`RestingPath` (A* from a resting start to one resting state, with the fingers as
     obstacles of each other) against the Dijkstra tree over every resting state grown to the
     end: the same least cost, ``inf`` where the tree never reaches the target, moves that replay
-    at that cost; run in chunks, its open bound never exceeds the cost."""
+    at that cost; run in chunks, its open bound never exceeds the cost. Its numba twin
+    (:class:`CompiledRestingPath`) runs beside it in the same chunks: the same open bound,
+    states pushed and expanded after every chunk, the same cost and moves."""
     rules = LatticeRules(model, 0.01)
     graph = StableRotationGraph(rules)
     rng = np.random.default_rng(17 + model.n_samples)
@@ -199,10 +204,15 @@ def test_resting_path_matches_the_whole_resting_tree(model):
             target = lifts_of.key_of(row)
             want = reached.get(target, math.inf)
             path = RestingPath(rules, root, target)
+            fast = CompiledRestingPath(rules, root, target)
             bounds = []
             while path.result is None:
+                assert (fast.result is None and fast.bound == path.bound and fast.counter == path.counter
+                        and fast.expansions == path.expansions), (root, target)
                 bounds.append(path.bound)
                 path.advance(3)
+                fast.advance(3)
+            assert fast.result == path.result, (root, target)
             cost, moves = path.result
             assert all(b <= cost + 1e-9 * max(1.0, cost) for b in bounds)
             chunked += len(bounds) > 1
@@ -219,6 +229,18 @@ def test_resting_path_matches_the_whole_resting_tree(model):
             assert key == target and math.isclose(total, cost, rel_tol=1e-9, abs_tol=1e-9)
             compared += 1
     assert compared >= 10 and chunked >= 3, (compared, unreachable, chunked)
+
+
+def test_straight_cost_matrix_matches_the_per_place_costs(model):
+    """:func:`straight_costs` (the matrix the compiled resting path reads) against
+    :func:`straight_cost` for every pair of places; some entries finite, some not."""
+    rules = LatticeRules(model, 0.01)
+    table = straight_costs(rules)
+    n = 2 * rules.n_samples + 3
+    assert table.shape == (n, n)
+    want = np.array([[straight_cost(rules, p, w) for w in range(n)] for p in range(n)])
+    assert np.array_equal(table, want)
+    assert np.isfinite(want).any() and np.isinf(want).any()
 
 
 def _reference(model, w_rot: float) -> StableRotationPlanner:
