@@ -54,11 +54,12 @@ def _exercise_gait() -> None:
 def _exercise_search() -> None:
     """The compiled search: a query from the rest start (lift states ordered by the gait table),
     then from the first resting state of its plan after the rest start (lift states in closed
-    form, :func:`planner._search_kernels.lift_select`), and that state's resting phase grown
-    state by state (:class:`planner.resting.CompiledRestingTree`)."""
+    form, :func:`planner._search_kernels.lift_select`), that state's resting phase grown
+    state by state (:class:`planner.resting.CompiledRestingTree`), and the resting path from the
+    rest start to the plan's lift state (:class:`planner.resting.CompiledRestingPath`)."""
     from ._search_kernels import read_clock
     from .held import seed_orders
-    from .resting import CompiledRestingTree, resting_root
+    from .resting import CompiledRestingPath, CompiledRestingTree, resting_root
     from .rotations import StableRotationPlanner
 
     read_clock()  # called from Python by prepare(), and from the search
@@ -73,6 +74,11 @@ def _exercise_search() -> None:
         tree.grow(4 * planner.rules.detach_cost)
         tree.frontier()
         seed_orders(tree, planner.gait, planner.graph, range(0, 1))
+    lift = [s for s in plan.states if s.resting][-1]  # the last resting state: a lift state
+    rules = planner.rules
+    path = CompiledRestingPath(rules, resting_root(rules, rules.initial_state()), resting_root(rules, lift))
+    path.advance(1 << 20)
+    path.bound  # noqa: B018 - compiles the frontier read
 
 
 #: The planner's kernel groups.
@@ -81,7 +87,8 @@ GAIT = KernelGroup("gait", ("planner._kernels:backward_gait_dijkstra", "planner.
 SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner._search_kernels:seed_table_values",
                                 "planner._search_kernels:seed_orders", "planner._search_kernels:lift_select",
                                 "planner._search_kernels:read_clock", "planner._resting_kernels:grow",
-                                "planner._resting_kernels:frontier"),
+                                "planner._resting_kernels:frontier", "planner._resting_kernels:path_advance",
+                                "planner._resting_kernels:path_h"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
 PLANNER_GROUPS = (GAIT, SEARCH)
 #: Every kernel group, in the order they are compiled.
