@@ -229,19 +229,24 @@ class CompiledSearch(SearchQuery):
         """The kernel's lift-state arguments from a closed-form resting phase with the gait table:
         the ``self.lift_take`` lift states of least ``f`` bound (the bounds of
         :func:`seed_orders`) in that order, found in one pass over every lift state
-        (:func:`planner._search_kernels.lift_select`), and the next one's bound as the frontier
-        (the kernel asks for more past it)."""
+        (:func:`planner._search_kernels.lift_select`, its answer kept on ``tree`` per goal offset
+        and count: the rounds of one bounded query and later goals at the same offset read it
+        again), and the next one's bound as the frontier (the kernel asks for more past it)."""
         graph, gait, rules = self.graph, self.gait, self.rules
         d = self.goal_index - start.k
         values, by_slot, group_extra = lift_gait_row(graph, gait, d)
         lifts, groups = tree.lifts, lift_groups(graph)
-        chosen, g, lower, park, nxt = kernels.lift_select(
-            lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, tree.clear, rules.attach_cost_resting,
-            rules.detach_cost,
-            values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples, d,
-            self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra,
-            tree.reparks, rules.tables.accessible, rules.detach_clear_resting, graph.kernel_arrays, self._gait_table(),
-            lookahead_memo(graph, gait))
+        known_select = tree.selected.get((d, self.lift_take))
+        if known_select is None:
+            known_select = tree.selected[(d, self.lift_take)] = kernels.lift_select(
+                lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, tree.clear, rules.attach_cost_resting,
+                rules.detach_cost,
+                values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples,
+                d, self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra,
+                tree.reparks, rules.tables.accessible, rules.detach_clear_resting, graph.kernel_arrays,
+                self._gait_table(), lookahead_memo(graph, gait))
+        chosen, g, lower, park, nxt = known_select
+        g, lower = g.copy(), lower.copy()  # the overrides below change them; the kept answer stays
         if tree.overrides:  # lift states whose least cost with the obstacles is known: that cost
             for j, row in enumerate(chosen.tolist()):
                 known = tree.overrides.get(row)

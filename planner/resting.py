@@ -341,24 +341,24 @@ class CompiledRestingPath(RestingPath):
             raise ValueError(f"a resting state places three fingers, got {root} and {target}")
         self._goal = np.array(goal, dtype=np.int64)
         self._target = int(rk.encode(*goal, self._base))
-        self._ar, self._index = _tree_arrays(int(rk.encode(*places, self._base)))
         self.result: tuple[float, list[tuple]] | None = None
         p = sorted(places)
         h0 = float(rk.path_h(self._sc, p[0], p[1], p[2], self._goal)) if self._enterable() else math.inf
-        if math.isfinite(h0):
-            self._ar.heap_g[0] = h0
-        else:
-            self._ar.counts[rk.N_HEAP] = 0
+        if not math.isfinite(h0):  # unreachable at once: no arrays
             self.result = (math.inf, [])
+            self._ar = None
+            return
+        self._ar, self._index = _tree_arrays(int(rk.encode(*places, self._base)))
+        self._ar.heap_g[0] = h0
 
     @property
     def counter(self) -> int:  # type: ignore[override]
         """States pushed so far (the twin's counter)."""
-        return int(self._ar.counts[self._rk.COUNTER])
+        return int(self._ar.counts[self._rk.COUNTER]) if self._ar is not None else 0
 
     @property
     def expansions(self) -> int:
-        return int(self._ar.counts[self._rk.EXPANSIONS])
+        return int(self._ar.counts[self._rk.EXPANSIONS]) if self._ar is not None else 0
 
     @property
     def bound(self) -> float:
@@ -669,6 +669,9 @@ class RestingLifts:
         #: lift state rows whose straight moves have no legal order, searched with the obstacles
         #: (:class:`RestingPath`): ``row -> (cost or lower bound so far, resting moves or None)``
         self.overrides: dict[int, tuple[float, list[tuple] | None]] = {}
+        #: :func:`planner._search_kernels.lift_select`'s answers per ``(goal offset, count)``: they
+        #: read the closed form's costs and the gait table, not the overrides
+        self.selected: dict[tuple[int, int], tuple] = {}
         #: their searches, kept to run on
         self.paths: dict[int, RestingPath] = {}
         present, parks = root
