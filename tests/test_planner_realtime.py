@@ -183,6 +183,32 @@ def test_bounded_resting_queries_match_the_resting_tree(model):
     assert kinds.get("optimal", 0) >= 5, kinds
 
 
+def test_kept_lift_selections_answer_as_a_fresh_search(model):
+    """The bounded search keeps ``lift_select``'s answer per goal offset on a start's closed form
+    (its rounds and later goals at the same offset read it again, whatever lift states were
+    searched with the obstacles meanwhile): two goals in one lattice cell, then the first again,
+    from each resting start where fingers can meet, against the same queries with nothing kept.
+    The same costs, and the kept answers were read again."""
+    rules = LatticeRules(model, 0.01)
+    kept, fresh = StableRotationPlanner(model), StableRotationPlanner(model)
+    rng = np.random.default_rng(5 + model.n_samples)
+    dtheta, asked = rules.dtheta, 0
+    for state, goal in random_walk_states(rules, rng, episodes=20):
+        if not state.resting or kept.graph.resting_is_simple(resting_root(rules, state)):
+            continue
+        cell = math.floor(goal / dtheta)
+        for theta in ((cell + 0.3) * dtheta, (cell + 0.7) * dtheta, (cell + 0.3) * dtheta):
+            a = kept.plan(theta, start=state)
+            fresh._bound_lifts.clear()  # nothing kept: lift_select runs again, no override known
+            b = fresh.plan(theta, start=state)
+            assert a.found == b.found, (state, theta)
+            if a.found:
+                assert math.isclose(a.cost, b.cost, rel_tol=1e-12, abs_tol=1e-12), (state, theta)
+            asked += a.stats.get("bounded_search") is not None
+    selections = sum(len(lifts.selected) for lifts in kept._bound_lifts.values())
+    assert asked >= 6 and 0 < selections < asked, (asked, selections)
+
+
 def test_resting_path_matches_the_whole_resting_tree(model):
     """:class:`RestingPath` (A* from a resting start to one resting state, with the fingers as
     obstacles of each other) against the Dijkstra tree over every resting state grown to the
