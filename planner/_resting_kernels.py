@@ -21,6 +21,8 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+from numba import types
+from numba.typed import Dict
 
 from ._kernels import JIT
 from ._search_kernels import read_clock
@@ -72,6 +74,22 @@ def encode(a, b, c, base):
     if a > b:
         a, b = b, a
     return (a * base + b) * base + c
+
+
+@njit
+def new_index(key: int):
+    """A typed ``int64 → int64`` dict holding ``key → 0`` (the root's state), made in compiled
+    code: a typed dict's methods called from Python compile once per process (about a second
+    on 2 cores), this function loads from numba's cache."""
+    index = Dict.empty(key_type=types.int64, value_type=types.int64)
+    index[key] = 0
+    return index
+
+
+@njit
+def state_of(index, key: int) -> int:
+    """The state of ``key`` in ``index``, −1 where it has none (compiled: see :func:`new_index`)."""
+    return index[key] if key in index else -1  # noqa: SIM401 - as in path_advance
 
 
 @njit

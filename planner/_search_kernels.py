@@ -293,6 +293,19 @@ def seed_select(f: np.ndarray, rest: np.ndarray, n_rest: int, take: int) -> np.n
 
 
 @njit
+def new_memo():
+    """An empty typed ``int64 → float64`` dict (the lookahead memo), made in compiled code: a
+    typed dict's methods called from Python compile once per process, this loads from cache."""
+    return Dict.empty(key_type=types.int64, value_type=types.float64)
+
+
+@njit
+def memo_size(memo) -> int:
+    """``len(memo)`` in compiled code (from Python it compiles once per process)."""
+    return len(memo)
+
+
+@njit
 def read_clock() -> float:
     """``time.perf_counter()`` from compiled code. Numba compiles its object-mode block once per
     process, on the first call (tenths of a second; its on-disk cache does not keep it), and

@@ -18,7 +18,6 @@ import weakref
 from typing import Any
 
 import numpy as np
-from numba import types
 from numba.typed import Dict
 
 from micromanip_env.lattice import LatticeRules, LatticeState
@@ -137,9 +136,9 @@ def lookahead_memo(graph: StableRotationGraph, gait: GaitHeuristic) -> Dict:
     cached = _MEMOS.get(graph)
     if cached is not None and cached[0] is gait:
         cached[2][0] += 1
-        if cached[2][0] % 1024 or len(cached[1]) <= _MEMO_SIZE:  # (its size asked now and then: len is slow)
+        if cached[2][0] % 1024 or kernels.memo_size(cached[1]) <= _MEMO_SIZE:  # its size asked now and then
             return cached[1]
-    cached = _MEMOS[graph] = (gait, Dict.empty(key_type=types.int64, value_type=types.float64), [0])
+    cached = _MEMOS[graph] = (gait, kernels.new_memo(), [0])
     return cached[1]
 
 

@@ -135,9 +135,6 @@ def resting_model(rules: LatticeRules):
 def _tree_arrays(key: int, size: int = 1024):
     """Empty :class:`planner._resting_kernels.TreeArrays` holding the root ``key`` (state 0,
     cost 0, on the heap with counter 0) and its index."""
-    from numba import types
-    from numba.typed import Dict
-
     from . import _resting_kernels as rk
 
     ar = rk.TreeArrays(
@@ -148,9 +145,7 @@ def _tree_arrays(key: int, size: int = 1024):
     ar.key[0] = key
     ar.counts[rk.N_STATES] = 1
     ar.counts[rk.N_HEAP] = 1
-    index = Dict.empty(key_type=types.int64, value_type=types.int64)
-    index[key] = 0
-    return ar, index
+    return ar, rk.new_index(key)
 
 
 def _moves_of(ar, state: int) -> list[tuple]:
@@ -542,7 +537,7 @@ class CompiledRestingTree(RestingTree):
         present, parks = key
         l = self.rules.n_samples
         code = int(self._rk.encode(*[*present, *(l + row for row in parks)], self._base))
-        state = self._index.get(code, -1)
+        state = int(self._rk.state_of(self._index, code))
         if state < 0 or not self._ar.closed[state]:
             raise KeyError(f"{key} is not a settled resting state")
         return _moves_of(self._ar, state)

@@ -138,7 +138,7 @@ class StableRotationPlanner(PlannerSettings):
                 if self.graph.resting_detach_useless:  # other resting starts: their lift states' gait values
                     for d in gait_offsets(self.gait, 0):
                         lift_gait_row(self.graph, self.gait, d)
-                    lookahead_memo(self.graph, self.gait)  # (a first typed dict compiles its methods)
+                    lookahead_memo(self.graph, self.gait)  # made now, not in the first query
             self._warm_other_start(float(warm_up[0]))
         return time.perf_counter() - t0
 

@@ -57,12 +57,13 @@ def _exercise_search() -> None:
     form, :func:`planner._search_kernels.lift_select`), that state's resting phase grown
     state by state (:class:`planner.resting.CompiledRestingTree`), and the resting path from the
     rest start to the plan's lift state (:class:`planner.resting.CompiledRestingPath`)."""
-    from ._search_kernels import read_clock
+    from ._search_kernels import memo_size, new_memo, read_clock
     from .held import seed_orders
     from .resting import CompiledRestingPath, CompiledRestingTree, resting_root
     from .rotations import StableRotationPlanner
 
     read_clock()  # called from Python by prepare(), and from the search
+    memo_size(new_memo())  # the lookahead memo's size, asked now and then
     planner = StableRotationPlanner(exercise_model())
     plan = planner.plan(math.radians(100))
     later = [s for s in plan.states[1:] if s.resting]
@@ -73,6 +74,7 @@ def _exercise_search() -> None:
         tree = CompiledRestingTree(planner.rules, resting_root(planner.rules, later[0]), True)
         tree.grow(4 * planner.rules.detach_cost)
         tree.frontier()
+        tree.moves_to(resting_root(planner.rules, later[0]))
         seed_orders(tree, planner.gait, planner.graph, range(0, 1))
     lift = [s for s in plan.states if s.resting][-1]  # the last resting state: a lift state
     rules = planner.rules
@@ -88,7 +90,9 @@ SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner.
                                 "planner._search_kernels:seed_orders", "planner._search_kernels:lift_select",
                                 "planner._search_kernels:read_clock", "planner._resting_kernels:grow",
                                 "planner._resting_kernels:frontier", "planner._resting_kernels:path_advance",
-                                "planner._resting_kernels:path_h"),
+                                "planner._resting_kernels:path_h", "planner._resting_kernels:new_index",
+                                "planner._resting_kernels:state_of", "planner._search_kernels:new_memo",
+                                "planner._search_kernels:memo_size"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
 PLANNER_GROUPS = (GAIT, SEARCH)
 #: Every kernel group, in the order they are compiled.
