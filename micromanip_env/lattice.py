@@ -291,8 +291,8 @@ class LatticeRules:
         if not parked:
             return True
         l = self.n_samples
-        rolled = [(j - direction) % l for j in state.contacts if j is not None]
-        return not (self.near[np.ix_(rolled, parked)] & CLOSE).any()
+        near = self.near
+        return not any(near[(j - direction) % l, q] & CLOSE for j in state.contacts if j is not None for q in parked)
 
     def _rolled(self, state: LatticeState, direction: int) -> LatticeState:
         k = state.k + direction
