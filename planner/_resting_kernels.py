@@ -259,8 +259,8 @@ def _decode(key, base, l, places) -> int:
 def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, deadline: float,
          max_settle: int) -> TreeArrays:
     """Settle every state of cost ≤ ``limit`` (at most ``max_settle`` of them; stop early past
-    ``deadline``, a ``time.perf_counter`` value, read every 256 states): the twin's ``grow`` and
-    ``settle_one``. Returns the arrays (grown where full)."""
+    ``deadline``, a ``time.perf_counter`` value): the twin's ``grow`` and
+    ``settle_one``. Returns the arrays (grown where full); the clock is read every 32 states."""
     l = md.attach.shape[1]
     base = 2 * l + 3
     settled = 0
@@ -293,7 +293,7 @@ def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, 
             ng = g + out_cost[m]
             st, heap = _push(st, heap, counts, index, out_key[m], ng, ng, s, out_move[m, 0], out_move[m, 1],
                              out_move[m, 2])
-        if settled % 256 == 0 and read_clock() > deadline:
+        if settled % 32 == 0 and read_clock() > deadline:  # a state relaxes up to 3 + 3·l moves
             break
     return TreeArrays(st[0], st[1], st[2], st[3], st[4], heap[0], heap[1], heap[2], seeds, counts)
 

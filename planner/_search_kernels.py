@@ -39,6 +39,10 @@ MOVE_START, MOVE_LIFT, MOVE_HDETACH, MOVE_HATTACH, MOVE_GOAL = 0, 1, 2, 3, 4
 _POOL = 32  #: lift states selected per release round (as the twin's ``argpartition`` chunks)
 _FRONT = 8  #: attach-batch edges put in order at a time (most batches release only their first few)
 _FIRST_RUNS = 16  #: runs of lift states of least bound that :func:`lift_select` visits first
+#: the clock is read every 256 expansions, and sooner once this many edges (lift-state releases
+#: included) were relaxed since: an expansion of a 2-finger state on a or c relaxes hundreds, and
+#: 256 of them took up to 50 ms
+_CLOCK_EDGES = 1024
 
 
 class HeldGraph(NamedTuple):
@@ -364,6 +368,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     heap.pop()
     counter = 0
     relaxed = 0
+    clock_relaxed = 0  # edges relaxed when the clock was last read
     expansions = 0
     found = inf
     goal_parent = -1
@@ -384,6 +389,11 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     edge_idx = np.empty(64, dtype=np.int64)
     edge_cost = np.empty(64)
     while True:
+        if relaxed - clock_relaxed >= _CLOCK_EDGES:  # releases and expansions that relax many edges
+            clock_relaxed = relaxed
+            if read_clock() > deadline:
+                status = OUT_OF_TIME
+                break
         # -- the next settled lift state's f (the twin's _next_settled_f) -----------------------
         pre = inf
         while not use_order:
@@ -503,6 +513,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             status = OUT_OF_EXPANSIONS
             break
         if expansions % 256 == 0:
+            clock_relaxed = relaxed
             now = read_clock()
             if now > deadline:
                 status = OUT_OF_TIME

@@ -315,12 +315,13 @@ class StableRotationPlanner(PlannerSettings):
             if bounded[0] is None and bounded[2].exhausted:
                 self.oracle_stats["budget_exhausted"] += 1
             return float(bounded[1])
+        tree = self._oracle_tree(start) if start.resting else None  # made within the budget
         search = CompiledSearch(
             self.rules, graph, bounds, use_heuristic=self.heuristic, max_expansions=self.max_expansions,
             time_budget=max(1e-3, self.time_budget - (time.perf_counter() - t0)), gait=gait,
         )
         search.cost_only = True
-        result = search.run(start, self._oracle_tree(start) if start.resting else None)
+        result = search.run(start, tree)
         if result is None:
             if search.exhausted:
                 self.oracle_stats["budget_exhausted"] += 1
@@ -351,12 +352,13 @@ class StableRotationPlanner(PlannerSettings):
                 actions, cost, search = bounded
                 result = None if actions is None else (actions, cost)
             else:
+                tree = self._tree(start) if start.resting else None  # made within the budget
                 search = self.query_type(
                     self.rules, graph, bounds, use_heuristic=self.heuristic,
                     max_expansions=self.max_expansions,
                     time_budget=max(1e-3, self.time_budget - (time.perf_counter() - t0)), gait=gait,
                 )
-                result = search.run(start, self._tree(start) if start.resting else None)
+                result = search.run(start, tree)
         finally:
             if collecting:
                 gc.enable()
