@@ -389,11 +389,6 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     edge_idx = np.empty(64, dtype=np.int64)
     edge_cost = np.empty(64)
     while True:
-        if relaxed - clock_relaxed >= _CLOCK_EDGES:  # releases and expansions that relax many edges
-            clock_relaxed = relaxed
-            if read_clock() > deadline:
-                status = OUT_OF_TIME
-                break
         # -- the next settled lift state's f (the twin's _next_settled_f) -----------------------
         pre = inf
         while not use_order:
@@ -445,6 +440,11 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         if found <= min(top, pre, seed_cost):
             status = FOUND if found < inf else NO_PLAN
             break
+        if relaxed - clock_relaxed >= _CLOCK_EDGES:  # releases and expansions that relax many edges
+            clock_relaxed = relaxed
+            if read_clock() > deadline:
+                status = OUT_OF_TIME
+                break
         # -- release a lift state into the held search (the twin's _enter_held) ------------------
         if pre < inf and pre <= top:
             i = seed_order[cursor] if use_order else pool[cursor]

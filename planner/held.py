@@ -27,7 +27,7 @@ from .graph import StableRotationGraph
 from .heuristic import GaitHeuristic
 from .plan import GOAL_EPS, QueryBounds, labelled_actions
 from .query import SearchQuery
-from .resting import RestingLifts, RestingTree, lift_grasps, resting_root
+from .resting import SELECTED_KEPT, RestingLifts, RestingTree, lift_grasps, resting_root
 
 __all__ = ["CompiledSearch", "gait_offsets", "seed_columns", "seed_orders"]
 
@@ -237,6 +237,8 @@ class CompiledSearch(SearchQuery):
         lifts, groups = tree.lifts, lift_groups(graph)
         known_select = tree.selected.get((d, self.lift_take))
         if known_select is None:
+            while len(tree.selected) >= SELECTED_KEPT:
+                tree.selected.pop(next(iter(tree.selected)))
             known_select = tree.selected[(d, self.lift_take)] = kernels.lift_select(
                 lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, tree.clear, rules.attach_cost_resting,
                 rules.detach_cost,

@@ -89,6 +89,25 @@ def straight_cost(rules: LatticeRules, place: int, want: int) -> float:
     return straight_cost(rules, place, row) + rules.detach_cost
 
 
+def check_key(name: str, key: RestingKey) -> None:
+    """A resting key as :func:`resting_root` makes it: sorted contacts, sorted park rows, three
+    fingers; else ``ValueError`` naming ``name``."""
+    present, parks = key
+    if len(present) + len(parks) != 3 or list(present) != sorted(present) or list(parks) != sorted(parks):
+        raise ValueError(f"{name} must be a resting key (sorted contacts, sorted park rows, three fingers), "
+                         f"got {key!r}")
+
+
+def added(values) -> float:
+    """The sum of ``values`` added left to right from ``0.0``, as the kernels add (the builtin
+    ``sum`` of floats compensates its rounding from Python 3.12 on, and ties would then break
+    otherwise than in the compiled twins)."""
+    total = 0.0
+    for v in values:
+        total += v
+    return total
+
+
 def straight_costs(rules: LatticeRules) -> np.ndarray:
     """:func:`straight_cost` for every pair of places, ``(2l + 3, 2l + 3)`` (places as in
     :attr:`LatticeRules.near`: ``[place, want]``), in the same arithmetic."""
@@ -109,6 +128,8 @@ def straight_costs(rules: LatticeRules) -> np.ndarray:
 
 
 _RESTING_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: lift selections a closed form keeps (:attr:`RestingLifts.selected`)
+SELECTED_KEPT = 256
 
 
 def resting_model(rules: LatticeRules):
@@ -214,6 +235,8 @@ class RestingPath:
     """
 
     def __init__(self, rules: LatticeRules, root: RestingKey, target: RestingKey) -> None:
+        check_key("root", root)
+        check_key("target", target)
         self.rules, self.root, self.target = rules, root, target
         l = rules.n_samples
         self._goal = [*target[0], *(l + row for row in target[1])]
@@ -265,7 +288,7 @@ class RestingPath:
     def _h(self, key: RestingKey) -> float:
         l = self.rules.n_samples
         places = [*key[0], *(l + row for row in key[1])]
-        return min(sum(straight_cost(self.rules, p, t) for p, t in zip(places, order, strict=True))
+        return min(added(straight_cost(self.rules, p, t) for p, t in zip(places, order, strict=True))
                    for order in itertools.permutations(self._goal))
 
     @property
@@ -320,11 +343,15 @@ class CompiledRestingPath(RestingPath):
     """:class:`RestingPath` run by a numba kernel (:func:`planner._resting_kernels.path_advance`,
     the A* its plain twin): the same states expanded in the same order, the same cost and
     moves, the same open bound between runs; the planner's search of one lift state's resting
-    phase (:meth:`~planner.rotations.StableRotationPlanner._bounded_query`)."""
+    phase (:meth:`~planner.rotations.StableRotationPlanner._bounded_query`). Its states live in
+    the kernel's arrays: it has the twin's :attr:`result`, :attr:`bound`, :attr:`counter` and
+    :attr:`expansions`, not its ``best``, ``parent``, ``closed`` and ``heap``."""
 
     def __init__(self, rules: LatticeRules, root: RestingKey, target: RestingKey) -> None:
         from . import _resting_kernels as rk
 
+        check_key("root", root)
+        check_key("target", target)
         self.rules, self.root, self.target = rules, root, target
         self._rk = rk
         self._model, self._sc = resting_model(rules)
@@ -332,8 +359,6 @@ class CompiledRestingPath(RestingPath):
         self._base = 2 * l + 3
         places = [*root[0], *(l + row for row in root[1])]
         goal = [*target[0], *(l + row for row in target[1])]
-        if len(places) != 3 or len(goal) != 3:
-            raise ValueError(f"a resting state places three fingers, got {root} and {target}")
         self._goal = np.array(goal, dtype=np.int64)
         self._target = int(rk.encode(*goal, self._base))
         self.result: tuple[float, list[tuple]] | None = None
@@ -442,7 +467,7 @@ class RestingTree:
         while self.frontier() <= limit and self.heap:
             self.settle_one()
             count += 1
-            if count % 256 == 0 and time.perf_counter() > deadline:
+            if count % 32 == 0 and time.perf_counter() > deadline:  # as the kernel
                 return
 
     def settle_one(self) -> None:
@@ -665,7 +690,8 @@ class RestingLifts:
         #: (:class:`RestingPath`): ``row -> (cost or lower bound so far, resting moves or None)``
         self.overrides: dict[int, tuple[float, list[tuple] | None]] = {}
         #: :func:`planner._search_kernels.lift_select`'s answers per ``(goal offset, count)``: they
-        #: read the closed form's costs and the gait table, not the overrides
+        #: read the closed form's costs and the gait table, not the overrides (at most
+        #: :data:`SELECTED_KEPT`, the oldest dropped first)
         self.selected: dict[tuple[int, int], tuple] = {}
         #: their searches, kept to run on
         self.paths: dict[int, RestingPath] = {}
@@ -858,7 +884,7 @@ class RestingLifts:
             targets = [int(x) for x in self._lifts["targets"][row] if x >= 0]
             free = None if self.tri[row] else int(self._lifts["free"][row])
         fingers = [f for f in range(3) if f != free]
-        best = min(itertools.permutations(fingers), key=lambda order: sum(map(to, order, targets)))
+        best = min(itertools.permutations(fingers), key=lambda order: added(map(to, order, targets)))
         assigned = dict(zip(best, targets, strict=True))
         if repark is not None:
             assigned[free] = repark

@@ -257,6 +257,18 @@ def test_resting_path_matches_the_whole_resting_tree(model):
     assert compared >= 10 and chunked >= 3, (compared, unreachable, chunked)
 
 
+@pytest.mark.parametrize("path_type", [RestingPath, CompiledRestingPath])
+def test_resting_path_rejects_keys_it_cannot_search(path_type):
+    """A root or target that is not a resting key (unsorted contacts or parks, other than three
+    fingers) is refused with the field named, by both twins alike."""
+    rules = LatticeRules(small_model("b", 20), 0.01)
+    good = resting_root(rules, rules.initial_state())
+    for root, target, field in ((((5, 2), (3,)), good, "root"), (good, ((1, 4), (22, 20)), "target"),
+                                (good, ((1, 4), ()), "target")):
+        with pytest.raises(ValueError, match=f"^{field} must be a resting key"):
+            path_type(rules, root, target)
+
+
 def test_straight_cost_matrix_matches_the_per_place_costs(model):
     """:func:`straight_costs` (the matrix the compiled resting path reads) against
     :func:`straight_cost` for every pair of places; some entries finite, some not."""
