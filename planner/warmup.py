@@ -90,7 +90,8 @@ SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner.
                                 "planner._search_kernels:seed_orders", "planner._search_kernels:lift_select",
                                 "planner._search_kernels:read_clock", "planner._resting_kernels:grow",
                                 "planner._resting_kernels:frontier", "planner._resting_kernels:path_advance",
-                                "planner._resting_kernels:path_h", "planner._resting_kernels:new_index",
+                                "planner._resting_kernels:path_h", "planner._resting_kernels:encode",
+                                "planner._resting_kernels:new_index",
                                 "planner._resting_kernels:state_of", "planner._search_kernels:new_memo",
                                 "planner._search_kernels:memo_size"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
