@@ -548,6 +548,26 @@ class CompiledRestingTree(RestingTree):
         """Settled lift states in order of cost: ``(g, key)`` (a view: an item is decoded when read)."""
         return _CompiledSeedView(self)
 
+    def seed_table(self, graph) -> dict[str, np.ndarray]:
+        """:meth:`RestingTree.seed_table` read from the kernel's arrays at once (the same rows)."""
+        done, n = len(self._table["g"]), int(self._ar.counts[self._rk.N_SEEDS])
+        if done < n:
+            states = self._ar.seeds[done:n]
+            code = self._ar.key[states]
+            base, l = self._base, self.rules.n_samples
+            p0, p1, p2 = code // (base * base), (code // base) % base, code % base  # sorted: contacts first
+            tri = p2 < l
+            row3 = graph.tri_lookup[p0, p1, np.where(tri, p2, 0)]
+            row2 = graph.pair_lookup[p0, p1]
+            add = {"g": self._ar.g[states], "tri": tri,
+                   "node": np.where(tri, graph.tri_chain[row3], graph.pair_chain[row2]),
+                   "pos": np.where(tri, graph.tri_pos[row3], graph.pair_pos[row2]),
+                   "park": np.where(tri, -1, p2 - l)}
+            for name, values in add.items():
+                old = self._table[name]
+                self._table[name] = np.concatenate([old, values.astype(old.dtype)])
+        return self._table
+
     def frontier(self) -> float:
         return float(self._rk.frontier(self._ar))
 

@@ -134,7 +134,7 @@ def test_resting_starts_where_fingers_meet_use_the_resting_tree(model):
 def test_compiled_resting_tree_matches_its_python_twin(model, detaches):
     """:class:`CompiledRestingTree` (the numba kernel) against :class:`RestingTree` from random
     resting starts, grown in steps: the same lift states in the same order with the same costs,
-    the same counts, frontier and moves."""
+    the same counts, frontier and moves, the same seed table after every step."""
     rules = LatticeRules(model, 0.01)
     rng = np.random.default_rng(model.n_samples + 3 + detaches)
     graph = StableRotationGraph(rules)
@@ -148,6 +148,8 @@ def test_compiled_resting_tree_matches_its_python_twin(model, detaches):
             assert list(tree.seeds) == twin.seeds and tree.seeds[-1:] == twin.seeds[-1:], root
             assert (tree.size, tree.expansions, tree.relaxed) == (twin.size, twin.expansions, twin.relaxed)
             assert tree.frontier() == twin.frontier()
+            for name in ("g", "tri", "node", "pos", "park"):  # the seed table extended as the tree grows
+                np.testing.assert_array_equal(tree.seed_table(graph)[name], twin.seed_table(graph)[name])
         if math.isfinite(twin.frontier()):
             twin.settle_one()
             tree.settle_one()
