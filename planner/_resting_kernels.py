@@ -246,6 +246,12 @@ def _moves(md: RestingModel, places, n_present, detaches, out_key, out_cost, out
 
 
 @njit
+def _move_buffers(l: int):
+    """The buffers :func:`_moves` writes into (at most ``3 + 3·l`` moves)."""
+    return np.empty(3 + 3 * l, np.int64), np.empty(3 + 3 * l), np.empty((3 + 3 * l, 3), np.int64)
+
+
+@njit
 def _decode(key, base, l, places) -> int:
     """Write the sorted places of ``key`` into ``places``; returns how many are contacts."""
     places[0], places[1], places[2] = key // (base * base), (key // base) % base, key % base
@@ -265,7 +271,7 @@ def grow(ar: TreeArrays, index, md: RestingModel, detaches: bool, limit: float, 
     base = 2 * l + 3
     settled = 0
     places = np.empty(3, np.int64)
-    out_key, out_cost, out_move = np.empty(3 + 3 * l, np.int64), np.empty(3 + 3 * l), np.empty((3 + 3 * l, 3), np.int64)
+    out_key, out_cost, out_move = _move_buffers(l)
     st = (ar.key, ar.g, ar.parent, ar.move, ar.closed)
     heap = (ar.heap_g, ar.heap_c, ar.heap_s)
     seeds, counts = ar.seeds, ar.counts
@@ -328,7 +334,7 @@ def path_advance(ar: TreeArrays, index, md: RestingModel, sc: np.ndarray, goal: 
     base = 2 * l + 3
     places = np.empty(3, np.int64)
     nxt = np.empty(3, np.int64)
-    out_key, out_cost, out_move = np.empty(3 + 3 * l, np.int64), np.empty(3 + 3 * l), np.empty((3 + 3 * l, 3), np.int64)
+    out_key, out_cost, out_move = _move_buffers(l)
     st = (ar.key, ar.g, ar.parent, ar.move, ar.closed)
     heap = (ar.heap_g, ar.heap_c, ar.heap_s)
     counts = ar.counts
@@ -353,7 +359,7 @@ def path_advance(ar: TreeArrays, index, md: RestingModel, sc: np.ndarray, goal: 
         for m in range(n):
             ng = g + out_cost[m]
             key = out_key[m]
-            t = index[key] if key in index else -1  # noqa: SIM401 - a typed dict's get does not type here
+            t = state_of(index, key)
             if t >= 0 and (st[4][t] or not ng < st[1][t]):
                 continue
             _decode(key, base, l, nxt)

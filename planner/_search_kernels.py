@@ -368,7 +368,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     heap.pop()
     counter = 0
     relaxed = 0
-    clock_relaxed = 0  # edges relaxed when the clock was last read
+    clock_expansions = clock_relaxed = 0  # expansions and edges relaxed when the clock was last read
     expansions = 0
     found = inf
     goal_parent = -1
@@ -440,8 +440,8 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         if found <= min(top, pre, seed_cost):
             status = FOUND if found < inf else NO_PLAN
             break
-        if relaxed - clock_relaxed >= _CLOCK_EDGES:  # releases and expansions that relax many edges
-            clock_relaxed = relaxed
+        if expansions - clock_expansions >= 256 or relaxed - clock_relaxed >= _CLOCK_EDGES:
+            clock_expansions, clock_relaxed = expansions, relaxed
             if read_clock() > deadline:
                 status = OUT_OF_TIME
                 break
@@ -512,12 +512,6 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         if expansions > max_expansions:
             status = OUT_OF_EXPANSIONS
             break
-        if expansions % 256 == 0:
-            clock_relaxed = relaxed
-            now = read_clock()
-            if now > deadline:
-                status = OUT_OF_TIME
-                break
         kind, node, park, k0, entry = states[s, 0], states[s, 1], states[s, 2], states[s, 3], states[s, 4]
         pkey = placement_key(kind, node, park, k0, k0_min, n_k, n_park)
         slot = _lookup(slots, pkey)

@@ -134,11 +134,9 @@ def lookahead_memo(graph: StableRotationGraph, gait: GaitHeuristic) -> Dict:
     emptied past :data:`_MEMO_SIZE` entries (kept beside the graph, not in it: a typed dict
     does not pickle)."""
     cached = _MEMOS.get(graph)
-    if cached is not None and cached[0] is gait:
-        cached[2][0] += 1
-        if cached[2][0] % 1024 or kernels.memo_size(cached[1]) <= _MEMO_SIZE:  # its size asked now and then
-            return cached[1]
-    cached = _MEMOS[graph] = (gait, kernels.new_memo(), [0])
+    if cached is not None and cached[0] is gait and kernels.memo_size(cached[1]) <= _MEMO_SIZE:
+        return cached[1]
+    cached = _MEMOS[graph] = (gait, kernels.new_memo())
     return cached[1]
 
 

@@ -362,8 +362,7 @@ class CompiledRestingPath(RestingPath):
         self._goal = np.array(goal, dtype=np.int64)
         self._target = int(rk.encode(*goal, self._base))
         self.result: tuple[float, list[tuple]] | None = None
-        p = sorted(places)
-        h0 = float(rk.path_h(self._sc, p[0], p[1], p[2], self._goal)) if self._enterable() else math.inf
+        h0 = float(rk.path_h(self._sc, *places, self._goal)) if self._enterable() else math.inf  # places sorted
         if not math.isfinite(h0):  # unreachable at once: no arrays
             self.result = (math.inf, [])
             self._ar = None
@@ -516,9 +515,8 @@ class CompiledRestingTree(RestingTree):
         l = rules.n_samples
         self._base = 2 * l + 3
         present, parks = root
+        check_key("root", root)
         places = [*present, *(l + row for row in parks)]
-        if len(places) != 3:
-            raise ValueError(f"a resting start places three fingers, got {root}")
         self._model = resting_model(rules)[0]
         self._ar, self._index = _tree_arrays(int(rk.encode(*places, self._base)))
         self._table = _empty_seed_table()

@@ -57,13 +57,12 @@ def _exercise_search() -> None:
     form, :func:`planner._search_kernels.lift_select`), that state's resting phase grown
     state by state (:class:`planner.resting.CompiledRestingTree`), and the resting path from the
     rest start to the plan's lift state (:class:`planner.resting.CompiledRestingPath`)."""
-    from ._search_kernels import memo_size, new_memo, read_clock
+    from ._search_kernels import read_clock
     from .held import seed_orders
     from .resting import CompiledRestingPath, CompiledRestingTree, resting_root
     from .rotations import StableRotationPlanner
 
     read_clock()  # called from Python by prepare(), and from the search
-    memo_size(new_memo())  # the lookahead memo's size, asked now and then
     planner = StableRotationPlanner(exercise_model())
     plan = planner.plan(math.radians(100))
     later = [s for s in plan.states[1:] if s.resting]
