@@ -5,10 +5,11 @@ outline) and, while the part rests, a height ``≥ r`` above the substrate line 
 (DESIGN §3). The free space is bounded by offset segments and circular arcs of radius ``r``
 around the part's convex vertices. Each arc is replaced by the vertices of a circumscribed
 polyline (chords tangent to the arc, so no chord cuts into it); those vertices are the *nodes* of
-a visibility graph whose edges are the segments that keep the distance rule. The shortest path
-is then Dijkstra over that graph, from the start to the end point; its length exceeds the exact
-one by at most the relative excess of the circumscribed polyline (``tan(δ/2)/(δ/2) − 1``,
-``δ`` the node angle step).
+a visibility graph whose edges are the segments that keep the distance rule. The tables
+(:func:`path_table`) run Dijkstra over that graph from each start; one path
+(:func:`finger_path`, other fingers as further obstacles) runs A* over its tangent segments
+(below). A path's length exceeds the exact one by at most the relative excess of the
+circumscribed polyline (``tan(δ/2)/(δ/2) − 1``, ``δ`` the node angle step).
 
 Inputs: ``edges`` is an ``(m, 4)`` array of the part's edges ``[x0, y0, x1, y1]`` (object
 frame, µm); ``nodes`` an ``(n, 2)`` array; ``radius`` the finger radius; ``floor`` the substrate
@@ -206,45 +207,6 @@ def path_table(edges, nodes, weights, starts, ends, radius, floor, use_floor):
 
 
 @njit
-def shortest_path(edges, nodes, weights, radius, floor, use_floor, ax, ay, bx, by):
-    """The node indices of the shortest path from ``A`` to ``B`` (empty: straight) and its
-    length; length ``inf`` when there is none."""
-    first = _point_to_nodes(edges, nodes, radius, floor, use_floor, ax, ay)
-    dist, pred = _dijkstra(weights, first)
-    to_end = _point_to_nodes(edges, nodes, radius, floor, use_floor, bx, by)
-    length, last = _finish(edges, nodes, radius, floor, use_floor, dist, ax, ay, bx, by, to_end)
-    chain = np.empty(nodes.shape[0], np.int64)
-    h = 0
-    if length < np.inf:
-        node = last
-        while node >= 0 and h < nodes.shape[0]:
-            chain[h] = node
-            h += 1
-            node = pred[node]
-    return chain[:h][::-1].copy(), length
-
-
-# -- other fingers as obstacles ----------------------------------------------------------------
-
-
-@njit
-def disc_nodes(centres, reach, step):
-    """Vertices of the circumscribed polygons of the circles of radius ``reach`` around
-    ``centres`` (``(k, 2)``): ``N = ⌈2π/step⌉`` per circle at distance ``reach/cos(π/N)``, at
-    the middle angles of ``N`` equal sectors (every side tangent to its circle)."""
-    count = max(3, int(math.ceil(2.0 * math.pi / step - 1e-9)))  # noqa: RUF046 (numba's ceil)
-    half = math.pi / count
-    far = reach / math.cos(half)
-    out = np.empty((centres.shape[0] * count, 2))
-    for c in range(centres.shape[0]):
-        for i in range(count):
-            a = (2 * i + 1) * half
-            out[c * count + i, 0] = centres[c, 0] + far * math.cos(a)
-            out[c * count + i, 1] = centres[c, 1] + far * math.sin(a)
-    return out
-
-
-@njit
 def _clear_of(centres, limit2, ax, ay, bx, by):
     """The segment ``AB`` keeps a squared distance ``≥ limit2`` from every centre."""
     for c in range(centres.shape[0]):
@@ -253,77 +215,252 @@ def _clear_of(centres, limit2, ax, ay, bx, by):
     return True
 
 
+# -- other fingers as obstacles ----------------------------------------------------------------
+#
+# A shortest path bends only at a vertex of an obstacle's polygon (a part node, or a vertex of
+# the circumscribed polygon around another finger) and only where the segment into it and the
+# segment out of it both *support* that polygon there: the vertex's two neighbours on its polygon
+# lie on one side of the segment's line. The detour search below relaxes only such segments (the
+# tangent visibility graph): a part node's neighbours among the part nodes are fixed per part
+# (:func:`tangent_adjacency`), the vertices of a finger's polygon that support it from a point are
+# found in closed form around the circle's tangent angles. A point inside a polygon's corner
+# (between the circle and its polygon, or an arc and its polyline) bends anywhere there: the test
+# is skipped for it.
+
+#: Sine below which three points count as collinear in the support test.
+SUPPORT_TOL = 1e-9
+#: Relative margin of the detour search's heuristic below the part-only distance (the polylines
+#: round the arcs by at most 1.0e-4 relative, the part-only distance may exceed an exact one
+#: by that much).
+HEURISTIC_MARGIN = 2e-4
+
+
 @njit
-def detour_path(edges, nodes, weights, radius, floor, use_floor, ax, ay, bx, by, centres, step):
+def _supports(px, py, wx, wy, ax, ay, bx, by):
+    """The line through ``P`` and ``W`` leaves ``W``'s neighbours ``A`` and ``B`` on one side (or
+    within :data:`SUPPORT_TOL` of it, as a sine): a path from ``P`` can bend at ``W`` around
+    ``W``'s polygon."""
+    dx, dy = wx - px, wy - py
+    ux, uy = ax - wx, ay - wy
+    vx, vy = bx - wx, by - wy
+    s1 = dx * uy - dy * ux
+    s2 = dx * vy - dy * vx
+    if (s1 > 0.0) == (s2 > 0.0) or s1 == 0.0 or s2 == 0.0:
+        return True
+    d2 = dx * dx + dy * dy
+    tol2 = SUPPORT_TOL * SUPPORT_TOL * d2
+    return s1 * s1 <= tol2 * (ux * ux + uy * uy) or s2 * s2 <= tol2 * (vx * vx + vy * vy)
+
+
+@njit
+def _part_supports(frame, w, px, py):
+    """A path from ``P`` can bend at part node ``w`` (``frame``: the node table of
+    :func:`tangent_adjacency`)."""
+    ex, ey = px - frame[w, 6], py - frame[w, 7]
+    if ex * ex + ey * ey < frame[w, 8] * frame[w, 8]:  # P in the arc's corner
+        return True
+    return _supports(px, py, frame[w, 0], frame[w, 1], frame[w, 2], frame[w, 3], frame[w, 4], frame[w, 5])
+
+
+@njit
+def all_pairs(weights):
+    """``(n, n)`` shortest distances between the nodes over ``weights`` (Dijkstra from each)."""
+    n = weights.shape[0]
+    out = np.empty((n, n))
+    for i in range(n):
+        first = weights[i].copy()
+        out[i] = _dijkstra(weights, first)[0]
+    return out
+
+
+@njit
+def tangent_adjacency(frame, weights):
+    """The part-node segments a shortest path can use (free of the part, supporting at both
+    ends): CSR ``(start, dst, length)``. ``frame[i]``: node ``x, y``, its neighbours on the
+    polyline ``x, y, x, y``, the arc's pivot ``x, y`` and the polyline's corner radius."""
+    n = frame.shape[0]
+    count = np.zeros(n + 1, np.int64)
+    keep = np.zeros((n, n), np.bool_)
+    for i in range(n):
+        for j in range(n):
+            if i != j and weights[i, j] < np.inf and _part_supports(frame, j, frame[i, 0], frame[i, 1]) \
+                    and _part_supports(frame, i, frame[j, 0], frame[j, 1]):
+                keep[i, j] = True
+                count[i + 1] += 1
+    start = np.cumsum(count)
+    dst = np.empty(start[n], np.int64)
+    length = np.empty(start[n])
+    h = 0
+    for i in range(n):
+        for j in range(n):
+            if keep[i, j]:
+                dst[h] = j
+                length[h] = weights[i, j]
+                h += 1
+    return start, dst, length
+
+
+@njit
+def _heap_push(keys, vals, size, key, val):
+    if size == keys.shape[0]:
+        keys = np.concatenate((keys, np.empty_like(keys)))
+        vals = np.concatenate((vals, np.empty_like(vals)))
+    i = size
+    keys[i], vals[i] = key, val
+    while i > 0:
+        up = (i - 1) // 2
+        if keys[up] < keys[i] or (keys[up] == keys[i] and vals[up] <= vals[i]):
+            break
+        keys[up], keys[i] = keys[i], keys[up]
+        vals[up], vals[i] = vals[i], vals[up]
+        i = up
+    return keys, vals, size + 1
+
+
+@njit
+def _heap_pop(keys, vals, size):
+    key, val = keys[0], vals[0]
+    size -= 1
+    keys[0], vals[0] = keys[size], vals[size]
+    i = 0
+    while True:
+        lo, hi, best = 2 * i + 1, 2 * i + 2, i
+        if lo < size and (keys[lo] < keys[best] or (keys[lo] == keys[best] and vals[lo] < vals[best])):
+            best = lo
+        if hi < size and (keys[hi] < keys[best] or (keys[hi] == keys[best] and vals[hi] < vals[best])):
+            best = hi
+        if best == i:
+            break
+        keys[best], keys[i] = keys[i], keys[best]
+        vals[best], vals[i] = vals[i], vals[best]
+        i = best
+    return key, val, size
+
+
+@njit
+def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
+                ax, ay, bx, by, centres, step):
     """The shortest path from ``A`` to ``B`` that keeps the part rule and stays ``≥ 2r`` from
-    every one of ``centres`` (other fingers): A* (straight-line heuristic) over the part's nodes
-    and the circumscribed polygons of the circles of radius ``2r`` around the centres, edges
-    tested as they are relaxed. Returns the nodes visited (``(k, 2)``, ``A`` and ``B`` excluded)
-    and the length; length ``inf`` when there is none (also when ``A`` or ``B`` breaks a rule)."""
+    every one of ``centres`` (other fingers): A* over the part's nodes (``frame``, ``node_ok``
+    the ones that keep the rule) and the vertices of the circumscribed polygons (``N =
+    ⌈2π/step⌉`` sides) of the circles of radius ``2r`` around the centres, along the segments
+    that support the polygons at both ends (the part's from ``adj_*``, see
+    :func:`tangent_adjacency`). A part node's heuristic is its part-only distance to ``B``
+    (``apsp``: the part nodes' part-only distances, :func:`all_pairs`), a polygon vertex's the
+    straight line; both are lower bounds (scaled by ``1 − HEURISTIC_MARGIN`` against the
+    polylines' rounding), a node improved after its expansion is expanded again. Returns the
+    nodes visited (``(k, 2)``, ``A`` and ``B`` excluded) and the length; length ``inf`` when there
+    is none (also when ``A`` or ``B`` breaks a rule)."""
     limit = 2.0 * radius
     limit2 = (limit - TOL) * (limit - TOL)
-    extra = disc_nodes(centres, limit, step)
-    n_part = nodes.shape[0]
-    total = n_part + extra.shape[0] + 2
-    # the nodes that keep both rules, then A and B: their point, part-node index (-1: other)
-    pts = np.empty((total, 2))
-    part = np.empty(total, np.int64)
-    n = 0
-    for i in range(total - 2):
-        if i < n_part:
-            x, y = nodes[i, 0], nodes[i, 1]
-        else:
-            x, y = extra[i - n_part, 0], extra[i - n_part, 1]
-        if _clear_of(centres, limit2, x, y, x, y) and point_free(edges, radius, floor, use_floor, x, y):
-            pts[n, 0], pts[n, 1] = x, y
-            part[n] = i if i < n_part else -1
-            n += 1
     empty = np.zeros((0, 2))
     for x, y in ((ax, ay), (bx, by)):
         if not (_clear_of(centres, limit2, x, y, x, y) and point_free(edges, radius, floor, use_floor, x, y)):
             return empty, np.inf
-    start, goal = n, n + 1
+    if segment_free(edges, radius, floor, use_floor, ax, ay, bx, by) and _clear_of(
+            centres, limit2, ax, ay, bx, by):
+        return empty, math.hypot(bx - ax, by - ay)  # straight
+    n_part = frame.shape[0]
+    n_disc = centres.shape[0]
+    sides = max(3, int(math.ceil(2.0 * math.pi / step - 1e-9)))  # noqa: RUF046 (numba's ceil)
+    half = math.pi / sides
+    far = limit / math.cos(half)
+    total = n_part + n_disc * sides + 2
+    start, goal = total - 2, total - 1
+    pts = np.empty((total, 2))
+    state = np.full(total, -1, np.int8)  # -1 not tested yet, 0 breaks a rule, 1 keeps them
+    for i in range(n_part):
+        pts[i, 0], pts[i, 1] = frame[i, 0], frame[i, 1]
+        state[i] = 1 if node_ok[i] and _clear_of(centres, limit2, frame[i, 0], frame[i, 1],
+                                                 frame[i, 0], frame[i, 1]) else 0
+    for c in range(n_disc):
+        for i in range(sides):
+            a = (2 * i + 1) * half
+            pts[n_part + c * sides + i, 0] = centres[c, 0] + far * math.cos(a)
+            pts[n_part + c * sides + i, 1] = centres[c, 1] + far * math.sin(a)
     pts[start, 0], pts[start, 1] = ax, ay
     pts[goal, 0], pts[goal, 1] = bx, by
-    part[start] = part[goal] = -1
-    m = n + 2
-    h = np.empty(m)
-    for i in range(m):
-        h[i] = math.hypot(bx - pts[i, 0], by - pts[i, 1])
-    dist = np.full(m, np.inf)
-    pred = np.full(m, -1, np.int64)
-    done = np.zeros(m, np.bool_)
+    state[start] = state[goal] = 1
+    # the part nodes a part-only path can leave for B from (supporting, free of the part)
+    last = np.empty(n_part, np.int64)
+    n_last = 0
+    for t in range(n_part):
+        if node_ok[t] and _part_supports(frame, t, bx, by) and segment_free(
+                edges, radius, floor, use_floor, frame[t, 0], frame[t, 1], bx, by):
+            last[n_last] = t
+            n_last += 1
+    h = np.full(total, -1.0)
+    h[goal] = 0.0
+    dist = np.full(total, np.inf)
+    pred = np.full(total, -1, np.int64)
+    cand = np.empty(24, np.int64)
+    built = np.zeros(n_disc, np.bool_)
+    bucket_start = np.zeros((n_disc, sides + 1), np.int64)
+    bucket = np.empty((n_disc, 24 * n_part), np.int64)
+    keys = np.empty(256)
+    vals = np.empty(256, np.int64)
+    size = 0
     dist[start] = 0.0
-    while True:
-        u = -1
-        best = np.inf
-        for i in range(m):
-            if not done[i] and dist[i] + h[i] < best:
-                best = dist[i] + h[i]
-                u = i
-        if u < 0:
-            return empty, np.inf
+    h[start] = 0.0
+    keys, vals, size = _heap_push(keys, vals, size, 0.0, start)
+    while size > 0:
+        key, u, size = _heap_pop(keys, vals, size)
+        if key > dist[u] + h[u]:
+            continue  # stale
         if u == goal:
             break
-        done[u] = True
-        ux, uy, pu, du = pts[u, 0], pts[u, 1], part[u], dist[u]
-        for v in range(m):
-            if done[v] or v == start:
-                continue
-            pv = part[v]
-            if pu >= 0 and pv >= 0:
-                d = weights[pu, pv]
-                if du + d >= dist[v]:  # also where the part blocks the segment (d = inf)
-                    continue
+        ux, uy = pts[u, 0], pts[u, 1]
+        own = (u - n_part) // sides if n_part <= u < start else -1
+        # the goal, straight
+        if _bend_ok(frame, pts, centres, n_part, sides, far, u, bx, by):
+            keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2, pts,
+                                        dist, pred, h, u, goal, -1.0, apsp, last, n_last)
+        # part nodes
+        if u < n_part:
+            for e in range(adj_start[u], adj_start[u + 1]):
+                w = adj_dst[e]
+                if state[w] == 1:
+                    keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
+                                                pts, dist, pred, h, u, w, adj_len[e], apsp, last, n_last)
+        else:
+            # from a polygon's vertex: the part nodes it may support the polygon from (the
+            # polygon's buckets, made at its first vertex expanded)
+            if own >= 0 and not built[own]:
+                _fill_buckets(centres, own, far, sides, half, pts, state, n_part, cand, bucket_start, bucket)
+                built[own] = True
+            lo, hi = 0, n_part
+            if own >= 0:
+                i = u - n_part - own * sides
+                lo, hi = bucket_start[own, i], bucket_start[own, i + 1]
+            for e in range(lo, hi):
+                w = bucket[own, e] if own >= 0 else e
+                if state[w] == 1 and _part_supports(frame, w, ux, uy) \
+                        and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1]):
+                    keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
+                                                pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)
+        # vertices of the fingers' polygons
+        for c in range(n_disc):
+            n_cand = 0
+            if c == own:
+                i = u - n_part - c * sides
+                cand[0] = n_part + c * sides + (i + 1) % sides
+                cand[1] = n_part + c * sides + (i - 1) % sides
+                n_cand = 2
             else:
-                d = math.hypot(pts[v, 0] - ux, pts[v, 1] - uy)
-                if du + d >= dist[v] or not segment_free(edges, radius, floor, use_floor, ux, uy,
-                                                          pts[v, 0], pts[v, 1]):
-                    continue
-            if not _clear_of(centres, limit2, ux, uy, pts[v, 0], pts[v, 1]):
-                continue
-            dist[v] = du + d
-            pred[v] = u
+                n_cand = _disc_candidates(centres, c, far, sides, half, ux, uy, n_part, cand)
+            for t in range(n_cand):
+                w = cand[t]
+                if state[w] < 0:
+                    x, y = pts[w, 0], pts[w, 1]
+                    state[w] = 1 if _clear_of(centres, limit2, x, y, x, y) and point_free(
+                        edges, radius, floor, use_floor, x, y) else 0
+                if state[w] == 1 and (c == own or (_disc_supports(pts, centres, n_part, sides, far, w, ux, uy)
+                                                   and _bend_ok(frame, pts, centres, n_part, sides, far, u,
+                                                                pts[w, 0], pts[w, 1]))):
+                    keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
+                                                pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)
+    if not dist[goal] < np.inf:
+        return empty, np.inf
     hops = 0
     node = pred[goal]
     while node != start:
@@ -335,3 +472,143 @@ def detour_path(edges, nodes, weights, radius, floor, use_floor, ax, ay, bx, by,
         out[k] = pts[node]
         node = pred[node]
     return out, dist[goal]
+
+
+@njit
+def _disc_supports(pts, centres, n_part, sides, far, w, px, py):
+    """A path from ``P`` can bend at vertex ``w`` of a finger's polygon."""
+    c = (w - n_part) // sides
+    ex, ey = px - centres[c, 0], py - centres[c, 1]
+    if ex * ex + ey * ey < far * far:  # P in the polygon's corner
+        return True
+    i = w - n_part - c * sides
+    a = n_part + c * sides + (i - 1) % sides
+    b = n_part + c * sides + (i + 1) % sides
+    return _supports(px, py, pts[w, 0], pts[w, 1], pts[a, 0], pts[a, 1], pts[b, 0], pts[b, 1])
+
+
+@njit
+def _bend_ok(frame, pts, centres, n_part, sides, far, u, x, y):
+    """The segment from node ``u`` to ``(x, y)`` supports ``u``'s polygon at ``u`` (always from
+    the start)."""
+    if u < n_part:
+        return _part_supports(frame, u, x, y)
+    if u < n_part + centres.shape[0] * sides:
+        return _disc_supports(pts, centres, n_part, sides, far, u, x, y)
+    return True
+
+
+@njit
+def _disc_candidates(centres, c, far, sides, half, px, py, n_part, cand):
+    """Vertices of finger ``c``'s polygon that may support it from ``P``: a few around each of
+    the circle's two tangent angles (and around ``P``'s own angle when ``P`` is in a corner)."""
+    dx, dy = px - centres[c, 0], py - centres[c, 1]
+    d = math.hypot(dx, dy)
+    phi = math.atan2(dy, dx)
+    inner = far * math.cos(half)
+    spread = math.acos(min(1.0, inner / max(d, 1e-300)))
+    h = 0
+    for k in range(3 if d < far else 2):
+        a = phi + spread if k == 0 else (phi - spread if k == 1 else phi)
+        mid = int(math.floor(a / (2.0 * half)))  # noqa: RUF046 (numba's floor)
+        for j in range(mid - 3, mid + 4):
+            cand[h] = n_part + c * sides + j % sides
+            h += 1
+    return h
+
+
+@njit
+def _fill_buckets(centres, c, far, sides, half, pts, state, n_part, cand, bucket_start, bucket):
+    """Per vertex of finger ``c``'s polygon, the part nodes (that keep the rules) from which it
+    may support the polygon (:func:`_disc_candidates`, each node once per vertex): CSR rows
+    ``bucket_start[c]``, ``bucket[c]``."""
+    base = n_part + c * sides
+    seen = np.full(sides, -1, np.int64)
+    count = np.zeros(sides + 1, np.int64)
+    for w in range(n_part):
+        if state[w] == 1:
+            for t in range(_disc_candidates(centres, c, far, sides, half, pts[w, 0], pts[w, 1], n_part, cand)):
+                i = cand[t] - base
+                if seen[i] != w:
+                    seen[i] = w
+                    count[i + 1] += 1
+    for i in range(sides):
+        count[i + 1] += count[i]
+    bucket_start[c] = count
+    fill = count[:sides].copy()
+    seen[:] = -1
+    for w in range(n_part):
+        if state[w] == 1:
+            for t in range(_disc_candidates(centres, c, far, sides, half, pts[w, 0], pts[w, 1], n_part, cand)):
+                i = cand[t] - base
+                if seen[i] != w:
+                    seen[i] = w
+                    bucket[c, fill[i]] = w
+                    fill[i] += 1
+
+
+@njit
+def _heuristic(edges, radius, floor, use_floor, pts, h, w, apsp, last, n_last, direct):
+    """Node ``w``'s lower bound of its distance to the goal (the last row of ``pts``), memoised
+    in ``h``: a part node's part-only distance through a node of ``last`` (or, with ``direct``,
+    straight where it sees the goal: a path from it may bend at a finger's polygon), a polygon
+    vertex's straight line. Without ``direct`` (no fingers) a path leaves a part node along a
+    segment that supports its polyline, so its last bend is a node of ``last``."""
+    if h[w] < 0.0:
+        goal = pts.shape[0] - 1
+        bx, by = pts[goal, 0], pts[goal, 1]
+        x, y = pts[w, 0], pts[w, 1]
+        best = math.hypot(bx - x, by - y)
+        if w < apsp.shape[0] and not (direct and segment_free(edges, radius, floor, use_floor, x, y, bx, by)):
+            best = np.inf
+            for k in range(n_last):
+                t = last[k]
+                best = min(best, apsp[w, t] + math.hypot(bx - pts[t, 0], by - pts[t, 1]))
+        h[w] = best * (1.0 - HEURISTIC_MARGIN) if best < np.inf else np.inf
+    return h[w]
+
+
+@njit
+def _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2, pts, dist, pred, h, u, w,
+             length, apsp, last, n_last):
+    """Relax ``u → w`` if the segment keeps every rule (``length < 0``: its length and the part
+    rule still to test), and push ``w`` where it improved."""
+    ux, uy, wx, wy = pts[u, 0], pts[u, 1], pts[w, 0], pts[w, 1]
+    d = length if length >= 0.0 else math.hypot(wx - ux, wy - uy)
+    if dist[u] + d >= dist[w]:
+        return keys, vals, size
+    if length < 0.0 and not segment_free(edges, radius, floor, use_floor, ux, uy, wx, wy):
+        return keys, vals, size
+    if not _clear_of(centres, limit2, ux, uy, wx, wy):
+        return keys, vals, size
+    f = _heuristic(edges, radius, floor, use_floor, pts, h, w, apsp, last, n_last, centres.shape[0] > 0)
+    if f == np.inf:
+        return keys, vals, size  # no part-only path to the goal: none around the fingers either
+    dist[w] = dist[u] + d
+    pred[w] = u
+    return _heap_push(keys, vals, size, dist[w] + f, w)
+
+
+@njit
+def finger_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
+                ax, ay, bx, by, centres, step):
+    """:func:`detour_path` where the part-only path passes within ``2r`` of one of ``centres``;
+    the part-only path (it is then the shortest) where it keeps that distance."""
+    none = np.zeros((0, 2))
+    via, length = detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
+                              ax, ay, bx, by, none, step)
+    if length == np.inf or centres.shape[0] == 0:
+        return via, length
+    limit2 = (2.0 * radius - TOL) * (2.0 * radius - TOL)
+    x, y = ax, ay
+    clear = True
+    for k in range(via.shape[0] + 1):
+        nx, ny = (via[k, 0], via[k, 1]) if k < via.shape[0] else (bx, by)
+        if not _clear_of(centres, limit2, x, y, nx, ny):
+            clear = False
+            break
+        x, y = nx, ny
+    if clear:
+        return via, length
+    return detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
+                       ax, ay, bx, by, centres, step)

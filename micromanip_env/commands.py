@@ -142,8 +142,51 @@ def _time_per_grasp(model: HandModel, n: int, seed: int) -> float:
     return (time.perf_counter() - t0) / n
 
 
+def _time_detours(model: HandModel, n: int, seed: int) -> dict[str, float]:
+    """Median µs of a finger path around other fingers (``FingerPaths.path`` with ``fingers``)
+    over ``n`` held attaches onto random stable pairs whose part-only path passes within ``2r``
+    of the pair's fingers, and over the same moves while the part rests (paths that exist)."""
+    from .finger_paths import path_clearance_to_fingers
+    from .lattice import LatticeRules
+
+    rules = LatticeRules(model)
+    paths, l, r = rules.paths, model.n_samples, model.params.finger_radius
+    rng = np.random.default_rng(seed)
+    pairs = np.argwhere(np.triu(model.tables.stable2))
+    cases: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for _ in range(200 * n):
+        if len(cases) == n or not len(pairs):
+            break
+        s1, s2 = pairs[rng.integers(len(pairs))]
+        row, j = int(rng.integers(len(rules.park_points))), int(rng.integers(l))
+        fingers = model.centres[[s1, s2]]
+        a, b = rules.park_points[row], model.centres[j]
+        if (j in (s1, s2) or np.linalg.norm(fingers - b, axis=1).min() < 2 * r
+                or np.linalg.norm(fingers - a, axis=1).min() < 2 * r):
+            continue
+        path, length = paths.path(a, b, False)
+        if np.isfinite(length) and path_clearance_to_fingers(path, fingers) < 2 * r:
+            cases.append((a, b, fingers))
+    out = {"detours": float(len(cases))}
+    for resting in (False, True):
+        times = []
+        for a, b, fingers in cases:
+            t0 = time.perf_counter()
+            length = paths.path(a, b, resting, fingers)[1]
+            if np.isfinite(length):
+                times.append(time.perf_counter() - t0)
+        out["detour_resting_us" if resting else "detour_held_us"] = float(np.median(times) * 1e6) if times \
+            else float("nan")
+    return out
+
+
 def _bench_model(args: argparse.Namespace) -> int:
     from .tables import compute_tables
+
+    for flag, value, least in (("--grasps", args.grasps, 2), ("--detours", args.detours, 0)):
+        if value < least:
+            print(f"micromanip bench model: {flag} must be an integer ≥ {least}, got {value}", file=sys.stderr)
+            return 2
 
     rows = []
     for name in args.objects:
@@ -156,18 +199,20 @@ def _bench_model(args: argparse.Namespace) -> int:
         warm = time.perf_counter() - t0
         model = HandModel(obj, HandParams(), l, progress=False)
         kernel = _time_per_grasp(model, args.grasps, seed=0)
+        detours = _time_detours(model, args.detours, seed=0)
         row = {"object": name, "n_samples": l, "cold_s": cold["tables_s"], "warm_s": warm,
-               **tables.counts(), "kernel_us": kernel * 1e6}
+               **tables.counts(), "kernel_us": kernel * 1e6, **detours}
         rows.append(row)
     print(f"# micromanip bench model — {os.cpu_count()} cores")
     header = ("| object | l | tables cold (s) | tables warm (s) | admissible 2 / stable 2 | "
-              "admissible 3 / stable 3 | kernel µs/grasp |")
+              "admissible 3 / stable 3 | kernel µs/grasp | detours | detour µs held / resting |")
     print(header)
-    print("|" + "---|" * 7)
+    print("|" + "---|" * 9)
     for r in rows:
         print(f"| {r['object']} | {r['n_samples']} | {r['cold_s']:.2f} | {r['warm_s']:.2f} | "
               f"{r['admissible2']} / {r['stable2']} | {r['admissible3']} / {r['stable3']} | "
-              f"{r['kernel_us']:.2f} |")
+              f"{r['kernel_us']:.2f} | {int(r['detours'])} | {r['detour_held_us']:.0f} / "
+              f"{r['detour_resting_us']:.0f} |")
     if args.json:
         Path(args.json).write_text(json.dumps({"cores": os.cpu_count(), "rows": rows}, indent=2))
     return 0
@@ -188,6 +233,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--objects", nargs="+", default=["square120", "a", "b", "c"],
                    choices=sorted(BUILTIN_OBJECTS))
     b.add_argument("--grasps", type=int, default=20000, help="random grasps timed per object")
+    b.add_argument("--detours", type=int, default=200,
+                   help="held attaches blocked by a stable pair's fingers whose detours are timed per object")
     b.add_argument("--no-cold", action="store_true", help="skip the cold-JIT subprocess runs")
     b.add_argument("--json", default=None, help="also write the figures as JSON here")
     b.set_defaults(handler=_bench_model)

@@ -12,9 +12,14 @@ Paths around the part alone are tabulated by :class:`~micromanip_env.lattice.Lat
 (per park point, sample and resting flag). Other fingers are obstacles too: a moving finger's
 centre keeps ``≥ 2r`` from every other finger's centre. :meth:`FingerPaths.path` with
 ``fingers`` returns the part-only path where it keeps that distance (it is then the shortest) and
-otherwise the exact detour: the same visibility graph, with the circles of radius ``2r`` around the
-other centres as further obstacles, their circumscribed polygons as further nodes.
-:func:`path_clearance_to_fingers` tells how close a path comes to given finger centres.
+otherwise the exact detour: the circles of radius ``2r`` around the other centres are further
+obstacles, their circumscribed polygons' vertices further nodes. Both searches are one A*
+(``_path_kernels.finger_path``) over the *tangent* visibility graph — a shortest path bends only
+at a polygon vertex it supports from both sides, so only such segments are tested — under the
+part-only distance to the end as heuristic (all pairs of part nodes precomputed per part); the
+tests compare it with Dijkstra over every free segment of the same nodes, and with a shapely
+visibility graph. :func:`path_clearance_to_fingers` tells how close a path comes to given
+finger centres.
 """
 
 from __future__ import annotations
@@ -38,6 +43,15 @@ def arc_nodes(vertices: np.ndarray, radius: float, step: float = NODE_STEP) -> n
     vertices of the counter-clockwise polygon ``vertices`` (``(k, 2)`` µm): for a vertex turning
     by ``φ``, ``N = ⌈φ/step⌉`` nodes at distance ``r/cos(φ/2N)`` from it, at the middle angles of
     ``N`` equal sectors between its two edge normals."""
+    return np.ascontiguousarray(arc_frame(vertices, radius, step)[:, :2])
+
+
+def arc_frame(vertices: np.ndarray, radius: float, step: float = NODE_STEP) -> np.ndarray:
+    """:func:`arc_nodes` with, per node, what the detour search's support test reads: ``(n, 9)``
+    rows ``x, y`` (the node), ``x, y`` and ``x, y`` of its neighbours along the free space's
+    boundary (the polyline's previous and next node; at the polyline's ends a point along the
+    offset edge it lies on), ``x, y`` of the arc's vertex and the polyline's corner distance
+    ``r/cos(φ/2N)`` from it."""
     v = np.asarray(vertices, dtype=float)
     out: list[np.ndarray] = []
     for i in range(len(v)):
@@ -52,8 +66,12 @@ def arc_nodes(vertices: np.ndarray, radius: float, step: float = NODE_STEP) -> n
         half = turn / (2 * count)
         angles = start + (2 * np.arange(count) + 1) * half
         reach = radius / math.cos(half)
-        out.append(v[i] + reach * np.column_stack([np.cos(angles), np.sin(angles)]))
-    return np.ascontiguousarray(np.vstack(out)) if out else np.zeros((0, 2))
+        nodes = v[i] + reach * np.column_stack([np.cos(angles), np.sin(angles)])
+        before = np.vstack([nodes[:1] - radius * d_in / np.linalg.norm(d_in), nodes[:-1]])
+        after = np.vstack([nodes[1:], nodes[-1:] + radius * d_out / np.linalg.norm(d_out)])
+        pivot = np.broadcast_to(v[i], (count, 2))
+        out.append(np.column_stack([nodes, before, after, pivot, np.full(count, reach)]))
+    return np.ascontiguousarray(np.vstack(out)) if out else np.zeros((0, 9))
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -103,12 +121,25 @@ class FingerPaths:
         self.floor = obj.rest_line() if floor is None else float(floor)
         v = np.asarray(obj.vertices, dtype=float)
         self.edges = np.ascontiguousarray(np.hstack([v, np.roll(v, -1, axis=0)]))
-        self.nodes = arc_nodes(v, self.radius, step)
+        self.frame = arc_frame(v, self.radius, step)
+        self.nodes = np.ascontiguousarray(self.frame[:, :2])
         self.finger_step = float(step)
         self._weights = {
             resting: _path_kernels.visibility_weights(self.edges, self.nodes, self.radius, self.floor, resting)
             for resting in (False, True)
         }
+        #: per resting flag: the part nodes that keep the rule and the tangent segments between
+        #: them (what the detours around other fingers start from)
+        self._tangents = {resting: self._tangent_graph(resting) for resting in (False, True)}
+
+    def _tangent_graph(self, resting: bool) -> tuple[np.ndarray, ...]:
+        """What a detour around other fingers starts from: the part nodes that keep the rule, the
+        tangent segments between them (CSR) and their part-only distances."""
+        weights = self._weights[resting]
+        ok = np.array([_path_kernels.point_free(self.edges, self.radius, self.floor, resting, x, y)
+                       for x, y in self.nodes], dtype=bool)
+        start, dst, length = _path_kernels.tangent_adjacency(self.frame, weights)
+        return ok, start, dst, length, _path_kernels.all_pairs(weights)
 
     def _point(self, xy: Sequence[float] | np.ndarray, name: str) -> tuple[float, float]:
         p = np.asarray(xy, dtype=float).reshape(-1)
@@ -152,17 +183,10 @@ class FingerPaths:
         """
         ax, ay = self._point(a, "a")
         bx, by = self._point(b, "b")
-        weights = self._weights[bool(resting)]
-        chain, length = _path_kernels.shortest_path(self.edges, self.nodes, weights,
-                                                    self.radius, self.floor, bool(resting), ax, ay, bx, by)
-        if not math.isfinite(length):
-            return np.zeros((0, 2)), math.inf
-        path = np.vstack([[ax, ay], self.nodes[chain], [bx, by]])
         centres = self._fingers(fingers)
-        if len(centres) == 0 or path_clearance_to_fingers(path, centres) >= 2 * self.radius - _path_kernels.TOL:
-            return path, float(length)
-        via, length = _path_kernels.detour_path(self.edges, self.nodes, weights, self.radius, self.floor,
-                                                bool(resting), ax, ay, bx, by, centres, self.finger_step)
+        ok, start, dst, lengths, apsp = self._tangents[bool(resting)]
+        via, length = _path_kernels.finger_path(self.edges, self.frame, start, dst, lengths, ok, apsp, self.radius,
+                                                self.floor, bool(resting), ax, ay, bx, by, centres, self.finger_step)
         if not math.isfinite(length):
             return np.zeros((0, 2)), math.inf
         return np.vstack([[ax, ay], via, [bx, by]]), float(length)

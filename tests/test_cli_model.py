@@ -30,13 +30,22 @@ def test_grasp_map_rejects_unknown_objects(capsys):
 
 def test_bench_model_prints_table(tmp_path, capsys):
     report = tmp_path / "bench.json"
-    assert main(["bench", "model", "--objects", "square120", "--grasps", "300", "--no-cold",
+    assert main(["bench", "model", "--objects", "square120", "--grasps", "300", "--no-cold", "--detours", "20",
                  "--json", str(report)]) == 0
     out = capsys.readouterr().out
     assert "| square120 | 48 |" in out and "kernel µs/grasp |" in out
     rows = json.loads(report.read_text())["rows"]
     assert len(rows) == 1 and rows[0]["kernel_us"] > 0
+    assert rows[0]["detours"] > 0 and rows[0]["detour_held_us"] > 0  # blocked held attaches were timed
+    assert "detour µs held / resting |" in out
     assert "reference_us" not in rows[0]  # the library times itself only (the twin is in the tests)
+
+
+def test_bench_model_rejects_impossible_counts(capsys):
+    assert main(["bench", "model", "--objects", "square120", "--no-cold", "--detours", "-1"]) == 2
+    assert "--detours must be an integer ≥ 0, got -1" in capsys.readouterr().err
+    assert main(["bench", "model", "--objects", "square120", "--no-cold", "--grasps", "1"]) == 2
+    assert "--grasps must be an integer ≥ 2, got 1" in capsys.readouterr().err
 
 
 def test_parser_rejects_unknown_bench_object():

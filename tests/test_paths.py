@@ -228,6 +228,108 @@ def test_detours_around_random_concave_polygons(vertices, seed):
     assert compared >= 6
 
 
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances from points ``p`` to segments ``a → b`` (broadcast over the leading axes)."""
+    d = b - a
+    den = np.maximum((d * d).sum(-1), 1e-300)
+    t = np.clip(((p - a) * d).sum(-1) / den, 0.0, 1.0)
+    return np.linalg.norm(a + t[..., None] * d - p, axis=-1)
+
+
+def _segments_distance(a, b, c, d) -> np.ndarray:
+    """Distances between segments ``a → b`` and ``c → d`` (broadcast), 0 where they cross."""
+    def orient(p, q, r):
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    cross = (o1 * o2 < 0) & (o3 * o4 < 0)
+    near = np.minimum(np.minimum(_point_segment_distance(a, c, d), _point_segment_distance(b, c, d)),
+                      np.minimum(_point_segment_distance(c, a, b), _point_segment_distance(d, a, b)))
+    return np.where(cross, 0.0, near)
+
+
+def _dense_detour(paths: FingerPaths, a, b, resting: bool, fingers) -> float:
+    """The detour search's graph without its pruning: every segment between the part's nodes, the
+    vertices of the fingers' circumscribed polygons, ``A`` and ``B`` that keeps the rules (numpy),
+    shortest path by scipy's Dijkstra."""
+    r, tol = paths.radius, 1e-7
+    sides = max(3, math.ceil(2 * math.pi / paths.finger_step - 1e-9))
+    angles = (2 * np.arange(sides) + 1) * math.pi / sides
+    ring = 2 * r / math.cos(math.pi / sides) * np.column_stack([np.cos(angles), np.sin(angles)])
+    fingers = np.asarray(fingers, dtype=float).reshape(-1, 2)
+    pts = np.vstack([paths.nodes, *(c + ring for c in fingers), a, b])
+    part = Polygon(paths.obj.vertices)
+    e0, e1 = paths.edges[:, :2], paths.edges[:, 2:]
+    clearance = _point_segment_distance(pts[:, None], e0[None], e1[None]).min(axis=1)
+    ok = (clearance >= r - tol) & ~shapely.contains_xy(part, pts[:, 0], pts[:, 1])
+    if resting:
+        ok &= pts[:, 1] >= paths.floor + r - tol
+    if len(fingers):
+        ok &= np.linalg.norm(pts[:, None] - fingers[None], axis=2).min(axis=1) >= 2 * r - tol
+    if not (ok[-1] and ok[-2]):
+        return math.inf
+    idx = np.flatnonzero(ok)
+    i, j = np.triu_indices(len(idx), 1)
+    i, j = idx[i], idx[j]
+    free = np.ones(len(i), dtype=bool)
+    for k in range(0, len(i), 20000):
+        p, q = pts[i[k:k + 20000], None], pts[j[k:k + 20000], None]
+        gap = _segments_distance(p, q, e0[None], e1[None]).min(axis=1)
+        keep = gap >= r - tol
+        if len(fingers):
+            keep &= _point_segment_distance(fingers[None], p, q).min(axis=1) >= 2 * r - tol
+        free[k:k + 20000] = keep
+    w = np.zeros((len(pts), len(pts)))
+    length = np.maximum(np.linalg.norm(pts[i] - pts[j], axis=1), 1e-12)
+    w[i[free], j[free]] = w[j[free], i[free]] = length[free]
+    return float(dijkstra(w, directed=False, indices=len(pts) - 2)[len(pts) - 1])
+
+
+@pytest.mark.parametrize("name", ["a", "b", "c"])
+def test_detour_search_finds_the_shortest_path_of_its_whole_graph(models, name):
+    """The detour search relaxes only segments that support the polygons at both ends, under a
+    part-only heuristic: its lengths equal Dijkstra's over every free segment of the same nodes
+    (held attaches onto stable pairs, and the same moves while the part rests)."""
+    model = models[name]
+    rules = LatticeRules(model)
+    rng = np.random.default_rng(5)
+    compared = longer = 0
+    for row, j, fingers in _held_cases(model, rules, rng, 8):
+        a, b = rules.park_points[row], model.centres[j]
+        for resting in (False, True):
+            got = rules.paths.path(a, b, resting, fingers)[1]
+            want = _dense_detour(rules.paths, a, b, resting, fingers)
+            assert math.isinf(got) == math.isinf(want)
+            if math.isfinite(want):
+                assert got == pytest.approx(want, rel=1e-9)
+                compared += 1
+                longer += got > (rules.attach_cost_resting if resting else rules.attach_cost_held)[row, j] + 1e-6
+    assert compared >= 8 and longer >= 2
+
+
+@settings(max_examples=10, deadline=None)
+@given(star_polygons(min_vertices=4, max_vertices=9), st.integers(0, 2**32 - 1))
+def test_detour_search_matches_its_whole_graph_on_random_polygons(vertices, seed):
+    """Random concave parts, fingers on random edges and one off the part: the pruned search
+    against Dijkstra over every free segment, resting and held, ends inside polygons' corners
+    included (contact centres lie on the arcs)."""
+    obj = PlanarObject.from_vertices(vertices)
+    paths = FingerPaths(obj, R)
+    rng = np.random.default_rng(seed)
+    contacts = _edge_contacts(obj.vertices, rng, 6)
+    contacts = contacts[[paths.is_free(c, False) for c in contacts]]
+    if len(contacts) < 3:
+        return
+    fingers = np.vstack([contacts[:2], rng.uniform(-450, 450, (1, 2))])
+    for b in contacts[2:]:
+        a = rng.uniform(-450, 450, 2)
+        for resting in (False, True):
+            got = paths.path(a, b, resting, fingers)[1]
+            want = _dense_detour(paths, a, b, resting, fingers)
+            assert math.isinf(got) == math.isinf(want)
+            if math.isfinite(want):
+                assert got == pytest.approx(want, rel=1e-9)
+
+
 def test_detour_around_one_finger_in_the_open_is_exact():
     """Far from the part, around one finger's circle of radius 2r: two tangents and the arc."""
     sq = PlanarObject.from_vertices([[0, 0], [20, 0], [20, 20], [0, 20]])
