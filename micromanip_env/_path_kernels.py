@@ -263,17 +263,6 @@ def _part_supports(frame, w, px, py):
 
 
 @njit
-def all_pairs(weights):
-    """``(n, n)`` shortest distances between the nodes over ``weights`` (Dijkstra from each)."""
-    n = weights.shape[0]
-    out = np.empty((n, n))
-    for i in range(n):
-        first = weights[i].copy()
-        out[i] = _dijkstra(weights, first)[0]
-    return out
-
-
-@njit
 def tangent_adjacency(frame, weights):
     """The part-node segments a shortest path can use (free of the part, supporting at both
     ends): CSR ``(start, dst, length)``. ``frame[i]``: node ``x, y``, its neighbours on the
@@ -346,7 +335,7 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
     ⌈2π/step⌉`` sides) of the circles of radius ``2r`` around the centres, along the segments
     that support the polygons at both ends (the part's from ``adj_*``, see
     :func:`tangent_adjacency`). A part node's heuristic is its part-only distance to ``B``
-    (``apsp``: the part nodes' part-only distances, :func:`all_pairs`), a polygon vertex's the
+    (``apsp``: the part nodes' part-only distances, ``FingerPaths``), a polygon vertex's the
     straight line; both are lower bounds (scaled by ``1 − HEURISTIC_MARGIN`` against the
     polylines' rounding), a node improved after its expansion is expanded again. Returns the
     nodes visited (``(k, 2)``, ``A`` and ``B`` excluded) and the length; length ``inf`` when there

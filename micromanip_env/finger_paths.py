@@ -28,6 +28,8 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from . import _path_kernels
 from .geometry import PlanarObject
@@ -98,6 +100,14 @@ def path_clearance_to_fingers(path: np.ndarray, centres: np.ndarray) -> float:
     return float(np.sqrt((gap * gap).sum(axis=2).min()))
 
 
+def _all_pairs(weights: np.ndarray) -> np.ndarray:
+    """``(n, n)`` shortest distances between the nodes over the visibility ``weights`` (``inf``:
+    no segment), scipy's Dijkstra over the sparse graph."""
+    i, j = np.nonzero(np.isfinite(weights) & ~np.eye(len(weights), dtype=bool))
+    graph = csr_matrix((np.maximum(weights[i, j], 1e-12), (i, j)), shape=weights.shape)
+    return np.ascontiguousarray(dijkstra(graph, directed=True))
+
+
 class FingerPaths:
     """Shortest finger-centre paths around one part (object frame, µm).
 
@@ -139,7 +149,7 @@ class FingerPaths:
         ok = np.array([_path_kernels.point_free(self.edges, self.radius, self.floor, resting, x, y)
                        for x, y in self.nodes], dtype=bool)
         start, dst, length = _path_kernels.tangent_adjacency(self.frame, weights)
-        return ok, start, dst, length, _path_kernels.all_pairs(weights)
+        return ok, start, dst, length, _all_pairs(weights)
 
     def _point(self, xy: Sequence[float] | np.ndarray, name: str) -> tuple[float, float]:
         p = np.asarray(xy, dtype=float).reshape(-1)

@@ -335,7 +335,7 @@ GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_i
                                            "batch_quality"),
                      f"{__name__}:_exercise_grasps", 5.0, (TABLES,))
 PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "visibility_weights", "path_table",
-                                          "tangent_adjacency", "all_pairs", "finger_path"),
+                                          "tangent_adjacency", "finger_path"),
                     f"{__name__}:_exercise_paths", 4.0, (TABLES,))
 ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh")
                   + _kernels_of("micromanip_env.envs._env_kernels", "step_quiet", "restart", "settle")
