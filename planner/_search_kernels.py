@@ -40,9 +40,11 @@ _POOL = 32  #: lift states selected per release round (as the twin's ``argpartit
 _FRONT = 8  #: attach-batch edges put in order at a time (most batches release only their first few)
 _FIRST_RUNS = 16  #: runs of lift states of least bound that :func:`lift_select` visits first
 #: the clock is read every 256 expansions, and sooner once this many edges (lift-state releases
-#: included) were relaxed since: an expansion of a 2-finger state on a or c relaxes hundreds, and
-#: 256 of them took up to 50 ms
+#: included) were relaxed or this many scanned since: an expansion of a 2-finger state on a or c
+#: relaxes hundreds, and 256 of them took up to 50 ms; with the gait table its attaches go to a
+#: batch unrelaxed (a 4-turn query on c: ~100 scanned per expansion, 256 expansions ~8 ms)
 _CLOCK_EDGES = 1024
+_CLOCK_SCANNED = 4096
 
 
 class HeldGraph(NamedTuple):
@@ -74,6 +76,7 @@ class HeldGraph(NamedTuple):
     attach_held: np.ndarray
     pair_offset: np.ndarray
     pair_block: np.ndarray
+    max_degree: int  #: the most edges out of one node (at least 1)
 
 
 class GaitTable(NamedTuple):
@@ -108,6 +111,11 @@ class HeldQuery(NamedTuple):
     n_park: int  #: park rows of the held attach costs
     max_expansions: int
     deadline: float  #: ``time.perf_counter()`` past which the search stops
+    #: seconds per byte to release memory and to grow an array into new memory
+    #: (:func:`memory_rates`): the search keeps in hand before its deadline what releasing all
+    #: it holds and growing its arrays that are nearly full would take
+    free_rate: float
+    grow_rate: float
 
 
 class LiftSeeds(NamedTuple):
@@ -310,6 +318,34 @@ def memo_size(memo) -> int:
 
 
 @njit
+def _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots) -> int:
+    """About how many bytes the held search holds (its arrays, heap entries and dict entries)."""
+    return (states.nbytes + cost.nbytes + offered.nbytes + b_f.nbytes + b_i.nbytes + 40 * len(heap)
+            + 48 * (len(keys) + len(slots)))
+
+
+@njit
+def memory_rates() -> tuple[float, float]:
+    """Seconds per byte, measured here, of releasing memory and of growing an array (new memory
+    twice the size, the old copied in): 32 MiB filled, grown to 64 MiB, both released."""
+    n = 1 << 22
+    a = np.empty(n)
+    for i in range(n):
+        a[i] = i
+    t0 = read_clock()
+    b = np.empty(2 * n)
+    b[:n] = a
+    b[n:] = 0.0
+    t1 = read_clock()
+    keep = b[n - 1] + a[n // 2]
+    a = np.empty(1)
+    b = np.empty(1)
+    t2 = read_clock()
+    a[0] = b[0] = keep
+    return max(0.0, t2 - t1) / (24.0 * n), max(0.0, t1 - t0) / (16.0 * n)
+
+
+@njit
 def read_clock() -> float:
     """``time.perf_counter()`` from compiled code. Numba compiles its object-mode block once per
     process, on the first call (tenths of a second; its on-disk cache does not keep it), and
@@ -368,7 +404,8 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     heap.pop()
     counter = 0
     relaxed = 0
-    clock_expansions = clock_relaxed = 0  # expansions and edges relaxed when the clock was last read
+    scanned = 0  # edges of expanded states looked at
+    clock_expansions = clock_relaxed = clock_scanned = 0  # the counts when the clock was last read
     expansions = 0
     found = inf
     goal_parent = -1
@@ -388,7 +425,28 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     in_pool = np.zeros(n_scored, dtype=np.bool_)
     edge_idx = np.empty(64, dtype=np.int64)
     edge_cost = np.empty(64)
+    max_degree = gr.max_degree
+    # a growth of the largest arrays, or of the state dict (numba's: 2/3 full, doubled and
+    # rehashed), due within an expansion: in time? (timed once per capacity)
+    keys_size = 8
+    grow_checked = 0
     while True:
+        while 3 * len(keys) >= 2 * keys_size:
+            keys_size *= 2
+        capacity = states.shape[0] + offered.shape[0] + keys_size
+        grow = 0
+        if n_states + max_degree >= states.shape[0]:
+            grow += 2 * (states.nbytes + cost.nbytes)
+        if n_offered + max_degree >= offered.shape[0]:
+            grow += 2 * offered.nbytes
+        if 3 * (len(keys) + max_degree) >= 2 * keys_size:
+            grow += 96 * len(keys)
+        if grow_checked != capacity and grow > 0:
+            grow_checked = capacity
+            held = _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots)
+            if read_clock() + hq.free_rate * (held + grow) + hq.grow_rate * grow > deadline:
+                status = OUT_OF_TIME
+                break
         # -- the next settled lift state's f (the twin's _next_settled_f) -----------------------
         pre = inf
         while not use_order:
@@ -440,9 +498,11 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         if found <= min(top, pre, seed_cost):
             status = FOUND if found < inf else NO_PLAN
             break
-        if expansions - clock_expansions >= 256 or relaxed - clock_relaxed >= _CLOCK_EDGES:
-            clock_expansions, clock_relaxed = expansions, relaxed
-            if read_clock() > deadline:
+        if (expansions - clock_expansions >= 256 or relaxed - clock_relaxed >= _CLOCK_EDGES
+                or scanned - clock_scanned >= _CLOCK_SCANNED):
+            clock_expansions, clock_relaxed, clock_scanned = expansions, relaxed, scanned
+            if read_clock() + hq.free_rate * _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots) \
+                    > deadline:
                 status = OUT_OF_TIME
                 break
         # -- release a lift state into the held search (the twin's _enter_held) ------------------
@@ -557,6 +617,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         off = slot_rows[slot, 0]
         if kind == 0:  # the twin's _expand_tri
             a, b = d_start[node], d_start[node + 1]
+            scanned += b - a
             for e in range(a, b):
                 qq = d_q[e]
                 if qq < lo or qq > hi:
@@ -583,6 +644,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             continue
         # the twin's _expand_pair
         a, b = a_start[node], a_start[node + 1]
+        scanned += b - a
         n_better = 0
         if edge_idx.shape[0] < b - a:
             edge_idx = np.empty(b - a, dtype=np.int64)

@@ -154,6 +154,7 @@ class StableRotationGraph:
             pair_reach_hi=c(self.pair_reach_hi), pair_out_cost=c(self.pair_out_cost),
             attach_held=c(self.rules.attach_cost_held),
             pair_offset=c(self.pair_offset), pair_block=c(self.pair_block),
+            max_degree=int(max(1, np.diff(d["start"]).max(initial=0), np.diff(a["start"]).max(initial=0))),
         )
 
     def pair_run(self, node: int, park: int, entry: int, lo: int, hi: int) -> tuple[int, int]:

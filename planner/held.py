@@ -32,6 +32,7 @@ from .resting import SELECTED_KEPT, RestingLifts, RestingTree, lift_grasps, rest
 __all__ = ["CompiledSearch", "gait_offsets", "seed_columns", "seed_orders"]
 
 _MAX_RERUNS = 64  #: resting-tree growth rounds per query (each grows the tree past the need)
+_MEMORY_RATES: list[tuple[float, float]] = []
 
 
 def seed_columns(tree: RestingTree | None, graph: StableRotationGraph, rules: LatticeRules,
@@ -163,6 +164,17 @@ def gait_offsets(gait: GaitHeuristic, start_k: int) -> range:
     return range(-top - start_k, top - start_k + 1)
 
 
+def memory_rates() -> tuple[float, float]:
+    """This machine's seconds per byte of releasing memory and of growing an array
+    (:func:`planner._search_kernels.memory_rates`, the largest of three measurements), measured
+    once per process: a held search stops before its deadline by what releasing its arrays and
+    growing the nearly full ones would take."""
+    if not _MEMORY_RATES:
+        runs = [kernels.memory_rates() for _ in range(3)]
+        _MEMORY_RATES.append((max(r[0] for r in runs), max(r[1] for r in runs)))
+    return _MEMORY_RATES[0]
+
+
 class CompiledSearch(SearchQuery):
     """One query of the stable-rotation search, compiled (see the module docstring; parameters
     of :class:`~planner.query.SearchQuery`)."""
@@ -279,6 +291,7 @@ class CompiledSearch(SearchQuery):
         if start.resting:
             self.use_tree(tree)
         table = self._gait_table()
+        rates = memory_rates()
         deadline = time.perf_counter() + self.time_budget
         while True:
             self.runs += 1
@@ -288,7 +301,7 @@ class CompiledSearch(SearchQuery):
                 goal_eps=GOAL_EPS, goal_index=int(self.goal_index), use_heuristic=bool(self.use_heuristic),
                 keep_entry=bool(self.keep_entry), bucket=float(self.bucket), max_len=int(graph.max_length),
                 n_park=int(rules.attach_cost_held.shape[0]), max_expansions=int(self.max_expansions - self.expansions),
-                deadline=deadline)
+                deadline=deadline, free_rate=rates[0], grow_rate=rates[1])
             out = kernels.held_search(graph.kernel_arrays, table, query, self._seeds(start))
             status, cost, moves, seed = out.status, out.cost, out.moves, out.seed
             self.seed_row = int(seed)  #: the kernel's seed index of the plan found (−1: a held start)

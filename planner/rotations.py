@@ -37,7 +37,7 @@ from micromanip_env.lattice import LatticeState, decode_action
 
 from ._search_kernels import read_clock
 from .graph import StableRotationGraph
-from .held import CompiledSearch, gait_offsets, lift_gait_row, lookahead_memo, seed_orders
+from .held import CompiledSearch, gait_offsets, lift_gait_row, lookahead_memo, memory_rates, seed_orders
 from .heuristic import GaitHeuristic, default_max_goal
 from .plan import (
     Plan,
@@ -122,6 +122,7 @@ class StableRotationPlanner(PlannerSettings):
         """
         t0 = time.perf_counter()
         read_clock()  # the search's budget clock, compiled once per process
+        memory_rates()  # what the held search keeps in hand before its deadline, measured once
         _ = self.graph
         if self.heuristic:
             _ = self.gait

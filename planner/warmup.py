@@ -92,7 +92,7 @@ SEARCH = KernelGroup("search", ("planner._search_kernels:held_search", "planner.
                                 "planner._resting_kernels:path_h", "planner._resting_kernels:encode",
                                 "planner._resting_kernels:new_index",
                                 "planner._resting_kernels:state_of", "planner._search_kernels:new_memo",
-                                "planner._search_kernels:memo_size"),
+                                "planner._search_kernels:memo_size", "planner._search_kernels:memory_rates"),
                      f"{__name__}:_exercise_search", 20.0, (GAIT,))
 PLANNER_GROUPS = (GAIT, SEARCH)
 #: Every kernel group, in the order they are compiled.

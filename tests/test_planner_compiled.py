@@ -90,6 +90,23 @@ def test_budgets():
     assert not plan.found and "budget exhausted: 1 expansions" in plan.reason
 
 
+def test_held_search_keeps_the_release_of_its_memory_in_hand(monkeypatch):
+    """The held search stops before its deadline by what releasing (and growing) its arrays
+    would take at the measured rates: at an absurd rate (1 s per byte) a query with a minute's
+    budget stops at its first check, at the machine's rates it plans."""
+    from planner import held
+
+    rates = held.memory_rates()
+    assert all(math.isfinite(r) and r >= 0 for r in rates)
+    assert held.memory_rates() == rates  # measured once per process
+    model = HandModel("b", n_samples=20, cache=False, progress=False)
+    assert StableRotationPlanner(model, time_budget=60.0).plan(1.7 * np.pi).found
+    monkeypatch.setattr(held, "_MEMORY_RATES", [(1.0, 1.0)])
+    plan = StableRotationPlanner(model, time_budget=60.0).plan(1.7 * np.pi)
+    assert not plan.found and plan.reason.startswith("budget exhausted: ") and plan.reason.endswith(" s")
+    assert plan.stats["expansions"] < 256
+
+
 def test_labelled_actions_track_the_fingers(model):
     """The labelling replays to the same states as the lattice rules (checked by the plan)."""
     planner = StableRotationPlanner(model)
