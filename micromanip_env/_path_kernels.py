@@ -233,6 +233,10 @@ SUPPORT_TOL = 1e-9
 #: round the arcs by at most 1.0e-4 relative, the part-only distance may exceed an exact one
 #: by that much).
 HEURISTIC_MARGIN = 2e-4
+#: Gap (µm) below which the part and another finger's circle count as meeting: the nodes of each
+#: there bend around the other (their polygons stand off the true outlines by up to 0.01 µm,
+#: an end on an arc sees few of its nodes).
+NEAR_GAP = 4.0
 
 
 @njit
@@ -370,6 +374,29 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
     pts[start, 0], pts[start, 1] = ax, ay
     pts[goal, 0], pts[goal, 1] = bx, by
     state[start] = state[goal] = 1
+    # where the part and a finger's circle come within NEAR_GAP of each other, the nodes of one
+    # polygon serve as the bends around the other: they bend anywhere and are offered from
+    # every node (``near``)
+    loose = np.zeros(total, np.bool_)
+    near = np.empty(total, np.int64)
+    n_near = 0
+    if n_disc > 0:
+        gap2 = (limit + NEAR_GAP) * (limit + NEAR_GAP)
+        for i in range(n_part):
+            if state[i] == 1 and not _clear_of(centres, gap2, pts[i, 0], pts[i, 1], pts[i, 0], pts[i, 1]):
+                loose[i] = True
+                near[n_near] = i
+                n_near += 1
+        for w in range(n_part, start):
+            x, y = pts[w, 0], pts[w, 1]
+            clearance = point_clearance(edges, x, y)
+            if clearance < radius + NEAR_GAP:
+                state[w] = 1 if clearance >= radius - TOL and (not use_floor or y >= floor + radius - TOL) \
+                    and _clear_of(centres, limit2, x, y, x, y) else 0
+                if state[w] == 1:
+                    loose[w] = True
+                    near[n_near] = w
+                    n_near += 1
     # the part nodes a part-only path can leave for B from (supporting, free of the part)
     last = np.empty(n_part, np.int64)
     n_last = 0
@@ -378,6 +405,10 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
                 edges, radius, floor, use_floor, frame[t, 0], frame[t, 1], bx, by):
             last[n_last] = t
             n_last += 1
+    # an end inside an arc's corner (on the arc: a contact centre) sees few of the arc's nodes;
+    # a path may reach or leave it bending at any node nearby, a finger's vertex included
+    a_corner = _in_part_corner(frame, ax, ay)
+    b_corner = _in_part_corner(frame, bx, by)
     h = np.full(total, -1.0)
     h[goal] = 0.0
     dist = np.full(total, np.inf)
@@ -400,8 +431,9 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
             break
         ux, uy = pts[u, 0], pts[u, 1]
         own = (u - n_part) // sides if n_part <= u < start else -1
+        free_bend = u == start and a_corner  # the first bend, from a start inside an arc's corner
         # the goal, straight
-        if _bend_ok(frame, pts, centres, n_part, sides, far, u, bx, by):
+        if b_corner or _bend_ok(frame, pts, centres, n_part, sides, far, u, bx, by, loose):
             keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2, pts,
                                         dist, pred, h, u, goal, -1.0, apsp, last, n_last)
         # part nodes
@@ -423,10 +455,16 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
                 lo, hi = bucket_start[own, i], bucket_start[own, i + 1]
             for e in range(lo, hi):
                 w = bucket[own, e] if own >= 0 else e
-                if state[w] == 1 and _part_supports(frame, w, ux, uy) \
-                        and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1]):
+                if state[w] == 1 and (free_bend or loose[w] or _part_supports(frame, w, ux, uy)) \
+                        and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose):
                     keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
                                                 pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)
+        # the nodes where the part and a finger nearly meet
+        for t in range(n_near):
+            w = near[t]
+            if w != u and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose):
+                keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
+                                            pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)
         # vertices of the fingers' polygons
         for c in range(n_disc):
             n_cand = 0
@@ -443,9 +481,9 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
                     x, y = pts[w, 0], pts[w, 1]
                     state[w] = 1 if _clear_of(centres, limit2, x, y, x, y) and point_free(
                         edges, radius, floor, use_floor, x, y) else 0
-                if state[w] == 1 and (c == own or (_disc_supports(pts, centres, n_part, sides, far, w, ux, uy)
-                                                   and _bend_ok(frame, pts, centres, n_part, sides, far, u,
-                                                                pts[w, 0], pts[w, 1]))):
+                if state[w] == 1 and (c == own or ((free_bend or loose[w] or _disc_supports(
+                        pts, centres, n_part, sides, far, w, ux, uy))
+                        and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose))):
                     keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
                                                 pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)
     if not dist[goal] < np.inf:
@@ -477,9 +515,22 @@ def _disc_supports(pts, centres, n_part, sides, far, w, px, py):
 
 
 @njit
-def _bend_ok(frame, pts, centres, n_part, sides, far, u, x, y):
+def _in_part_corner(frame, x, y):
+    """``(x, y)`` lies within the corner distance of an arc's vertex (between an arc and its
+    polyline, or on the arc)."""
+    for w in range(frame.shape[0]):
+        ex, ey = x - frame[w, 6], y - frame[w, 7]
+        if ex * ex + ey * ey < frame[w, 8] * frame[w, 8]:
+            return True
+    return False
+
+
+@njit
+def _bend_ok(frame, pts, centres, n_part, sides, far, u, x, y, loose):
     """The segment from node ``u`` to ``(x, y)`` supports ``u``'s polygon at ``u`` (always from
-    the start)."""
+    the start and from a node that bends anywhere)."""
+    if loose[u]:
+        return True
     if u < n_part:
         return _part_supports(frame, u, x, y)
     if u < n_part + centres.shape[0] * sides:

@@ -427,26 +427,10 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     edge_cost = np.empty(64)
     max_degree = gr.max_degree
     # a growth of the largest arrays, or of the state dict (numba's: 2/3 full, doubled and
-    # rehashed), due within an expansion: in time? (timed once per capacity)
+    # rehashed), due within an expansion: timed once per capacity, and kept in hand
     keys_size = 8
     grow_checked = 0
     while True:
-        while 3 * len(keys) >= 2 * keys_size:
-            keys_size *= 2
-        capacity = states.shape[0] + offered.shape[0] + keys_size
-        grow = 0
-        if n_states + max_degree >= states.shape[0]:
-            grow += 2 * (states.nbytes + cost.nbytes)
-        if n_offered + max_degree >= offered.shape[0]:
-            grow += 2 * offered.nbytes
-        if 3 * (len(keys) + max_degree) >= 2 * keys_size:
-            grow += 96 * len(keys)
-        if grow_checked != capacity and grow > 0:
-            grow_checked = capacity
-            held = _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots)
-            if read_clock() + hq.free_rate * (held + grow) + hq.grow_rate * grow > deadline:
-                status = OUT_OF_TIME
-                break
         # -- the next settled lift state's f (the twin's _next_settled_f) -----------------------
         pre = inf
         while not use_order:
@@ -498,11 +482,26 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         if found <= min(top, pre, seed_cost):
             status = FOUND if found < inf else NO_PLAN
             break
-        if (expansions - clock_expansions >= 256 or relaxed - clock_relaxed >= _CLOCK_EDGES
+        while 3 * len(keys) >= 2 * keys_size:
+            keys_size *= 2
+        capacity = states.shape[0] + offered.shape[0] + b_f.shape[0] + keys_size
+        grow = 0
+        if n_states + max_degree >= states.shape[0]:
+            grow += 2 * (states.nbytes + cost.nbytes)
+        if n_offered + max_degree >= offered.shape[0]:
+            grow += 2 * offered.nbytes
+        if n_b + max_degree >= b_f.shape[0]:
+            grow += 2 * (b_f.nbytes + b_i.nbytes)
+        if 3 * (len(keys) + max_degree) >= 2 * keys_size:
+            grow += 96 * len(keys)
+        due = grow > 0 and grow_checked != capacity
+        if (due or expansions - clock_expansions >= 256 or relaxed - clock_relaxed >= _CLOCK_EDGES
                 or scanned - clock_scanned >= _CLOCK_SCANNED):
+            if due:
+                grow_checked = capacity
             clock_expansions, clock_relaxed, clock_scanned = expansions, relaxed, scanned
-            if read_clock() + hq.free_rate * _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots) \
-                    > deadline:
+            held = _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots) + batches.nbytes + fronts.nbytes
+            if read_clock() + hq.free_rate * (held + grow) + hq.grow_rate * grow > deadline:
                 status = OUT_OF_TIME
                 break
         # -- release a lift state into the held search (the twin's _enter_held) ------------------

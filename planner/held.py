@@ -166,12 +166,13 @@ def gait_offsets(gait: GaitHeuristic, start_k: int) -> range:
 
 def memory_rates() -> tuple[float, float]:
     """This machine's seconds per byte of releasing memory and of growing an array
-    (:func:`planner._search_kernels.memory_rates`, the largest of three measurements), measured
-    once per process: a held search stops before its deadline by what releasing its arrays and
-    growing the nearly full ones would take."""
+    (:func:`planner._search_kernels.memory_rates`, the median of three measurements: one
+    hiccup of a loaded machine does not set them), measured once per process: a held search
+    stops before its deadline by what releasing its arrays and growing the nearly full ones
+    would take."""
     if not _MEMORY_RATES:
         runs = [kernels.memory_rates() for _ in range(3)]
-        _MEMORY_RATES.append((max(r[0] for r in runs), max(r[1] for r in runs)))
+        _MEMORY_RATES.append((float(np.median([r[0] for r in runs])), float(np.median([r[1] for r in runs]))))
     return _MEMORY_RATES[0]
 
 

@@ -330,6 +330,25 @@ def test_detour_search_matches_its_whole_graph_on_random_polygons(vertices, seed
                 assert got == pytest.approx(want, rel=1e-9)
 
 
+def test_detour_to_an_end_on_an_arc_beside_a_finger_matches_its_whole_graph():
+    """An end on a vertex's arc, 0.01 µm from another finger's circle: few of the arc's nodes see
+    it, and the shortest path reaches it bending at a vertex of the finger's polygon that does
+    not support that polygon (it bends around the arc). The search finds it (as Dijkstra over
+    every free segment does), not the way round the part (336.6 µm)."""
+    obj = PlanarObject.from_vertices([[100.55558892979798, 105.16665944059802],
+                                      [-93.56966297053528, 165.9191952812937],
+                                      [-50.862527793526425, -141.0586538786044],
+                                      [32.32386282707859, -207.1630872890196]])
+    paths = FingerPaths(obj, R)
+    a, b = np.array([-293.0544877425299, -13.316433825572744]), np.array([-99.66264588740059, 200.38476591598342])
+    fingers = np.array([[-39.80388719544111, 163.79802767304432], [88.57781306645346, -113.65193784031685]])
+    assert paths.clearance(b) == pytest.approx(R, abs=1e-9)  # on the arc
+    want = _dense_detour(paths, a, b, False, fingers)
+    assert want == pytest.approx(293.471, abs=1e-3)
+    assert paths.path(a, b, False, fingers)[1] == pytest.approx(want, rel=1e-9)
+    assert paths.path(b, a, False, fingers)[1] == pytest.approx(want, rel=1e-4)  # another bend, 0.01 µm longer
+
+
 def test_detour_around_one_finger_in_the_open_is_exact():
     """Far from the part, around one finger's circle of radius 2r: two tangents and the arc."""
     sq = PlanarObject.from_vertices([[0, 0], [20, 0], [20, 20], [0, 20]])
