@@ -561,30 +561,30 @@ def _disc_candidates(centres, c, far, sides, half, px, py, n_part, cand):
 def _fill_buckets(centres, c, far, sides, half, pts, state, n_part, cand, bucket_start, bucket):
     """Per vertex of finger ``c``'s polygon, the part nodes (that keep the rules) from which it
     may support the polygon (:func:`_disc_candidates`, each node once per vertex): CSR rows
-    ``bucket_start[c]``, ``bucket[c]``."""
+    ``bucket_start[c]``, ``bucket[c]`` (one pass counts, the second fills)."""
     base = n_part + c * sides
-    seen = np.full(sides, -1, np.int64)
     count = np.zeros(sides + 1, np.int64)
-    for w in range(n_part):
-        if state[w] == 1:
+    fill = np.zeros(sides, np.int64)
+    for filling in (False, True):
+        seen = np.full(sides, -1, np.int64)
+        for w in range(n_part):
+            if state[w] != 1:
+                continue
             for t in range(_disc_candidates(centres, c, far, sides, half, pts[w, 0], pts[w, 1], n_part, cand)):
                 i = cand[t] - base
-                if seen[i] != w:
-                    seen[i] = w
-                    count[i + 1] += 1
-    for i in range(sides):
-        count[i + 1] += count[i]
-    bucket_start[c] = count
-    fill = count[:sides].copy()
-    seen[:] = -1
-    for w in range(n_part):
-        if state[w] == 1:
-            for t in range(_disc_candidates(centres, c, far, sides, half, pts[w, 0], pts[w, 1], n_part, cand)):
-                i = cand[t] - base
-                if seen[i] != w:
-                    seen[i] = w
+                if seen[i] == w:
+                    continue
+                seen[i] = w
+                if filling:
                     bucket[c, fill[i]] = w
                     fill[i] += 1
+                else:
+                    count[i + 1] += 1
+        if not filling:
+            for i in range(sides):
+                count[i + 1] += count[i]
+            bucket_start[c] = count
+            fill[:] = count[:sides]
 
 
 @njit

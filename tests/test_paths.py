@@ -201,21 +201,30 @@ def test_detours_around_contact_fingers_match_shapely_twin(models, name):
     assert compared >= 15 and longer >= 4
 
 
+def _part_with_fingers(vertices, seed: int, n: int):
+    """A part from ``vertices``, its paths, an rng, fingers on two of ``n`` random edge contacts
+    that keep the rule and a third off the part, and the other contacts (ends); no ends when
+    fewer than three contacts keep the rule."""
+    obj = PlanarObject.from_vertices(vertices)
+    paths = FingerPaths(obj, R)
+    rng = np.random.default_rng(seed)
+    contacts = _edge_contacts(obj.vertices, rng, n)
+    contacts = contacts[[paths.is_free(c, False) for c in contacts]]
+    if len(contacts) < 3:
+        return obj, paths, rng, np.zeros((0, 2)), np.zeros((0, 2))
+    fingers = np.vstack([contacts[:2], rng.uniform(-450, 450, (1, 2))])
+    return obj, paths, rng, fingers, contacts[2:]
+
+
 @settings(max_examples=15, deadline=None)
 @given(star_polygons(min_vertices=4, max_vertices=9), st.integers(0, 2**32 - 1))
 def test_detours_around_random_concave_polygons(vertices, seed):
     """Random parts, two fingers touching random edges and a third parked off the part: the
     detours of random moves to contact centres, resting and held, against the twin."""
-    obj = PlanarObject.from_vertices(vertices)
-    paths = FingerPaths(obj, R)
-    part = Polygon(obj.vertices)
-    rng = np.random.default_rng(seed)
-    contacts = _edge_contacts(obj.vertices, rng, 8)
-    contacts = contacts[[paths.is_free(c, False) for c in contacts]]
-    if len(contacts) < 3:
+    obj, paths, rng, fingers, ends = _part_with_fingers(vertices, seed, 8)
+    if len(ends) == 0:
         return
-    fingers = np.vstack([contacts[:2], rng.uniform(-450, 450, (1, 2))])
-    ends = contacts[2:]
+    part = Polygon(obj.vertices)
     starts = rng.uniform(-450, 450, (3, 2))
     compared = 0
     twin = Twin(obj.vertices, R, obj.rest_line(), fingers)
@@ -309,18 +318,11 @@ def test_detour_search_finds_the_shortest_path_of_its_whole_graph(models, name):
 @settings(max_examples=10, deadline=None)
 @given(star_polygons(min_vertices=4, max_vertices=9), st.integers(0, 2**32 - 1))
 def test_detour_search_matches_its_whole_graph_on_random_polygons(vertices, seed):
-    """Random concave parts, fingers on random edges and one off the part: the pruned search
-    against Dijkstra over every free segment, resting and held, ends inside polygons' corners
-    included (contact centres lie on the arcs)."""
-    obj = PlanarObject.from_vertices(vertices)
-    paths = FingerPaths(obj, R)
-    rng = np.random.default_rng(seed)
-    contacts = _edge_contacts(obj.vertices, rng, 6)
-    contacts = contacts[[paths.is_free(c, False) for c in contacts]]
-    if len(contacts) < 3:
-        return
-    fingers = np.vstack([contacts[:2], rng.uniform(-450, 450, (1, 2))])
-    for b in contacts[2:]:
+    """Random concave parts, two fingers on random edges and one off the part: the pruned search
+    against Dijkstra over every free segment, resting and held, from random points to contact
+    centres on random edges."""
+    _, paths, rng, fingers, ends = _part_with_fingers(vertices, seed, 6)
+    for b in ends:
         a = rng.uniform(-450, 450, 2)
         for resting in (False, True):
             got = paths.path(a, b, resting, fingers)[1]
