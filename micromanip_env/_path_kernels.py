@@ -95,6 +95,12 @@ def point_free(edges, radius, floor, use_floor, x, y):
 
 
 @njit
+def _keeps_rule(clearance, y, radius, floor, use_floor):
+    """:func:`point_free` of a point at height ``y`` whose :func:`point_clearance` is known."""
+    return clearance >= radius - TOL and (not use_floor or y >= floor + radius - TOL)
+
+
+@njit
 def segment_free(edges, radius, floor, use_floor, ax, ay, bx, by):
     """The whole segment ``AB`` keeps the rule (both ends do, and it stays ``≥ r`` from every
     edge; above the floor line a segment between two points above it stays above)."""
@@ -257,11 +263,18 @@ def _supports(px, py, wx, wy, ax, ay, bx, by):
 
 
 @njit
+def _in_corner(frame, w, x, y):
+    """``(x, y)`` lies within the corner distance of part node ``w``'s arc vertex (between the
+    arc and its polyline, or on the arc)."""
+    ex, ey = x - frame[w, 6], y - frame[w, 7]
+    return ex * ex + ey * ey < frame[w, 8] * frame[w, 8]
+
+
+@njit
 def _part_supports(frame, w, px, py):
     """A path from ``P`` can bend at part node ``w`` (``frame``: the node table of
     :func:`tangent_adjacency`)."""
-    ex, ey = px - frame[w, 6], py - frame[w, 7]
-    if ex * ex + ey * ey < frame[w, 8] * frame[w, 8]:  # P in the arc's corner
+    if _in_corner(frame, w, px, py):  # P in the arc's corner
         return True
     return _supports(px, py, frame[w, 0], frame[w, 1], frame[w, 2], frame[w, 3], frame[w, 4], frame[w, 5])
 
@@ -361,7 +374,7 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
     total = n_part + n_disc * sides + 2
     start, goal = total - 2, total - 1
     pts = np.empty((total, 2))
-    state = np.full(total, -1, np.int8)  # -1 not tested yet, 0 breaks a rule, 1 keeps them
+    state = np.zeros(total, np.int8)  # 1: the node keeps every rule
     for i in range(n_part):
         pts[i, 0], pts[i, 1] = frame[i, 0], frame[i, 1]
         state[i] = 1 if node_ok[i] and _clear_of(centres, limit2, frame[i, 0], frame[i, 1],
@@ -390,10 +403,9 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
         for w in range(n_part, start):
             x, y = pts[w, 0], pts[w, 1]
             clearance = point_clearance(edges, x, y)
-            if clearance < radius + NEAR_GAP:
-                state[w] = 1 if clearance >= radius - TOL and (not use_floor or y >= floor + radius - TOL) \
-                    and _clear_of(centres, limit2, x, y, x, y) else 0
-                if state[w] == 1:
+            if _keeps_rule(clearance, y, radius, floor, use_floor) and _clear_of(centres, limit2, x, y, x, y):
+                state[w] = 1
+                if clearance < radius + NEAR_GAP:
                     loose[w] = True
                     near[n_near] = w
                     n_near += 1
@@ -477,10 +489,6 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
                 n_cand = _disc_candidates(centres, c, far, sides, half, ux, uy, n_part, cand)
             for t in range(n_cand):
                 w = cand[t]
-                if state[w] < 0:
-                    x, y = pts[w, 0], pts[w, 1]
-                    state[w] = 1 if _clear_of(centres, limit2, x, y, x, y) and point_free(
-                        edges, radius, floor, use_floor, x, y) else 0
                 if state[w] == 1 and (c == own or ((free_bend or loose[w] or _disc_supports(
                         pts, centres, n_part, sides, far, w, ux, uy))
                         and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose))):
@@ -516,11 +524,9 @@ def _disc_supports(pts, centres, n_part, sides, far, w, px, py):
 
 @njit
 def _in_part_corner(frame, x, y):
-    """``(x, y)`` lies within the corner distance of an arc's vertex (between an arc and its
-    polyline, or on the arc)."""
-    for w in range(frame.shape[0]):
-        ex, ey = x - frame[w, 6], y - frame[w, 7]
-        if ex * ex + ey * ey < frame[w, 8] * frame[w, 8]:
+    """``(x, y)`` lies in the corner of one of the part's arcs (:func:`_in_corner`)."""
+    for w in range(frame.shape[0]):  # noqa: SIM110 (numba compiles no generator into any())
+        if _in_corner(frame, w, x, y):
             return True
     return False
 

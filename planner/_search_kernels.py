@@ -318,10 +318,27 @@ def memo_size(memo) -> int:
 
 
 @njit
-def _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots) -> int:
+def _held_bytes(states, cost, offered, b_f, b_i, batches, fronts, heap, keys, slots) -> int:
     """About how many bytes the held search holds (its arrays, heap entries and dict entries)."""
-    return (states.nbytes + cost.nbytes + offered.nbytes + b_f.nbytes + b_i.nbytes + 40 * len(heap)
-            + 48 * (len(keys) + len(slots)))
+    return (states.nbytes + cost.nbytes + offered.nbytes + b_f.nbytes + b_i.nbytes + batches.nbytes + fronts.nbytes
+            + 40 * len(heap) + 48 * (len(keys) + len(slots)))
+
+
+@njit
+def _growth_bytes(states, cost, n_states, offered, n_offered, b_f, b_i, n_b, n_keys, keys_size, max_degree) -> int:
+    """Bytes the held search would write if its arrays, or its state dict (numba's: 2/3 full,
+    doubled and rehashed; ``keys_size`` its table size), that one more expansion can fill grew
+    now: 0 where none is due."""
+    grow = 0
+    if n_states + max_degree >= states.shape[0]:
+        grow += 2 * (states.nbytes + cost.nbytes)
+    if n_offered + max_degree >= offered.shape[0]:
+        grow += 2 * offered.nbytes
+    if n_b + max_degree >= b_f.shape[0]:
+        grow += 2 * (b_f.nbytes + b_i.nbytes)
+    if 3 * (n_keys + max_degree) >= 2 * keys_size:
+        grow += 96 * n_keys
+    return grow
 
 
 @njit
@@ -485,22 +502,15 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         while 3 * len(keys) >= 2 * keys_size:
             keys_size *= 2
         capacity = states.shape[0] + offered.shape[0] + b_f.shape[0] + keys_size
-        grow = 0
-        if n_states + max_degree >= states.shape[0]:
-            grow += 2 * (states.nbytes + cost.nbytes)
-        if n_offered + max_degree >= offered.shape[0]:
-            grow += 2 * offered.nbytes
-        if n_b + max_degree >= b_f.shape[0]:
-            grow += 2 * (b_f.nbytes + b_i.nbytes)
-        if 3 * (len(keys) + max_degree) >= 2 * keys_size:
-            grow += 96 * len(keys)
+        grow = _growth_bytes(states, cost, n_states, offered, n_offered, b_f, b_i, n_b, len(keys), keys_size,
+                             max_degree)
         due = grow > 0 and grow_checked != capacity
         if (due or expansions - clock_expansions >= 256 or relaxed - clock_relaxed >= _CLOCK_EDGES
                 or scanned - clock_scanned >= _CLOCK_SCANNED):
             if due:
                 grow_checked = capacity
             clock_expansions, clock_relaxed, clock_scanned = expansions, relaxed, scanned
-            held = _held_bytes(states, cost, offered, b_f, b_i, heap, keys, slots) + batches.nbytes + fronts.nbytes
+            held = _held_bytes(states, cost, offered, b_f, b_i, batches, fronts, heap, keys, slots)
             if read_clock() + hq.free_rate * (held + grow) + hq.grow_rate * grow > deadline:
                 status = OUT_OF_TIME
                 break
