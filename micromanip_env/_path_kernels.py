@@ -19,6 +19,7 @@ line and ``use_floor`` whether the part rests. A distance within ``TOL`` of ``r`
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange
@@ -209,6 +210,141 @@ def path_table(edges, nodes, weights, starts, ends, radius, floor, use_floor):
         for j in range(n_end):
             out[i, j] = _finish(edges, nodes, radius, floor, use_floor, dist, ax, ay, ends[j, 0], ends[j, 1],
                                 to_end[j])[0]
+    return out
+
+
+@njit
+def detour_key(resting, row, sample, place_a, place_b, n_rows, n_samples, n_places):
+    """The key of an attach (``resting`` flag, park row, sample) with the other two fingers at
+    places ``place_a`` and ``place_b`` (any order) in the tables of exact attach costs
+    (:attr:`micromanip_env.lattice.LatticeRules.detours`)."""
+    lo, hi = (place_a, place_b) if place_a <= place_b else (place_b, place_a)
+    return (((np.int64(resting) * n_rows + row) * n_samples + sample) * n_places + lo) * n_places + hi
+
+
+@njit
+def blocked_by(bits, place):
+    """Bit ``place`` of one :func:`path_blocks` row ``bits`` (``uint64`` words)."""
+    return (bits[place >> 6] >> np.uint64(place & 63)) & np.uint64(1) != np.uint64(0)
+
+
+class DetourModel(NamedTuple):
+    """What pricing an attach around the other fingers reads, for one resting flag
+    (:meth:`micromanip_env.lattice.LatticeRules.detour_model`): the block table of the
+    tabulated paths (:func:`path_blocks`), the tabulated costs, the park points, contact centres
+    and places, the tangent graph of :func:`finger_path`, and two dicts shared by every reader:
+    ``priced`` (every attach priced so far, its exact cost) and ``detours`` (those whose exact
+    cost exceeds the tabulated one: what a search reads in place of the table)."""
+
+    resting: bool
+    blocks: np.ndarray
+    table: np.ndarray
+    park_points: np.ndarray
+    centres: np.ndarray
+    places: np.ndarray
+    edges: np.ndarray
+    frame: np.ndarray
+    adj_start: np.ndarray
+    adj_dst: np.ndarray
+    adj_len: np.ndarray
+    node_ok: np.ndarray
+    apsp: np.ndarray
+    radius: float
+    floor: float
+    step: float
+    priced: object
+    detours: object
+
+
+_PLACEHOLDER: list[DetourModel] = []
+
+
+def placeholder_detour_model() -> DetourModel:
+    """An empty :class:`DetourModel` of the right types, for kernels run without detours."""
+    if not _PLACEHOLDER:
+        from numba import types
+        from numba.typed import Dict
+
+        f2, i1, f1 = np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros(0)
+        _PLACEHOLDER.append(DetourModel(
+            resting=False, blocks=np.zeros((0, 0, 0), dtype=np.uint64), table=np.zeros((0, 0)), park_points=f2,
+            centres=f2, places=f2, edges=np.zeros((0, 4)), frame=np.zeros((0, 9)), adj_start=i1, adj_dst=i1,
+            adj_len=f1, node_ok=np.zeros(0, dtype=np.bool_), apsp=np.zeros((0, 0)), radius=1.0, floor=0.0, step=0.1,
+            priced=Dict.empty(key_type=types.int64, value_type=types.float64),
+            detours=Dict.empty(key_type=types.int64, value_type=types.float64)))
+    return _PLACEHOLDER[0]
+
+
+@njit
+def attach_blocked(dm, row, sample, place_a, place_b):
+    """The tabulated path from park row ``row`` to ``sample`` passes within ``2r`` of place
+    ``place_a`` or ``place_b`` (:func:`path_blocks`)."""
+    bits = dm.blocks[row, sample]
+    return blocked_by(bits, place_a) or blocked_by(bits, place_b)
+
+
+@njit
+def price_attach(dm, row, sample, place_a, place_b):
+    """The exact cost of an attach from park row ``row`` to ``sample`` with the other two
+    fingers at places ``place_a`` and ``place_b``: the tabulated cost where its path keeps
+    ``2r`` from both, else the shortest path around them (:func:`finger_path`, no less than the
+    tabulated cost; ``inf`` where none exists), evaluated once per key (``dm.priced``); a cost
+    above the tabulated one also goes to ``dm.detours``."""
+    base = dm.table[row, sample]
+    if base == np.inf or not attach_blocked(dm, row, sample, place_a, place_b):
+        return base
+    n_rows, n_samples, n_places = dm.table.shape[0], dm.table.shape[1], dm.places.shape[0]
+    key = detour_key(1 if dm.resting else 0, row, sample, place_a, place_b, n_rows, n_samples, n_places)
+    if key in dm.priced:
+        return dm.priced[key]
+    lo, hi = (place_a, place_b) if place_a <= place_b else (place_b, place_a)
+    centres = np.empty((2, 2))
+    centres[0, 0], centres[0, 1] = dm.places[lo, 0], dm.places[lo, 1]
+    centres[1, 0], centres[1, 1] = dm.places[hi, 0], dm.places[hi, 1]
+    _, length = finger_path(dm.edges, dm.frame, dm.adj_start, dm.adj_dst, dm.adj_len, dm.node_ok, dm.apsp,
+                            dm.radius, dm.floor, dm.resting, dm.park_points[row, 0], dm.park_points[row, 1],
+                            dm.centres[sample, 0], dm.centres[sample, 1], centres, dm.step)
+    cost = length if length > base else base
+    dm.priced[key] = cost
+    if cost > base:
+        dm.detours[key] = cost
+    return cost
+
+
+@njit_parallel
+def path_blocks(edges, nodes, weights, starts, ends, places, radius, floor, use_floor):
+    """Which places each tabulated path passes near: ``uint64`` ``(len(starts), len(ends), W)``,
+    ``W = ⌈len(places)/64⌉``, bit ``q % 64`` of word ``q // 64`` set where the shortest path of
+    :func:`path_table` from ``starts[i]`` to ``ends[j]`` comes within ``2r`` of ``places[q]``
+    (squared distance below ``(2r − TOL)²``, as :func:`finger_path` tests). No bit is set where no
+    path exists. Where no bit of the other fingers' places is set, that path keeps ``2r`` from
+    them, so the path around them is the tabulated one."""
+    n_start, n_end, n_places = starts.shape[0], ends.shape[0], places.shape[0]
+    words = (n_places + 63) // 64
+    limit2 = (2.0 * radius - TOL) * (2.0 * radius - TOL)
+    to_end = np.empty((n_end, nodes.shape[0]))
+    for j in prange(n_end):
+        to_end[j] = _point_to_nodes(edges, nodes, radius, floor, use_floor, ends[j, 0], ends[j, 1])
+    out = np.zeros((n_start, n_end, words), dtype=np.uint64)
+    for i in prange(n_start):
+        ax, ay = starts[i, 0], starts[i, 1]
+        first = _point_to_nodes(edges, nodes, radius, floor, use_floor, ax, ay)
+        dist, pred = _dijkstra(weights, first)
+        for j in range(n_end):
+            bx, by = ends[j, 0], ends[j, 1]
+            length, u = _finish(edges, nodes, radius, floor, use_floor, dist, ax, ay, bx, by, to_end[j])
+            if u == -2 or length == np.inf:
+                continue
+            x, y = bx, by  # walk back from B: B ← u ← pred[u] ← … ← A
+            while True:
+                px, py = (nodes[u, 0], nodes[u, 1]) if u >= 0 else (ax, ay)
+                for q in range(n_places):
+                    if _point_segment_d2(places[q, 0], places[q, 1], px, py, x, y) < limit2:
+                        out[i, j, q >> 6] |= np.uint64(1) << np.uint64(q & 63)
+                if u < 0:
+                    break
+                x, y = px, py
+                u = pred[u]
     return out
 
 

@@ -183,6 +183,17 @@ class FingerPaths:
         return _path_kernels.path_table(self.edges, self.nodes, self._weights[bool(resting)], s, e,
                                         self.radius, self.floor, bool(resting))
 
+    def blocks(self, starts: np.ndarray, ends: np.ndarray, places: np.ndarray, resting: bool) -> np.ndarray:
+        """Which ``places`` each path of :meth:`table` passes within ``2r`` of: ``uint64``
+        ``(len(starts), len(ends), ⌈len(places)/64⌉)``, bit ``q % 64`` of word ``q // 64`` for
+        ``places[q]`` (none where no path exists). A finger at a place whose bit is clear does not
+        lengthen that path: the shortest path around it is the tabulated one."""
+        s = np.ascontiguousarray(np.asarray(starts, dtype=float).reshape(-1, 2))
+        e = np.ascontiguousarray(np.asarray(ends, dtype=float).reshape(-1, 2))
+        q = np.ascontiguousarray(np.asarray(places, dtype=float).reshape(-1, 2))
+        return _path_kernels.path_blocks(self.edges, self.nodes, self._weights[bool(resting)], s, e, q,
+                                         self.radius, self.floor, bool(resting))
+
     def path(self, a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
              resting: bool, fingers: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """The shortest path ``a → b`` as a polyline ``(k, 2)`` (``a`` first, ``b`` last) and its

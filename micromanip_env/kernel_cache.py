@@ -277,9 +277,18 @@ def _exercise_paths() -> None:
     around a finger that blocks it."""
     from .lattice import LatticeRules
 
-    rules = LatticeRules(exercise_model())
+    rules = LatticeRules(exercise_model(), detours=True)
     path, _ = rules.paths.path(rules.home[0], rules.park_points[0], False)
     rules.paths.path(rules.home[0], rules.park_points[0], False, path[len(path) // 2][None])  # blocked
+    l = rules.n_samples
+    for resting in (False, True):  # the block tables, and one attach priced around two fingers
+        bits = rules.blocks(resting)[l]
+        blocked = [(j, q) for j in range(l) for q in range(len(rules.places)) if int(bits[j, q >> 6]) >> (q & 63) & 1]
+        if blocked:
+            j, q = blocked[0]
+            from ._path_kernels import price_attach
+
+            price_attach(rules.detour_model(resting), l, j, q, (q + 1) % len(rules.places))
 
 
 def _exercise_env() -> None:
@@ -335,7 +344,7 @@ GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_i
                                            "batch_quality"),
                      f"{__name__}:_exercise_grasps", 5.0, (TABLES,))
 PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "visibility_weights", "path_table",
-                                          "tangent_adjacency", "finger_path"),
+                                          "tangent_adjacency", "finger_path", "path_blocks", "price_attach"),
                     f"{__name__}:_exercise_paths", 4.0, (TABLES,))
 ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh")
                   + _kernels_of("micromanip_env.envs._env_kernels", "step_quiet", "restart", "settle")

@@ -16,6 +16,10 @@ action                meaning
 Costs (µm): detach ``C``; attach = length of the finger's path from its park point to the
 contact's finger centre that keeps ``≥ r`` from the part's true outline (and, while it rests,
 ``≥ r`` above the substrate line), ``inf`` (illegal) where none exists; rotation ``w_rot·ρ·|Δθ|``.
+With ``detours=True`` the attach path also keeps ``≥ 2r`` from the other two fingers (DESIGN
+§3): where the tabulated path passes within ``2r`` of one of them (:attr:`LatticeRules.blocks`),
+the cost is that of the path around them (:meth:`LatticeRules.exact_attach_cost`), evaluated
+once per (park row, sample, the other fingers' places) and kept in :attr:`LatticeRules.detours`.
 
 Fingers as obstacles of each other (DESIGN §3): a rotation step that brings a contact finger
 within ``2r`` of a parked finger is illegal (the rotation stops there), a detach whose straight
@@ -32,7 +36,10 @@ from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
+from numba import types
+from numba.typed import Dict
 
+from . import _path_kernels
 from .finger_paths import FingerPaths
 from .hand import N_FINGERS, Grasp, HandModel
 
@@ -181,15 +188,20 @@ class LatticeRules:
 
     :param model: the hand model.
     :param w_rot: weight of rotation in the cost, ``w_rot·ρ·|Δθ|`` (≥ 0).
+    :param detours: an attach's path keeps ``≥ 2r`` from the other two fingers too, and costs
+        the path around them where they block the tabulated one (``False``: the part-only path).
     """
 
-    def __init__(self, model: HandModel, w_rot: float = 0.01) -> None:
+    def __init__(self, model: HandModel, w_rot: float = 0.01, detours: bool = False) -> None:
         if not isinstance(model, HandModel):
             raise TypeError(f"model must be a HandModel, got {type(model).__name__}")
         if not (isinstance(w_rot, int | float) and math.isfinite(w_rot) and w_rot >= 0):
             raise ValueError(f"w_rot must be a finite number ≥ 0, got {w_rot!r}")
+        if not isinstance(detours, bool | np.bool_):
+            raise TypeError(f"detours must be True or False, got {detours!r}")
         self.model = model
         self.w_rot = float(w_rot)
+        self.finger_detours = bool(detours)
         p = model.params
         smp = model.samples
         self.n_samples = l = model.n_samples
@@ -229,6 +241,79 @@ class LatticeRules:
         gap = np.linalg.norm(model.centres[:, None] - model.centres[None], axis=2)
         self.separated = gap >= min_sep  # (l, l); False on the diagonal
         self.tables = model.tables
+        #: the exact attach costs evaluated so far that exceed the tabulated one (``inf``: no
+        #: path around the other fingers), keyed by :func:`micromanip_env._path_kernels.detour_key`;
+        #: the planners' searches read the tabulated cost, a lower bound, for any other attach
+        self.detours = Dict.empty(key_type=types.int64, value_type=types.float64)
+        #: every attach priced around the other fingers so far, its exact cost (same keys)
+        self.priced = Dict.empty(key_type=types.int64, value_type=types.float64)
+        self._detour_models: dict[bool, _path_kernels.DetourModel] = {}
+
+    # -- attach costs around the other fingers ------------------------------------------------
+    def blocks(self, resting: bool) -> np.ndarray:
+        """``uint64`` ``(l + 3, l, ⌈len(places)/64⌉)``: bit ``q`` of ``[park row, j]`` where the
+        tabulated attach path passes within ``2r`` of place ``q`` (:meth:`FingerPaths.blocks`);
+        computed on first use."""
+        return self.detour_model(resting).blocks
+
+    def detour_model(self, resting: bool) -> _path_kernels.DetourModel:
+        """What the kernels that price attaches around the other fingers read
+        (:class:`micromanip_env._path_kernels.DetourModel`), made on first use (the block table
+        takes 0.1–1 s on the built-ins)."""
+        resting = bool(resting)
+        dm = self._detour_models.get(resting)
+        if dm is None:
+            paths, c = self.paths, np.ascontiguousarray
+            ok, start, dst, length, apsp = paths._tangents[resting]
+            table = self.attach_cost_resting if resting else self.attach_cost_held
+            dm = self._detour_models[resting] = _path_kernels.DetourModel(
+                resting=resting, blocks=paths.blocks(self.park_points, self.model.centres, self.places, resting),
+                table=c(table, dtype=np.float64), park_points=c(self.park_points, dtype=np.float64),
+                centres=c(self.model.centres, dtype=np.float64), places=c(self.places, dtype=np.float64),
+                edges=paths.edges, frame=paths.frame, adj_start=start, adj_dst=dst, adj_len=length, node_ok=ok,
+                apsp=apsp, radius=paths.radius, floor=paths.floor, step=paths.finger_step,
+                priced=self.priced, detours=self.detours)
+        return dm
+
+    def detour_key(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> int:
+        """The key of an attach in :attr:`detours`."""
+        return int(_path_kernels.detour_key(int(resting), row, sample, place_a, place_b, len(self.park_points),
+                                            self.n_samples, len(self.places)))
+
+    def other_places(self, state: LatticeState, finger: int) -> tuple[int, int]:
+        """The places (rows of :attr:`places`) of the two fingers other than ``finger``."""
+        l = self.n_samples
+        out = [j if j is not None else l + self.park_row(f, state.parks[f])  # type: ignore[arg-type]
+               for f, j in enumerate(state.contacts) if f != finger]
+        return out[0], out[1]
+
+    def exact_attach_cost(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> float:
+        """The attach cost from park row ``row`` to ``sample`` with the other two fingers at
+        places ``place_a`` and ``place_b``: the tabulated cost where its path keeps ``2r`` from
+        both, else the length of the shortest path around them (:meth:`FingerPaths.path`; ``inf``
+        where none exists). Evaluated once per key (:attr:`priced`) by
+        :func:`micromanip_env._path_kernels.price_attach`, the kernel the searches call too; a
+        cost above the tabulated one goes to :attr:`detours`."""
+        dm = self.detour_model(resting)
+        base = float(dm.table[row, sample])
+        if not math.isfinite(base) or not self.attach_blocked(resting, row, sample, place_a, place_b):
+            return base
+        cost = self.priced.get(self.detour_key(resting, row, sample, place_a, place_b))
+        if cost is None:
+            cost = _path_kernels.price_attach(dm, row, sample, place_a, place_b)
+        return float(cost)
+
+    def attach_blocked(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:
+        """The tabulated path of that attach passes within ``2r`` of place ``place_a`` or
+        ``place_b`` (:meth:`blocks`; the kernels' ``attach_blocked``)."""
+        bits = self.detour_model(resting).blocks[row, sample]
+        return any(int(bits[q >> 6]) >> (q & 63) & 1 for q in (int(place_a), int(place_b)))
+
+    def is_priced(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:
+        """That attach's exact cost is known without pricing it: its tabulated path keeps ``2r``
+        from the other fingers, or it was priced already (:attr:`priced`)."""
+        return not self.attach_blocked(resting, row, sample, place_a, place_b) or \
+            self.detour_key(resting, row, sample, place_a, place_b) in self.priced
 
     # -- states ------------------------------------------------------------------------------
     def initial_state(self) -> LatticeState:
@@ -243,10 +328,14 @@ class LatticeRules:
         return self.n_samples + finger if code == HOME else code
 
     def attach_cost(self, state: LatticeState, finger: int, sample: int) -> float:
-        table = self.attach_cost_resting if state.resting else self.attach_cost_held
+        """The cost of attaching free finger ``finger`` at ``sample`` (µm, ``inf``: no path)."""
         code = state.parks[finger]
         assert code is not None
-        return float(table[self.park_row(finger, code), sample])
+        row = self.park_row(finger, code)
+        if self.finger_detours:
+            return self.exact_attach_cost(state.resting, row, sample, *self.other_places(state, finger))
+        table = self.attach_cost_resting if state.resting else self.attach_cost_held
+        return float(table[row, sample])
 
     def rotation_cost(self, dtheta: float) -> float:
         return self.w_rot * self.rho * abs(dtheta)
@@ -362,16 +451,27 @@ class LatticeRules:
         assert j is not None
         if c[finger] is not None:
             raise IllegalActionError(f"finger {finger} is already in contact")
-        if not self.attach_mask(state, finger)[j]:
+        cost = self.attach_cost(state, finger, j) if self._tabulated_attach_mask(state, finger)[j] else math.inf
+        if not math.isfinite(cost):
             present = tuple(x for x in c if x is not None)
             raise IllegalActionError(f"finger {finger} cannot attach at sample {j} to {present}")
-        cost = self.attach_cost(state, finger, j)
         contacts = tuple(j if f == finger else x for f, x in enumerate(c))
         parks = tuple(None if f == finger else p for f, p in enumerate(state.parks))
         return replace(state, contacts=contacts, parks=parks), cost  # type: ignore[arg-type]
 
     def attach_mask(self, state: LatticeState, finger: int) -> np.ndarray:
         """Samples where free finger ``finger`` may attach (bool ``(l,)``)."""
+        mask = self._tabulated_attach_mask(state, finger)
+        if self.finger_detours:  # a path around the other fingers exists
+            code = state.parks[finger]
+            row = self.park_row(finger, HOME if code is None else code)
+            places = self.other_places(state, finger)
+            for j in np.flatnonzero(mask):
+                mask[j] = math.isfinite(self.exact_attach_cost(state.resting, row, int(j), *places))
+        return mask
+
+    def _tabulated_attach_mask(self, state: LatticeState, finger: int) -> np.ndarray:
+        """:meth:`attach_mask` with the tabulated (part-only) paths."""
         t = self.tables
         if state.contacts[finger] is not None:
             return np.zeros(self.n_samples, dtype=bool)
@@ -447,7 +547,8 @@ class LatticeRules:
         if code is None:
             raise ValueError(f"finger {finger} is in contact, it has no attach path")
         start = self.park_points[self.park_row(finger, code)]
-        return self.paths.path(start, self.model.centres[sample], state.resting)[0]
+        fingers = self.places[list(self.other_places(state, finger))] if self.finger_detours else None
+        return self.paths.path(start, self.model.centres[sample], state.resting, fingers)[0]
 
     def detach_path(self, sample: int) -> np.ndarray:
         """The straight back-off (µm, object frame) from sample ``sample``'s contact centre to its

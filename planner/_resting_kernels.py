@@ -24,6 +24,8 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
+from micromanip_env._path_kernels import detour_key
+
 from ._kernels import JIT
 from ._search_kernels import read_clock
 
@@ -62,6 +64,8 @@ class RestingModel(NamedTuple):
     near: np.ndarray
     attach: np.ndarray  #: resting attach costs ``[park row, sample]``
     detach_cost: float
+    #: exact attach costs known to exceed ``attach`` (:attr:`micromanip_env.lattice.LatticeRules.detours`)
+    detours: object
 
 
 @njit
@@ -239,7 +243,12 @@ def _moves(md: RestingModel, places, n_present, detaches, out_key, out_cost, out
                 elif (md.near[j, q] & _CLOSE) != 0:
                     ok = False
             if ok:
-                out_key[n], out_cost[n] = encode(a, b, j, base), md.attach[row, j]
+                price = md.attach[row, j]
+                if len(md.detours) > 0:
+                    key = detour_key(1, row, j, a, b, l + 3, l, base)
+                    if key in md.detours:
+                        price = md.detours[key]
+                out_key[n], out_cost[n] = encode(a, b, j, base), price
                 out_move[n, 0], out_move[n, 1], out_move[n, 2] = 2, row, j
                 n += 1
     return n

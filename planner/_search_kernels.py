@@ -27,6 +27,8 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
+from micromanip_env._path_kernels import DetourModel, attach_blocked, detour_key, price_attach
+
 from ._kernels import JIT, finger_costs, lift2_costs, lift3_cost, pair_lookahead, seed_bound
 
 #: the package's kernel policy; without ``nogil``, which the clock read (object mode) cannot keep
@@ -53,7 +55,8 @@ class HeldGraph(NamedTuple):
     detach edges of the 3-finger nodes (``d_*``: start, position ``q``, target chain, its entry
     position, park row) and attach edges of the 2-finger nodes (``a_*``: start, position ``q``,
     sample, target chain, entry position), the one-edge lookahead and the held attach costs
-    ``(park row, sample)``."""
+    ``(park row, sample)`` (lower bounds where the other fingers may block the path: the exact
+    costs known so far are in the ``detours`` dict :func:`held_search` takes)."""
 
     tri_length: np.ndarray
     pair_length: np.ndarray
@@ -74,6 +77,8 @@ class HeldGraph(NamedTuple):
     pair_reach_hi: np.ndarray
     pair_out_cost: np.ndarray
     attach_held: np.ndarray
+    a_lo: np.ndarray  #: per attach edge, the two contact samples of its 2-finger grasp (sorted)
+    a_hi: np.ndarray
     pair_offset: np.ndarray
     pair_block: np.ndarray
     max_degree: int  #: the most edges out of one node (at least 1)
@@ -116,6 +121,7 @@ class HeldQuery(NamedTuple):
     #: it holds and growing its arrays that are nearly full would take
     free_rate: float
     grow_rate: float
+    detours: bool  #: attaches cost the path around the other fingers (the :class:`DetourModel`)
 
 
 class LiftSeeds(NamedTuple):
@@ -374,10 +380,22 @@ def read_clock() -> float:
 
 
 @njit
-def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> HeldResult:
+def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: DetourModel) -> HeldResult:
     """One held search (the records: :class:`HeldGraph`, :class:`GaitTable`, :class:`HeldQuery`,
-    :class:`LiftSeeds`); returns a :class:`HeldResult`."""
+    :class:`LiftSeeds`, and with ``hq.detours`` the held :class:`DetourModel`); returns a
+    :class:`HeldResult`.
+
+    With ``hq.detours`` an attach whose tabulated path passes within ``2r`` of one of the two
+    contact fingers costs the path around them. Its exact cost, where :func:`price_attach` has
+    not priced it yet, is paid lazily: the edge is offered at the tabulated cost (a lower bound)
+    and priced when it is about to enter the search (an attach batch releases it; without the
+    gait table, when it is relaxed). An edge that then costs more goes back to the open list at
+    its exact cost, as a batch of its own."""
     tri_length, pair_length, attach_held = gr.tri_length, gr.pair_length, gr.attach_held
+    a_lo, a_hi = gr.a_lo, gr.a_hi
+    use_detours = hq.detours
+    n_rows, n_samples = attach_held.shape[0], attach_held.shape[1]
+    n_places = 2 * n_samples + 3
     d_start, d_q, d_chain, d_pos, d_park = gr.d_start, gr.d_q, gr.d_chain, gr.d_pos, gr.d_park
     a_start, a_q, a_sample, a_chain, a_pos = gr.a_start, gr.a_q, gr.a_sample, gr.a_chain, gr.a_pos
     use_gait, gait_tri, offset_lo = gt.use_gait, gt.tri, gt.offset_lo
@@ -415,7 +433,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
     fronts = np.empty((64, _FRONT), dtype=np.int64)
     n_batches = 0
     b_f = np.empty((256, 3))
-    b_i = np.empty((256, 4), dtype=np.int64)
+    b_i = np.empty((256, 6), dtype=np.int64)  # q, sample, chain, pos, edge, priced (0: a lower bound)
     n_b = 0
     heap = [(0.0, 0.0, np.int64(0), np.int64(0), 0.0)]
     heap.pop()
@@ -563,6 +581,21 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             pk0, ppark, pentry = states[parent, 3], states[parent, 2], states[parent, 4]
             nk0 = pk0 + q - pos
             c = b_f[e, 2]
+            if b_i[e, 5] == 0:  # priced at the tabulated cost: its exact cost now
+                ae = b_i[e, 4]
+                base = attach_held[ppark, sample]
+                exact = price_attach(dm, ppark, sample, a_lo[ae], a_hi[ae])
+                if exact > base:  # back to the open list at its exact cost, a batch of its own
+                    if exact < inf:
+                        b_f, b_i, batches, fronts = _one_edge_batch(
+                            b_f, b_i, batches, fronts, n_b, n_batches, parent, q, sample, chain, pos, ae, 1,
+                            c + (exact - base), b_f[e, 1])
+                        counter += 1
+                        heapq.heappush(heap, (np.floor(b_f[n_b, 0] / bucket) * bucket, -b_f[n_b, 2],
+                                              np.int64(counter), np.int64(-n_batches - 1), b_f[n_b, 0]))
+                        n_batches += 1
+                        n_b += 1
+                    continue
             key = placement_key(0, chain, 0, nk0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
             s = _lookup(keys, key)
             relaxed += 1
@@ -662,7 +695,12 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             qq = a_q[e]
             if qq < lo or qq > hi:
                 continue
-            c = g + attach_held[park, a_sample[e]] + step_cost * abs(qq - entry)
+            price = attach_held[park, a_sample[e]]
+            if use_detours and len(dm.detours) > 0:  # its exact cost where known to be dearer
+                key = detour_key(0, park, a_sample[e], a_lo[e], a_hi[e], n_rows, n_samples, n_places)
+                if key in dm.detours:
+                    price = dm.detours[key]
+            c = g + price + step_cost * abs(qq - entry)
             if not c < offered[off + e - a]:
                 continue
             offered[off + e - a] = c
@@ -702,6 +740,8 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
                 b_f[n_b + r, 0], b_f[n_b + r, 1], b_f[n_b + r, 2] = bf[o], bh[o], edge_cost[o]
                 b_i[n_b + r, 0], b_i[n_b + r, 1] = a_q[e], a_sample[e]
                 b_i[n_b + r, 2], b_i[n_b + r, 3] = a_chain[e], a_pos[e]
+                b_i[n_b + r, 4] = e
+                b_i[n_b + r, 5] = 0 if use_detours and _unpriced(dm, park, a_sample[e], a_lo[e], a_hi[e]) else 1
             batches = _grow_rows(batches, n_batches)
             fronts = _grow_rows(fronts, n_batches)
             batches[n_batches, 0], batches[n_batches, 1], batches[n_batches, 2] = s, n_b, n_keep
@@ -719,6 +759,19 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
             c = edge_cost[r]
             qq, j, chain, pos = a_q[e], a_sample[e], a_chain[e], a_pos[e]
             nk0 = k0 + qq - pos
+            if use_detours and _unpriced(dm, park, j, a_lo[e], a_hi[e]):
+                # at its tabulated cost, a batch of its own: priced when the open list reaches it
+                h = _tri_h(chain, nk0, k0 + qq, gr, gt, hq)
+                if h == inf:
+                    continue
+                b_f, b_i, batches, fronts = _one_edge_batch(b_f, b_i, batches, fronts, n_b, n_batches, s, qq, j,
+                                                            chain, pos, e, 0, c, h)
+                counter += 1
+                heapq.heappush(heap, (np.floor(b_f[n_b, 0] / bucket) * bucket, -c, np.int64(counter),
+                                      np.int64(-n_batches - 1), b_f[n_b, 0]))
+                n_batches += 1
+                n_b += 1
+                continue
             key = placement_key(0, chain, 0, nk0, k0_min, n_k, n_park) * n_e + (pos + 1 if keep_entry else 0)
             t = _lookup(keys, key)
             relaxed += 1
@@ -753,6 +806,33 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds) -> H
         s = states[s, 5]
         m -= 1
     return HeldResult(status, found, moves, seed, expansions, relaxed, nodes, stop_level)
+
+
+@njit
+def _one_edge_batch(b_f, b_i, batches, fronts, n_b, n_batches, parent, q, sample, chain, pos, edge, priced, c, h):
+    """Append an attach batch of one edge (cost ``c``, heuristic ``h``) as row ``n_b`` of the
+    edge arrays and row ``n_batches`` of the batch arrays; returns the arrays (grown)."""
+    while n_b + 1 > b_f.shape[0]:
+        b_f = _grow_rows(b_f, b_f.shape[0])
+        b_i = _grow_rows(b_i, b_i.shape[0])
+    b_i[n_b, 0], b_i[n_b, 1], b_i[n_b, 2], b_i[n_b, 3], b_i[n_b, 4], b_i[n_b, 5] = q, sample, chain, pos, edge, priced
+    b_f[n_b, 0], b_f[n_b, 1], b_f[n_b, 2] = c + h, h, c
+    batches = _grow_rows(batches, n_batches)
+    fronts = _grow_rows(fronts, n_batches)
+    batches[n_batches, 0], batches[n_batches, 1], batches[n_batches, 2] = parent, n_b, 1
+    batches[n_batches, 3], batches[n_batches, 4], batches[n_batches, 5] = 0, 1, 0
+    fronts[n_batches, 0] = n_b
+    return b_f, b_i, batches, fronts
+
+
+@njit
+def _unpriced(dm, row, sample, lo, hi):
+    """The held attach's tabulated path passes within ``2r`` of a contact finger and its exact
+    cost is not priced yet."""
+    if not attach_blocked(dm, row, sample, lo, hi):
+        return False
+    n_rows, n_samples = dm.table.shape[0], dm.table.shape[1]
+    return detour_key(0, row, sample, lo, hi, n_rows, n_samples, dm.places.shape[0]) not in dm.priced
 
 
 @njit

@@ -152,7 +152,7 @@ class StableRotationGraph:
             tri_reach_lo=c(self.tri_reach_lo), tri_reach_hi=c(self.tri_reach_hi),
             tri_next_cost=c(self.tri_next_cost), pair_reach_lo=c(self.pair_reach_lo),
             pair_reach_hi=c(self.pair_reach_hi), pair_out_cost=c(self.pair_out_cost),
-            attach_held=c(self.rules.attach_cost_held),
+            attach_held=c(self.rules.attach_cost_held), a_lo=c(a["lo"]), a_hi=c(a["hi"]),
             pair_offset=c(self.pair_offset), pair_block=c(self.pair_block),
             max_degree=int(max(1, np.diff(d["start"]).max(initial=0), np.diff(a["start"]).max(initial=0))),
         )
@@ -205,7 +205,22 @@ class StableRotationGraph:
         self.attach_edges = _csr(
             len(self.pair_length), self.pair_chain[rows], q=[self.pair_pos[rows]],
             sample=[samples], chain=[self.tri_chain[grasp]], pos=[self.tri_pos[grasp]],
+            lo=[pair[rows, 0]], hi=[pair[rows, 1]],
         )
+
+    def attach_prices(self, park: int, a: int, b: int) -> np.ndarray:
+        """What the held search charges for the attach edges ``a … b−1`` from park row ``park``:
+        the tabulated cost, or the exact one where :attr:`LatticeRules.detours` knows it (the
+        plain twin of the kernel's read)."""
+        e, rules = self.attach_edges, self.rules
+        samples = e["sample"][a:b]
+        out = rules.attach_cost_held[park, samples].astype(float)
+        if len(rules.detours):
+            for i in range(b - a):
+                key = rules.detour_key(False, park, int(samples[i]), int(e["lo"][a + i]), int(e["hi"][a + i]))
+                if key in rules.detours:
+                    out[i] = rules.detours[key]
+        return out
 
     def resting_is_simple(self, root: tuple[tuple[int, ...], tuple[int, ...]]) -> bool:
         """From the resting start ``root`` (sorted contacts, sorted park rows), resting detaches

@@ -50,15 +50,17 @@ class StableGraspPlanner(PlannerSettings):
     :param max_expansions: expansion budget per query.
     :param time_budget: wall-clock budget per query, s.
     :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
+    :param detours: attach paths keep ``2r`` from the other fingers and cost the way around
+        them (:class:`~micromanip_env.lattice.LatticeRules`), each evaluated as it is relaxed.
     """
 
     name = "stable-grasp"
 
     def __init__(
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 5_000_000,
-        time_budget: float = 120.0, heuristic: bool = True,
+        time_budget: float = 120.0, heuristic: bool = True, detours: bool = False,
     ) -> None:
-        super().__init__(model, w_rot, max_expansions, time_budget, heuristic)
+        super().__init__(model, w_rot, max_expansions, time_budget, heuristic, detours)
 
     def plan(self, theta_goal: float, start: LatticeState | None = None) -> Plan:
         """The cheapest plan from ``start`` (default: the rest start) to ``theta_goal``.
@@ -150,10 +152,8 @@ class _GraspSearch:
         for f in range(3):
             if contacts[f] is not None:
                 continue
-            row = rules.attach_cost_resting[rules.park_row(f, parks[f])]
-            for j in np.flatnonzero(rules.attach_mask(state, f)).tolist():
-                self.push((k, _put(contacts, f, j), _put(parks, f, None), True),
-                          g + float(row[j]), key, ATTACH + f * self.n + j)
+            for j, c in self._attach_costs(state, f, np.flatnonzero(rules.attach_mask(state, f))):
+                self.push((k, _put(contacts, f, j), _put(parks, f, None), True), g + c, key, ATTACH + f * self.n + j)
 
     def expand_held(self, key: Key, g: float) -> None:
         rules, tables, bounds = self.rules, self.tables, self.bounds
@@ -181,10 +181,18 @@ class _GraspSearch:
                               g + rules.detach_cost, key, DETACH + f)
             return
         f = next(i for i in range(3) if contacts[i] is None)
-        row = rules.attach_cost_held[rules.park_row(f, parks[f])]
-        for j in np.flatnonzero(tables.stable3[present[0], present[1]]).tolist():
-            self.push((k, _put(contacts, f, j), _put(parks, f, None), False),
-                      g + float(row[j]), key, ATTACH + f * self.n + j)
+        for j, c in self._attach_costs(state, f, np.flatnonzero(tables.stable3[present[0], present[1]])):
+            if c < math.inf:
+                self.push((k, _put(contacts, f, j), _put(parks, f, None), False), g + c, key, ATTACH + f * self.n + j)
+
+    def _attach_costs(self, state: LatticeState, finger: int, samples: np.ndarray) -> list[tuple[int, float]]:
+        """``(sample, cost)`` of attaching ``finger`` at each of ``samples`` (µm)."""
+        rules = self.rules
+        if rules.finger_detours:
+            return [(j, rules.attach_cost(state, finger, j)) for j in samples.tolist()]
+        table = rules.attach_cost_resting if state.resting else rules.attach_cost_held
+        row = table[rules.park_row(finger, state.parks[finger])]  # type: ignore[arg-type]
+        return list(zip(samples.tolist(), row[samples].tolist(), strict=True))
 
     def counts(self, expansions: int) -> dict[str, int]:
         return {"nodes": len(self.best), "edges": self.relaxed, "expansions": expansions}

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numba.typed import Dict
 
+from micromanip_env._path_kernels import placeholder_detour_model
 from micromanip_env.lattice import LatticeRules, LatticeState
 
 from . import _search_kernels as kernels
@@ -293,6 +294,7 @@ class CompiledSearch(SearchQuery):
             self.use_tree(tree)
         table = self._gait_table()
         rates = memory_rates()
+        detour_model = rules.detour_model(False) if rules.finger_detours else placeholder_detour_model()
         deadline = time.perf_counter() + self.time_budget
         while True:
             self.runs += 1
@@ -302,8 +304,8 @@ class CompiledSearch(SearchQuery):
                 goal_eps=GOAL_EPS, goal_index=int(self.goal_index), use_heuristic=bool(self.use_heuristic),
                 keep_entry=bool(self.keep_entry), bucket=float(self.bucket), max_len=int(graph.max_length),
                 n_park=int(rules.attach_cost_held.shape[0]), max_expansions=int(self.max_expansions - self.expansions),
-                deadline=deadline, free_rate=rates[0], grow_rate=rates[1])
-            out = kernels.held_search(graph.kernel_arrays, table, query, self._seeds(start))
+                deadline=deadline, free_rate=rates[0], grow_rate=rates[1], detours=rules.finger_detours)
+            out = kernels.held_search(graph.kernel_arrays, table, query, self._seeds(start), detour_model)
             status, cost, moves, seed = out.status, out.cost, out.moves, out.seed
             self.seed_row = int(seed)  #: the kernel's seed index of the plan found (−1: a held start)
             expansions, relaxed, nodes, level = out.expansions, out.relaxed, out.nodes, out.stop_level

@@ -236,6 +236,19 @@ def empty_plan(rules: LatticeRules, start: LatticeState, stats: dict[str, Any]) 
                 start.theta, rules)
 
 
+def replay_cost(rules: LatticeRules, start: LatticeState, actions: list[int], theta_goal: float) -> float:
+    """What ``actions`` cost replayed from ``start`` through :meth:`LatticeRules.apply` (µm;
+    ``inf`` where one of them is illegal: an attach with no path around the other fingers)."""
+    state, cost = start, 0.0
+    for a in actions:
+        try:
+            state, c = rules.apply(state, a, theta_goal)
+        except IllegalActionError:
+            return math.inf
+        cost += c
+    return cost
+
+
 def plan_from_actions(
     rules: LatticeRules, start: LatticeState, actions: list[int], theta_goal: float,
     expected_cost: float, stats: dict[str, Any],

@@ -33,6 +33,7 @@ __all__ = [
     "RestingTree",
     "lift_grasps",
     "resting_moves",
+    "resting_moves_cost",
     "resting_root",
     "straight_costs",
 ]
@@ -87,6 +88,25 @@ def straight_cost(rules: LatticeRules, place: int, want: int) -> float:
     if place == row:
         return rules.detach_cost
     return straight_cost(rules, place, row) + rules.detach_cost
+
+
+def resting_moves_cost(rules: LatticeRules, root: RestingKey, moves: Sequence[tuple]) -> float:
+    """The exact cost of resting ``moves`` (``("attach", park row, j)``, ``("detach", j)``) from
+    ``root``, each attach priced around the other two fingers
+    (:meth:`LatticeRules.exact_attach_cost`)."""
+    l = rules.n_samples
+    places = [*root[0], *(l + row for row in root[1])]
+    cost = 0.0
+    for move in moves:
+        if move[0] == "detach":
+            places[places.index(move[1])] = l + move[1]
+            cost += rules.detach_cost
+            continue
+        i = places.index(l + move[1])
+        others = places[:i] + places[i + 1:]
+        cost += rules.exact_attach_cost(True, move[1], move[2], others[0], others[1])
+        places[i] = move[2]
+    return cost
 
 
 def check_key(name: str, key: RestingKey) -> None:
@@ -148,7 +168,7 @@ def resting_model(rules: LatticeRules):
             clear=np.ascontiguousarray(rules.detach_clear_resting, dtype=np.bool_),
             near=np.ascontiguousarray(rules.near, dtype=np.uint8),
             attach=np.ascontiguousarray(rules.attach_cost_resting, dtype=np.float64),
-            detach_cost=float(rules.detach_cost))
+            detach_cost=float(rules.detach_cost), detours=rules.detours)
         cached = _RESTING_MODELS[rules] = (model, np.ascontiguousarray(straight_costs(rules)))
     return cached
 
@@ -216,6 +236,10 @@ def resting_moves(rules: LatticeRules, key: RestingKey, detaches: bool = True) -
         for other in rest:  # no attach ends within 2r of a parked finger
             ends = ends[(near[ends, l + other] & CLOSE) == 0]
         costs = rules.attach_cost_resting[row, ends].tolist()
+        if len(rules.detours):  # the exact costs known to exceed the tabulated ones (the kernels read them too)
+            others = [*present, *(l + other for other in rest)]
+            for i, j in enumerate(ends.tolist()):
+                costs[i] = rules.detours.get(rules.detour_key(True, row, j, others[0], others[1]), costs[i])
         for j, c in zip(ends.tolist(), costs, strict=True):
             out.append(((tuple(sorted((*present, j))), rest), c, ("attach", row, j)))
     return out
@@ -936,6 +960,9 @@ class RestingLifts:
             i = places.index(here)
             others = places[:i] + places[i + 1:]
             ok = backoff_clear(rules, here, others) if move[0] == "detach" else attach_end_clear(rules, there, others)
+            if ok and move[0] == "attach" and rules.finger_detours:  # its path keeps 2r from the others
+                ok = rules.exact_attach_cost(True, move[1], there, others[0], others[1]) \
+                    <= rules.attach_cost_resting[move[1], there]
             if not ok:
                 return False
             places[i] = there

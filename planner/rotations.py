@@ -43,8 +43,16 @@ from .plan import (
     Plan,
     no_plan,
     plan_from_actions,
+    replay_cost,
 )
-from .resting import CompiledRestingPath, CompiledRestingTree, RestingLifts, RestingTree, resting_root
+from .resting import (
+    CompiledRestingPath,
+    CompiledRestingTree,
+    RestingLifts,
+    RestingTree,
+    resting_moves_cost,
+    resting_root,
+)
 from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
@@ -65,6 +73,12 @@ class StableRotationPlanner(PlannerSettings):
     :param gait_goal: largest ``|θ_goal|`` (rad) the gait table covers; ``None`` = ten turns where
         they fit in memory (:func:`~planner.heuristic.default_max_goal`). Beyond it the planner is
         still exact, with a weaker heuristic; a smaller table builds faster and is not cached on disk.
+    :param detours: attach paths keep ``2r`` from the other fingers and cost the way around them
+        (:class:`~micromanip_env.lattice.LatticeRules`). The searches charge the tabulated cost, a
+        lower bound, for every attach whose exact cost is not known yet; a plan whose replay
+        costs more (an attach the other fingers block) puts its exact costs in
+        :attr:`LatticeRules.detours` and the query searches again, until the plan it finds costs
+        what it was charged: then no plan is cheaper (lazy edge evaluation).
 
     The graph and the gait table are built on first use (or by :meth:`prepare`) and kept on
     the planner (``graph_seconds``, ``gait_seconds`` in the stats, never in ``seconds``).
@@ -77,8 +91,9 @@ class StableRotationPlanner(PlannerSettings):
     def __init__(
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 2_000_000,
         time_budget: float = 60.0, heuristic: bool = True, gait_goal: float | None = None,
+        detours: bool = False,
     ) -> None:
-        super().__init__(model, w_rot, max_expansions, time_budget, heuristic)
+        super().__init__(model, w_rot, max_expansions, time_budget, heuristic, detours)
         if gait_goal is not None and not (isinstance(gait_goal, int | float) and not isinstance(gait_goal, bool)
                                           and math.isfinite(gait_goal) and gait_goal > 0):
             raise ValueError(f"gait_goal must be a finite number of radians > 0 (or None), got {gait_goal!r}")
@@ -123,6 +138,9 @@ class StableRotationPlanner(PlannerSettings):
         t0 = time.perf_counter()
         read_clock()  # the search's budget clock, compiled once per process
         memory_rates()  # what the held search keeps in hand before its deadline, measured once
+        if self.rules.finger_detours:  # the block tables of the attach paths
+            self.rules.detour_model(False)
+            self.rules.detour_model(True)
         _ = self.graph
         if self.heuristic:
             _ = self.gait
@@ -160,7 +178,7 @@ class StableRotationPlanner(PlannerSettings):
         tree = self._trees.pop(root, None)
         if tree is None:
             graph = self.graph
-            simple = graph.resting_is_simple(root)
+            simple = graph.resting_is_simple(root) and not self.rules.finger_detours  # closed forms ignore detours
             if root != resting_root(self.rules, self.rules.initial_state()) and simple:
                 tree = RestingLifts(self.rules, graph, root)  # every lift state at once, in closed form
             else:
@@ -186,7 +204,7 @@ class StableRotationPlanner(PlannerSettings):
         return self._rest_lifts
 
     def _bounded_query(self, theta_goal: float, start: LatticeState, bounds, stats: dict,
-                       cost_only: bool = False) -> tuple | None:
+                       cost_only: bool = False, deadline: float | None = None) -> tuple | None:
         """A resting start whose resting phase the closed form does not answer exactly (fingers
         can meet there): the search over lower bounds of the resting phase — every lift state the
         fingers' straight moves reach without the obstacles, the 2-finger ones whose free finger
@@ -205,14 +223,15 @@ class StableRotationPlanner(PlannerSettings):
         if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
             return None
         root = resting_root(self.rules, start)
-        if graph.resting_is_simple(root):
+        if graph.resting_is_simple(root) and not self.rules.finger_detours:
             return None
         lifts = self._bound_lifts.pop(root, None) or RestingLifts(self.rules, graph, root, exact_only=False,
                                                                   reparks=True)
         self._bound_lifts[root] = lifts
         while len(self._bound_lifts) > _KEPT_TREES:
             self._bound_lifts.pop(next(iter(self._bound_lifts)))
-        deadline = time.perf_counter() + self.time_budget
+        if deadline is None:
+            deadline = time.perf_counter() + self.time_budget
         expansions = 0
         kept_paths = len(lifts.paths)  # searched for earlier goals from this start (the cap is per query)
         while True:
@@ -263,6 +282,13 @@ class StableRotationPlanner(PlannerSettings):
                 stats["bounded_search"] = "budget exhausted"
                 search.exhausted = f"budget exhausted: {self.time_budget:g} s"
                 return None, math.inf, search
+            if path.result is not None and self.rules.finger_detours and \
+                    resting_moves_cost(self.rules, root, path.result[1]) > path.result[0] * (1 + 1e-9) + 1e-9:
+                # an attach of that path costs more around the other fingers (now in rules.detours):
+                # search it again, its cost so far a lower bound
+                lifts.paths[row] = CompiledRestingPath(self.rules, root, lifts.key_of(row))
+                lifts.overrides[row] = (path.result[0], None)
+                continue
             lifts.overrides[row] = path.result if path.result is not None else (path.bound, None)
 
     def cost_to_go(self, states: Sequence[LatticeState], goals: Sequence[float] | np.ndarray | float) -> np.ndarray:
@@ -310,6 +336,8 @@ class StableRotationPlanner(PlannerSettings):
         start, bounds = query
         if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
+        if self.rules.finger_detours:  # the plan is replayed to price its attaches
+            return float(self.plan(theta_goal, start).cost)
         t0 = time.perf_counter()
         bounded = self._bounded_query(theta_goal, start, bounds, {}, cost_only=True) if start.resting else None
         if bounded is not None:
@@ -347,23 +375,42 @@ class StableRotationPlanner(PlannerSettings):
         t0 = time.perf_counter()
         collecting = gc.isenabled()
         gc.disable()  # a query allocates many small objects; collect after it, not during it
+        rounds = 0
         try:
-            bounded = self._bounded_query(theta_goal, start, bounds, stats) if start.resting else None
-            if bounded is not None:
-                actions, cost, search = bounded
-                result = None if actions is None else (actions, cost)
-            else:
-                tree = self._tree(start) if start.resting else None  # made within the budget
-                search = self.query_type(
-                    self.rules, graph, bounds, use_heuristic=self.heuristic,
-                    max_expansions=self.max_expansions,
-                    time_budget=max(1e-3, self.time_budget - (time.perf_counter() - t0)), gait=gait,
-                )
-                result = search.run(start, tree)
+            while True:
+                rounds += 1
+                deadline = t0 + self.time_budget
+                bounded = self._bounded_query(theta_goal, start, bounds, stats, deadline=deadline) \
+                    if start.resting else None
+                if bounded is not None:
+                    actions, cost, search = bounded
+                    result = None if actions is None else (actions, cost)
+                else:
+                    tree = self._tree(start) if start.resting else None  # made within the budget
+                    search = self.query_type(
+                        self.rules, graph, bounds, use_heuristic=self.heuristic,
+                        max_expansions=self.max_expansions,
+                        time_budget=max(1e-3, deadline - time.perf_counter()), gait=gait,
+                    )
+                    result = search.run(start, tree)
+                if result is None or not self.rules.finger_detours:
+                    break
+                # lazy edge evaluation: the replay prices the plan's attaches around the other
+                # fingers; where one costs more than the search charged, its exact cost is now
+                # in rules.detours, the resting trees grown with the lower bound go, and the
+                # query searches again
+                if replay_cost(self.rules, start, result[0], float(theta_goal)) <= result[1] * (1 + 1e-9) + 1e-9:
+                    break
+                self._trees.clear()
+                if time.perf_counter() > deadline:
+                    search.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                    result = None
+                    break
         finally:
             if collecting:
                 gc.enable()
         stats.update(search.stats(time.perf_counter() - t0))
+        stats["detour_rounds"] = rounds
         if result is None:
             return no_plan(search.failure_reason(), stats)
         actions, cost = result

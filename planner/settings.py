@@ -33,13 +33,15 @@ def check_budget(max_expansions: int, time_budget: float) -> None:
 
 
 class PlannerSettings:
-    """What both planners hold: the lattice rules (costs, legality), the search budgets and
-    whether the heuristic is used (``False``: Dijkstra)."""
+    """What both planners hold: the lattice rules (costs, legality; ``detours``: attach paths
+    around the other fingers, :class:`~micromanip_env.lattice.LatticeRules`), the search budgets
+    and whether the heuristic is used (``False``: Dijkstra)."""
 
     def __init__(
         self, model: HandModel, w_rot: float, max_expansions: int, time_budget: float, heuristic: bool,
+        detours: bool = False,
     ) -> None:
-        self.rules = LatticeRules(model, w_rot)
+        self.rules = LatticeRules(model, w_rot, detours)
         check_budget(max_expansions, time_budget)
         self.model = model
         self.w_rot = self.rules.w_rot

@@ -63,7 +63,8 @@ def _exercise_search() -> None:
     from .rotations import StableRotationPlanner
 
     read_clock()  # called from Python by prepare(), and from the search
-    planner = StableRotationPlanner(exercise_model())
+    # a budget the first call's compilation (inside the query, tens of seconds) cannot spend
+    planner = StableRotationPlanner(exercise_model(), time_budget=3600.0)
     plan = planner.plan(math.radians(100))
     later = [s for s in plan.states[1:] if s.resting]
     if later:
@@ -80,6 +81,11 @@ def _exercise_search() -> None:
     path = CompiledRestingPath(rules, resting_root(rules, rules.initial_state()), resting_root(rules, lift))
     path.advance(1 << 20)
     path.bound  # noqa: B018 - compiles the frontier read
+    # with the attaches priced around the other fingers (the held search's lazy pricing)
+    detours = StableRotationPlanner(exercise_model(), time_budget=3600.0, detours=True)
+    detours.plan(math.radians(100))
+    if later:
+        detours.plan(-math.radians(100), start=later[0])
 
 
 #: The planner's kernel groups.

@@ -426,17 +426,27 @@ class LabelFreeSearch(SearchQuery):
         e = graph.attach_edges
         entry, a, b, q, idx = self._placed_edges(key, g, int(graph.pair_length[node]), e)
         samples = e["sample"][a:b][idx]
-        costs = g + rules.attach_cost_held[park, samples] + self.step_cost * np.abs(q[idx] - entry)
+        costs = g + graph.attach_prices(park, a, b)[idx] + self.step_cost * np.abs(q[idx] - entry)
         better = self._improving(("p", node, park, k0), b - a, idx, costs)
         idx, costs, samples = idx[better], costs[better], samples[better]
+        lo, hi = e["lo"][a:b][idx].tolist(), e["hi"][a:b][idx].tolist()  # the contacts of each edge
+        priced = [not rules.finger_detours or rules.is_priced(False, park, j, x, y)
+                  for j, x, y in zip(samples.tolist(), lo, hi, strict=True)]
         if self.gait is not None:
-            self._batch_attaches(key, q[idx], samples, e["chain"][a:b][idx], e["pos"][a:b][idx], costs)
+            self._batch_attaches(key, q[idx], samples, e["chain"][a:b][idx], e["pos"][a:b][idx], costs, lo, hi, priced)
             return
-        for qq, j, chain, pos, c in zip(
+        for qq, j, chain, pos, c, x, y, known in zip(
             q[idx].tolist(), samples.tolist(), e["chain"][a:b][idx].tolist(),
-            e["pos"][a:b][idx].tolist(), costs.tolist(), strict=True,
+            e["pos"][a:b][idx].tolist(), costs.tolist(), lo, hi, priced, strict=True,
         ):
             nk0 = k0 + qq - pos
+            if not known:  # at its tabulated cost, a batch of its own: priced when the open list reaches it
+                h = self._tri_h(chain, nk0, k0 + qq)
+                if h < math.inf:
+                    self.batches.append([0, (key, self.entry[key], [c + h], [h], [c], [qq], [j], [chain], [pos], [x],
+                                             [y], [False])])
+                    self._queue(("batch", len(self.batches) - 1), c, c + h)
+                continue
             new_key = ("t", chain, nk0, pos if self.keep_entry else -1)
             if c >= self.best.get(new_key, math.inf):
                 self.relaxed += 1
@@ -446,7 +456,7 @@ class LabelFreeSearch(SearchQuery):
             self._push(new_key, c, h, key, ("hattach", k0 + entry, k0 + qq, park, j))
 
     def _batch_attaches(self, key: tuple, q: np.ndarray, samples: np.ndarray, chains: np.ndarray,
-                        pos: np.ndarray, costs: np.ndarray) -> None:
+                        pos: np.ndarray, costs: np.ndarray, lo: list[int], hi: list[int], priced: list[bool]) -> None:
         """Queue a 2-finger expansion's attach edges as one batch ordered by ``f`` (heuristic
         from the gait table, vectorised): an edge becomes a search state only when the open list
         reaches its ``f``, so the many edges beyond the optimal cost are never materialised."""
@@ -467,19 +477,32 @@ class LabelFreeSearch(SearchQuery):
             return
         order = keep[np.argsort(f[keep], kind="stable")]
         entry = self.entry[key]
+        pick = order.tolist()
         batch = (key, entry, f[order].tolist(), h[order].tolist(), costs[order].tolist(), q[order].tolist(),
-                 samples[order].tolist(), chains[order].tolist(), pos[order].tolist())
+                 samples[order].tolist(), chains[order].tolist(), pos[order].tolist(), [lo[i] for i in pick],
+                 [hi[i] for i in pick], [priced[i] for i in pick])
         self.batches.append([0, batch])
         self._queue(("batch", len(self.batches) - 1), batch[4][0], batch[2][0])
 
     def _release_batch_edge(self, index: int) -> None:
         """Materialise the next edge of a queued batch and queue the batch's remainder."""
         slot = self.batches[index]
-        i, (key, entry, f, h, costs, q, samples, chains, pos) = slot
+        i, (key, entry, f, h, costs, q, samples, chains, pos, lo, hi, priced) = slot
         slot[0] = i + 1
         if i + 1 < len(f):
             self._queue(("batch", index), costs[i + 1], f[i + 1])
         k0, park = key[3], key[2]
+        if not priced[i]:  # offered at the tabulated cost: priced around the contact fingers now
+            rules = self.rules
+            j = samples[i]
+            extra = rules.exact_attach_cost(False, park, j, lo[i], hi[i]) - float(rules.attach_cost_held[park, j])
+            if extra > 0:  # dearer: back to the open list at its exact cost, a batch of its own
+                if extra < math.inf:
+                    c = costs[i] + extra
+                    self.batches.append([0, (key, entry, [c + h[i]], [h[i]], [c], [q[i]], [samples[i]], [chains[i]],
+                                             [pos[i]], [lo[i]], [hi[i]], [True])])
+                    self._queue(("batch", len(self.batches) - 1), c, c + h[i])
+                return
         new_key = ("t", chains[i], k0 + q[i] - pos[i], pos[i] if self.keep_entry else -1)
         if costs[i] >= self.best.get(new_key, math.inf):
             self.relaxed += 1

@@ -1,0 +1,224 @@
+"""Attach paths around the other fingers (``detours=True``): the block table of the tabulated
+paths against its numpy twin and against the paths with a finger present, the pricing kernel
+against the public path call, and the planners that price attaches lazily against plain
+Dijkstra and the stable-grasp baseline, on the built-ins and on random polygons."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, seed, settings
+from hypothesis import strategies as st
+from reference_search import ReferencePlanner
+
+from micromanip_env import _path_kernels
+from micromanip_env.finger_paths import path_clearance_to_fingers
+from micromanip_env.lattice import LatticeRules, decode_action
+from planner import StableGraspPlanner, StableRotationPlanner
+from planner.bench import random_walk_starts
+
+from strategies import random_planar_object, small_model
+
+W_ROTS = (0.0, 0.01)
+
+
+def _blocks_twin(rules: LatticeRules, resting: bool) -> np.ndarray:
+    """numpy twin of :func:`micromanip_env._path_kernels.path_blocks`: per start, Dijkstra over
+    the visibility graph (ties to the lower node, as the kernel), each end's path walked back,
+    the places within ``2r`` of its segments, as a bool ``(starts, ends, places)`` array."""
+    paths = rules.paths
+    nodes, weights = paths.nodes, paths._weights[resting]
+    radius, floor, edges = paths.radius, paths.floor, paths.edges
+    starts, ends, places = rules.park_points, rules.model.centres, rules.places
+    limit = 2 * radius - _path_kernels.TOL
+
+    def to_nodes(x: float, y: float) -> np.ndarray:
+        return _path_kernels._point_to_nodes(edges, nodes, radius, floor, resting, x, y)
+
+    def near(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        d = b - a
+        t = np.clip(((places - a) @ d) / max(float(d @ d), 1e-300), 0.0, 1.0)
+        return np.linalg.norm(a + t[:, None] * d - places, axis=1) < limit
+
+    to_end = np.array([to_nodes(x, y) for x, y in ends])
+    out = np.zeros((len(starts), len(ends), len(places)), dtype=bool)
+    n = len(nodes)
+    for i, (ax, ay) in enumerate(starts):
+        dist, pred, done = to_nodes(ax, ay).copy(), np.full(n, -1), np.zeros(n, dtype=bool)
+        for _ in range(n):
+            open_ = np.where(done, np.inf, dist)
+            u = int(np.argmin(open_))
+            if not np.isfinite(open_[u]):
+                break
+            done[u] = True
+            better = ~done & (dist[u] + weights[u] < dist)
+            dist[better] = dist[u] + weights[u][better]
+            pred[better] = u
+        if not _path_kernels.point_free(edges, radius, floor, resting, ax, ay):
+            continue
+        for j, (bx, by) in enumerate(ends):
+            if _path_kernels.segment_free(edges, radius, floor, resting, ax, ay, bx, by):
+                out[i, j] = near(np.array([ax, ay]), np.array([bx, by]))
+                continue
+            total = dist + to_end[j]
+            u = int(np.argmin(total))
+            if not np.isfinite(total[u]):
+                continue
+            point = np.array([bx, by])
+            while True:
+                prev = nodes[u] if u >= 0 else np.array([ax, ay])
+                out[i, j] |= near(prev, point)
+                if u < 0:
+                    break
+                point, u = prev, int(pred[u])
+    return out
+
+
+def _bits(blocks: np.ndarray, n_places: int) -> np.ndarray:
+    """The bool ``(starts, ends, places)`` array of a packed block table."""
+    q = np.arange(n_places)
+    return ((blocks[..., q >> 6] >> (q & 63).astype(np.uint64)) & np.uint64(1)).astype(bool)
+
+
+@pytest.mark.parametrize("name", ["b", "square120"])
+def test_block_table_matches_its_numpy_twin(models, name):
+    rules = LatticeRules(models[name], detours=True)
+    for resting in (False, True):
+        got = _bits(rules.blocks(resting), len(rules.places))
+        want = _blocks_twin(rules, resting)
+        assert np.array_equal(got, want)
+        assert got.any() and not got.all()
+
+
+@seed(5)
+@settings(max_examples=6)
+@given(data=st.data())
+def test_block_table_twin_random_polygons(data):
+    model = small_model(random_planar_object(np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))), 16)
+    rules = LatticeRules(model, detours=True)
+    for resting in (False, True):
+        assert np.array_equal(_bits(rules.blocks(resting), len(rules.places)), _blocks_twin(rules, resting))
+
+
+@pytest.mark.parametrize("name", ["a", "b", "c"])
+def test_a_finger_the_table_does_not_flag_leaves_the_path_as_it_is(models, name):
+    """Where a place's bit is clear, the shortest path with a finger there is the tabulated one;
+    where it is set, that finger's disc meets the tabulated path (the path around it is no
+    shorter)."""
+    rules = LatticeRules(models[name], detours=True)
+    rng = np.random.default_rng(len(name))
+    clear = flagged = 0
+    for resting in (False, True):
+        table = rules.attach_cost_resting if resting else rules.attach_cost_held
+        bits = _bits(rules.blocks(resting), len(rules.places))
+        rows, samples = np.nonzero(np.isfinite(table))
+        for k in rng.choice(len(rows), 60, replace=False):
+            row, j = int(rows[k]), int(samples[k])
+            q = int(rng.integers(len(rules.places)))
+            length = rules.paths.path(rules.park_points[row], rules.model.centres[j], resting, rules.places[[q]])[1]
+            if bits[row, j, q]:
+                flagged += 1
+                assert length >= table[row, j] * (1 - 1e-9) - 1e-9
+            else:
+                clear += 1
+                assert math.isclose(length, table[row, j], rel_tol=1e-9, abs_tol=1e-7), (row, j, q)
+    assert clear > 20 and flagged > 10
+
+
+@pytest.mark.parametrize("name", ["a", "c"])
+def test_priced_attaches_are_the_paths_around_the_other_fingers(models, name):
+    """The pricing kernel (what the searches call) against :meth:`FingerPaths.path` with the
+    two other fingers: the same length (never below the tabulated one), kept once per key."""
+    rules = LatticeRules(models[name], detours=True)
+    rng = np.random.default_rng(3)
+    l, checked = rules.n_samples, 0
+    while checked < 25:
+        resting = bool(rng.integers(2))
+        row, j = int(rng.integers(len(rules.park_points))), int(rng.integers(l))
+        a, b = (int(x) for x in rng.choice(len(rules.places), 2, replace=False))
+        base = (rules.attach_cost_resting if resting else rules.attach_cost_held)[row, j]
+        if not (math.isfinite(base) and rules.attach_blocked(resting, row, j, a, b)):
+            continue
+        cost = rules.exact_attach_cost(resting, row, j, a, b)
+        path, length = rules.paths.path(rules.park_points[row], rules.model.centres[j], resting,
+                                        rules.places[[min(a, b), max(a, b)]])
+        assert cost == max(base, length)
+        assert rules.exact_attach_cost(resting, row, j, b, a) == cost  # one key, either order
+        key = rules.detour_key(resting, row, j, a, b)
+        assert rules.priced[key] == cost and (key in rules.detours) == (cost > base)
+        if math.isfinite(length):
+            assert path_clearance_to_fingers(path, rules.places[[a, b]]) >= 2 * rules.paths.radius - 1e-6
+        checked += 1
+
+
+def test_detours_is_a_bool():
+    with pytest.raises(TypeError, match="detours must be True or False"):
+        LatticeRules(small_model("b", 20), detours="yes")  # type: ignore[arg-type]
+
+
+def _compare(model, w_rot: float, episodes: int, count: int, baseline: bool = False,
+             seed: int | None = None) -> tuple[int, int]:
+    """Random-policy starts: the planner with lazy pricing, its plain Python twin, plain
+    Dijkstra (and the baseline) with detours agree; returns how many costs the detours
+    changed and how many starts had a plan."""
+    rules = LatticeRules(model, w_rot)
+    rng = np.random.default_rng(model.n_samples + int(100 * w_rot) if seed is None else seed)
+    starts = random_walk_starts(rules, rng, episodes=episodes)[:count]
+    fast = StableRotationPlanner(model, w_rot=w_rot, detours=True)
+    twin = ReferencePlanner(model, w_rot=w_rot, detours=True)
+    ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False, detours=True)
+    others = [twin, ref] + ([StableGraspPlanner(model, w_rot=w_rot, detours=True)] if baseline else [])
+    plain = StableRotationPlanner(model, w_rot=w_rot)
+    changed = found = 0
+    for state, goal in starts:
+        a = fast.plan(goal, start=state)
+        for other in others:
+            b = other.plan(goal, start=state)
+            assert a.found == b.found, (state, goal, type(other).__name__, a.reason, b.reason)
+            if a.found:
+                assert math.isclose(a.cost, b.cost, rel_tol=1e-9, abs_tol=1e-9), (state, goal, type(other).__name__)
+        p = plain.plan(goal, start=state)
+        if a.found:
+            found += 1
+            assert p.found and a.cost >= p.cost * (1 - 1e-12)
+            _check_plan_paths(fast.rules, a)
+        changed += a.found != p.found or (a.found and not math.isclose(a.cost, p.cost, rel_tol=1e-9))
+    return changed, found
+
+
+def _check_plan_paths(rules: LatticeRules, plan) -> None:
+    """Every attach of the plan travels a path ``2r`` clear of the other two fingers, as long
+    as the cost charged for it."""
+    l = rules.n_samples
+    for before, action, after in zip(plan.states, plan.actions, plan.states[1:], strict=False):
+        info = decode_action(action, l)
+        if info.kind != "attach":
+            continue
+        path = rules.attach_path(before, info.finger, info.sample)
+        others = rules.finger_positions(before)[[f for f in range(3) if f != info.finger]]
+        assert path_clearance_to_fingers(path, others) >= 2 * rules.paths.radius - 1e-6
+        charged = rules.attach_cost(before, info.finger, info.sample)
+        assert math.isclose(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()), charged, rel_tol=1e-6)
+        assert after.contacts[info.finger] == info.sample
+
+
+@pytest.mark.parametrize("w_rot", W_ROTS)
+def test_detour_planners_agree_with_dijkstra_on_b(models, w_rot):
+    changed, found = _compare(models["b"], w_rot, episodes=40, count=70, seed=3)
+    assert found > 45 and changed > 0  # the other fingers change some optimal plans
+
+
+@pytest.mark.parametrize(("name", "samples"), [("a", 24), ("c", 28), ("b", 20)])
+def test_detour_planners_agree_with_dijkstra_and_the_baseline(name, samples):
+    for w_rot in W_ROTS:
+        _compare(small_model(name, samples), w_rot, episodes=12, count=24, baseline=True)
+
+
+@seed(7)
+@settings(max_examples=4)
+@given(data=st.data())
+def test_detour_planners_agree_on_random_polygons(data):
+    model = small_model(random_planar_object(np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))), 16)
+    _compare(model, data.draw(st.sampled_from(W_ROTS)), episodes=6, count=14, baseline=True)
