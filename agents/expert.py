@@ -94,7 +94,8 @@ class PlannerExpert:
         if planner is None:
             from planner import StableRotationPlanner
 
-            planner = StableRotationPlanner(self.base.model, w_rot=self.base.config.w_rot)
+            planner = StableRotationPlanner(self.base.model, w_rot=self.base.config.w_rot,
+                                            detours=self.base.config.detours)
         self.planner = planner
         self.plan: Any | None = None
         self.n_plans = 0

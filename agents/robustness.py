@@ -172,7 +172,7 @@ def bench_closed_loop(
     for name in objects:
         calm = unwrap_microhand(gym.make("MicroHand-v0", object=name, **base_kwargs))
         model = calm.model
-        planner = StableRotationPlanner(model, w_rot=calm.config.w_rot)
+        planner = StableRotationPlanner(model, w_rot=calm.config.w_rot, detours=calm.config.detours)
         planner.prepare()
         low, high = calm.config.goal_range
         goals = np.random.default_rng(seed).uniform(low, high, episodes).tolist()

@@ -107,7 +107,7 @@ class PartsExpert:
             return entry
         inner = self.base.inner
         # a gait table over the task's goals (the default covers ten turns: seconds more per part)
-        search = StableRotationPlanner(inner.model, w_rot=inner.config.w_rot,
+        search = StableRotationPlanner(inner.model, w_rot=inner.config.w_rot, detours=inner.config.detours,
                                        gait_goal=max(inner.config.goal_bound, 1e-3))
         entry = PlannerExpert(inner, search)
         self._experts[name] = entry

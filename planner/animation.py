@@ -114,7 +114,7 @@ def _render(args: argparse.Namespace) -> int:
     config = model_config(args, **overrides)
     env = gym.make("MicroHand-v0", config=config)
     env.reset(seed=0, options={"theta_goal": goal})
-    plan = StableRotationPlanner(env.unwrapped.model, w_rot=config.w_rot).plan(goal)
+    plan = StableRotationPlanner(env.unwrapped.model, w_rot=config.w_rot, detours=config.detours).plan(goal)
     if not plan.found:
         raise ValueError(f"no plan to {args.rotate}° for object {config.object_name!r}: {plan.reason}")
     frames, info = plan_frames(env, list(plan.actions), size=args.size)

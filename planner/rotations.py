@@ -57,6 +57,23 @@ from .settings import PlannerSettings
 
 __all__ = ["StableRotationPlanner"]
 
+_COMPILED: list[bool] = []  #: the search kernels were compiled (or found in numba's cache) in this process
+
+
+def _compiled_search() -> None:
+    """Compile the search kernels that numba's cache lacks, once per process and before a
+    query's clock starts: a first call compiles for tens of seconds, which no query budget
+    should pay (kernels already cached load at their first call, in well under a second)."""
+    if _COMPILED:
+        return
+    _COMPILED.append(True)  # first: the exercises plan too
+    from micromanip_env.kernel_cache import ensure_compiled
+
+    from .warmup import SEARCH
+
+    ensure_compiled((SEARCH,), load=(), announce=False, progress=False)
+
+
 _WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
 _KEPT_TREES = 32  #: resting trees kept per planner (the rest start and recent resting starts)
 _MAX_RESTING_PATHS = 16  #: lift states searched with the obstacles before a query turns to the resting tree
@@ -302,6 +319,7 @@ class StableRotationPlanner(PlannerSettings):
         :param goals: one goal per state, or one for all, rad.
         :returns: ``float64`` array ``(len(states),)``.
         """
+        _compiled_search()
         n = len(states)
         goal_array = np.broadcast_to(np.asarray(goals, dtype=np.float64), (n,)) if np.ndim(goals) == 0 else \
             np.asarray(goals, dtype=np.float64)
@@ -364,6 +382,7 @@ class StableRotationPlanner(PlannerSettings):
         :param start: a lattice state (resting or held, 2 or 3 fingers, any parks).
         :returns: the :class:`Plan`, or a no-plan result with its reason.
         """
+        _compiled_search()
         graph = self.graph
         gait = self.gait if self.heuristic else None
         stats = {"planner": self.name, "graph_seconds": graph.build_seconds,

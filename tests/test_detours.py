@@ -166,10 +166,11 @@ def _compare(model, w_rot: float, episodes: int, count: int, baseline: bool = Fa
     rules = LatticeRules(model, w_rot)
     rng = np.random.default_rng(model.n_samples + int(100 * w_rot) if seed is None else seed)
     starts = random_walk_starts(rules, rng, episodes=episodes)[:count]
-    fast = StableRotationPlanner(model, w_rot=w_rot, detours=True)
-    twin = ReferencePlanner(model, w_rot=w_rot, detours=True)
-    ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False, detours=True)
-    others = [twin, ref] + ([StableGraspPlanner(model, w_rot=w_rot, detours=True)] if baseline else [])
+    budget = {"time_budget": 3600.0}  # exactness is tested, not speed (a first call compiles)
+    fast = StableRotationPlanner(model, w_rot=w_rot, detours=True, **budget)
+    twin = ReferencePlanner(model, w_rot=w_rot, detours=True, **budget)
+    ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False, detours=True, **budget)
+    others = [twin, ref] + ([StableGraspPlanner(model, w_rot=w_rot, detours=True, **budget)] if baseline else [])
     plain = StableRotationPlanner(model, w_rot=w_rot)
     changed = found = 0
     for state, goal in starts:
@@ -222,3 +223,62 @@ def test_detour_planners_agree_with_dijkstra_and_the_baseline(name, samples):
 def test_detour_planners_agree_on_random_polygons(data):
     model = small_model(random_planar_object(np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))), 16)
     _compare(model, data.draw(st.sampled_from(W_ROTS)), episodes=6, count=14, baseline=True)
+
+
+@pytest.mark.parametrize(("name", "samples"), [("b", None), ("c", 28)])
+def test_env_with_detours_follows_the_rules(name, samples):
+    """``MicroHand-v0`` with ``detours=True``: its masks and step costs along random masked
+    episodes are the lattice rules' with the same detours (some attaches cost more)."""
+    import gymnasium as gym
+
+    config = {"max_episode_steps": 12} | ({} if samples is None else {"n_samples": samples})
+    env = gym.make("MicroHand-v0", object=name, detours=True, config=config)
+    base = env.unwrapped
+    rules = LatticeRules(base.model, base.config.w_rot, detours=True)
+    rng = np.random.default_rng(4)
+    _, info = env.reset(seed=4)
+    dearer = 0
+    for _ in range(600):
+        state, goal = base.state, base.theta_goal
+        np.testing.assert_array_equal(info["action_mask"], rules.action_mask(state, goal))
+        action = int(rng.choice(np.flatnonzero(info["action_mask"])))
+        _, cost = rules.apply(state, action, goal)
+        _, _, terminated, truncated, info = env.step(action)
+        assert info["step_cost"] == pytest.approx(cost, rel=1e-12, abs=1e-12)
+        info_kind = decode_action(action, rules.n_samples)
+        if info_kind.kind == "attach":
+            table = rules.attach_cost_resting if state.resting else rules.attach_cost_held
+            dearer += cost > table[rules.park_row(info_kind.finger, state.parks[info_kind.finger]), info_kind.sample]
+        if terminated or truncated:
+            _, info = env.reset()
+    assert dearer > 0
+    env.close()
+
+
+def test_vector_env_with_detours_matches_the_single_envs():
+    import gymnasium as gym
+
+    from micromanip_env.envs import sample_masked_actions
+
+    kwargs = {"object": "b", "detours": True, "config": {"max_episode_steps": 12}}
+    batched = gym.make_vec("MicroHand-v0", num_envs=4, vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec("MicroHand-v0", num_envs=4, vectorization_mode="sync", **kwargs)
+    rng = np.random.default_rng(6)
+    _, infos_b = batched.reset(seed=6)
+    _, infos_s = sync.reset(seed=6)
+    for _ in range(120):
+        np.testing.assert_array_equal(infos_b["action_mask"], infos_s["action_mask"])
+        actions = sample_masked_actions(infos_b["action_mask"], rng)
+        _, rew_b, _, _, infos_b = batched.step(actions)
+        _, rew_s, _, _, infos_s = sync.step(actions)
+        np.testing.assert_array_equal(rew_b, rew_s)
+        np.testing.assert_array_equal(infos_b["step_cost"], infos_s["step_cost"])
+    batched.close()
+    sync.close()
+
+
+def test_env_detours_must_be_a_bool():
+    import gymnasium as gym
+
+    with pytest.raises(TypeError, match="detours must be true or false"):
+        gym.make("MicroHand-v0", object="b", detours=1)

@@ -21,8 +21,8 @@ SMALL = [("b", 20), ("square120", 16), ("a", 24), ("c", 28)]
 #: concave parts no planner was tuned for: a hook opening low and a T
 HOOK = [(0, 0), (300, 0), (300, 70), (100, 70), (100, 180), (300, 180), (300, 250), (0, 250)]
 TEE = [(100, 0), (200, 0), (200, 200), (300, 200), (300, 280), (0, 280), (0, 200), (100, 200)]
-#: the finger-overlap check is reported but not asserted: rolling next to a parked finger and
-#: other fingers as obstacles of a moving one are not part of the lattice rules yet
+#: the finger-overlap check is reported but not asserted here: without ``detours`` an attach's
+#: path may pass another finger (asserted with them, below)
 GEOMETRIC = ("penetration", "contact error", "substrate", "jumps", "travel vs cost", "goal")
 
 
@@ -202,6 +202,24 @@ def test_trajectory_rejects_bad_parameters(exported):
             plan.trajectory(**kwargs)
 
 
+def test_plans_with_detours_pass_every_check_finger_overlap_included(tmp_path):
+    """With the attach paths around the other fingers (``detours=True``), every check holds,
+    the finger overlap too: no finger comes within ``2r`` of another beyond ``1e-3`` µm."""
+    count = 0
+    for model in _models():
+        planner = StableRotationPlanner(model, detours=True)
+        for degrees in (150.0, -400.0):
+            plan = planner.plan(math.radians(degrees))
+            if not plan.found:
+                continue
+            data = load_trajectory(save_trajectory(plan.trajectory(max_step=2.0, speed=50.0),
+                                                   tmp_path / f"{model.obj.name}_{degrees:g}.json"))
+            for check in verify_trajectory(data):
+                assert check.passed, (model.obj.name, degrees, check)
+            count += 1
+    assert count >= 12
+
+
 def test_plan_export_and_verify_commands(tmp_path):
     from agents.cli import main
 
@@ -219,6 +237,10 @@ def test_plan_export_and_verify_commands(tmp_path):
     assert main(["verify", str(bad)]) == 1
     bad.write_text(json.dumps({"format": FORMAT}))
     assert main(["verify", str(bad)]) == 2
+    around = tmp_path / "b_detours.json"
+    assert main(["plan", "--object", "b", "--samples", "20", "--rotate", "120", "--detours", "--export",
+                 str(around)]) == 0
+    assert main(["verify", str(around)]) == 0  # every check, the finger overlap included
 
 
 def test_csv_export_holds_every_sample_and_writes_atomically(exported, tmp_path, monkeypatch):

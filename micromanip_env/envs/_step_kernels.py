@@ -14,7 +14,8 @@ State arrays:
 
 Model arrays: ``flags3[a, b, c]`` (bits ``STABLE``, ``DETACH``, ``PICKUP`` of the 3-finger
 tables), ``flags2[a, b]`` (``STABLE``, ``PICKUP``, ``SEPARATED``), ``per_sample[j] =
-[accessible, edge, resting detach clear]``, ``attach_cost[resting, park row, j]`` (µm),
+[accessible, edge, resting detach clear]``, ``attach_cost[resting, park row, j]`` (µm; with
+detours an :class:`AttachCosts`, which prices the attaches around the other fingers),
 ``near[place, place]`` (:attr:`micromanip_env.lattice.LatticeRules.near`: fingers closer than
 ``2r``, back-offs passing within ``2r``; places are the rows of ``features``), the quality tables,
 ``features[row] = [flag, cos, sin, x/ρ, y/ρ]`` (rows: ``j`` in contact at ``j``, ``l + j``
@@ -24,8 +25,14 @@ parked after ``j``, ``2l + f`` finger ``f`` at home) and ``scalars`` (see ``SC_*
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import types
+from numba.extending import overload
 
 from .._kernels import njit
+from .._path_kernels import DetourModel, price_attach
 from ..lattice import GOAL_EPS
 
 STABLE, DETACH_OK, PICKUP, SEPARATED = 1, 2, 4, 8
@@ -126,6 +133,57 @@ def _roll(st, fs, direction, dtheta, l):
     fs[THETA] = st[K] * dtheta
 
 
+class AttachCosts(NamedTuple):
+    """The attach costs the kernels read (``attach_cost``): the tabulated ``table[resting,
+    park row, j]`` (µm), and with ``detours`` the two :class:`~micromanip_env._path_kernels.DetourModel`
+    (held, resting) that price an attach around the other two fingers
+    (:func:`~micromanip_env._path_kernels.price_attach`, as the planners)."""
+
+    table: np.ndarray
+    detours: bool
+    held: DetourModel
+    resting: DetourModel
+
+
+@njit
+def _place(st, finger, l):
+    """The place (row of :attr:`micromanip_env.lattice.LatticeRules.places`) of a finger: its
+    contact sample, else ``l`` + its park row."""
+    j = st[C0 + finger]
+    if j >= 0:
+        return j
+    code = st[P0 + finger]
+    return l + (l + finger if code == HOME else code)
+
+
+def attach_price(attach_cost, st, finger, row, j):
+    """The cost of attaching free ``finger`` (park row ``row``) at ``j``, µm (``inf``: no path):
+    ``attach_cost`` the tabulated ``[resting, park row, j]`` array, or an :class:`AttachCosts`
+    that prices the path around the other two fingers (compiled per type, see below)."""
+    raise NotImplementedError("attach_price runs compiled only")  # pragma: no cover
+
+
+@overload(attach_price, jit_options={"cache": True})
+def _attach_price(attach_cost, st, finger, row, j):
+    if isinstance(attach_cost, types.Array):
+        def tabulated(attach_cost, st, finger, row, j):
+            return attach_cost[1 if st[RESTING] != 0 else 0, row, j]
+
+        return tabulated
+
+    def around_fingers(attach_cost, st, finger, row, j):
+        resting = st[RESTING] != 0
+        base = attach_cost.table[1 if resting else 0, row, j]
+        if not attach_cost.detours or base == math.inf:
+            return base
+        l = attach_cost.table.shape[2]
+        a, b = (1, 2) if finger == 0 else ((0, 2) if finger == 1 else (0, 1))
+        dm = attach_cost.resting if resting else attach_cost.held
+        return price_attach(dm, row, j, _place(st, a, l), _place(st, b, l))
+
+    return around_fingers
+
+
 @njit
 def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, near, finger, row, out, offset):
     """Write the attach mask of free finger ``finger`` parked at park row ``row`` into
@@ -142,17 +200,17 @@ def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, near, finger, r
                 ok = (flags2[a, j] & SEPARATED) != 0
             if ok and n >= 2:
                 ok = (flags2[b, j] & SEPARATED) != 0
-            if ok:
-                ok = attach_cost[1, row, j] < math.inf
             if ok and n < 2:
                 ok = not _near_parked(st, j, near, CLOSE, finger, l)
+            if ok:
+                ok = attach_price(attach_cost, st, finger, row, j) < math.inf
             out[offset + j] = 1 if ok else 0
             count += 1 if ok else 0
         return count
     if n != 2 or (flags2[a, b] & STABLE) == 0:
         return 0
     for j in range(l):
-        ok = (flags3[a, b, j] & STABLE) != 0 and attach_cost[0, row, j] < math.inf
+        ok = (flags3[a, b, j] & STABLE) != 0 and attach_price(attach_cost, st, finger, row, j) < math.inf
         out[offset + j] = 1 if ok else 0
         count += 1 if ok else 0
     return count
@@ -287,7 +345,7 @@ def step(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features
         j = (action - 7) - f * l
         code = st[P0 + f]
         row = l + f if code == HOME else code
-        fs[COST] = attach_cost[1 if st[RESTING] != 0 else 0, row, j]
+        fs[COST] = attach_price(attach_cost, st, f, row, j)
         st[C0 + f] = j
         st[P0 + f] = IN_CONTACT
     refresh(st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs)

@@ -52,6 +52,19 @@ def _reset_row(i, goal, st, fs, masks, obs, flags3, flags2, per_sample, attach_c
                         _take_draws(i, dparams, draws, cursor, dkern.N_RESET_DRAWS), noisy[i])
 
 
+@njit
+def _step_row(i, actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2,
+              q3, features, scalars, rules, steps, dparams, admissible, frames, bounds, draws, cursor, outcome, noisy):
+    """Row ``i`` of :func:`step_batch`."""
+    if autoreset[i]:
+        _reset_row(i, goals[i], st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features,
+                   scalars, steps, dparams, frames, bounds, draws, cursor, outcome, noisy)
+    else:
+        ekern.advance(actions[i], st[i], fs[i], masks[i], obs[i], flags3, flags2, per_sample, attach_cost, near,
+                      q2, q3, features, scalars, rules[0], steps[i], dparams, admissible, frames, bounds,
+                      _take_draws(i, dparams, draws, cursor, dkern.N_STEP_DRAWS), outcome[i], noisy[i])
+
+
 @njit_parallel
 def step_batch(actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3,
                features, scalars, rules, steps, dparams, admissible, frames, bounds, draws, cursor, outcome, noisy):
@@ -59,13 +72,21 @@ def step_batch(actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, pe
     else stepped by ``actions[i]``; the rows are spread over numba's threads (the caller sets
     how many; compiled as a parallel loop, it is also the fastest form on one thread)."""
     for i in numba.prange(st.shape[0]):  # (a record hoisted out of a parallel loop does not compile)
-        if autoreset[i]:
-            _reset_row(i, goals[i], st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features,
-                       scalars, steps, dparams, frames, bounds, draws, cursor, outcome, noisy)
-        else:
-            ekern.advance(actions[i], st[i], fs[i], masks[i], obs[i], flags3, flags2, per_sample, attach_cost, near,
-                          q2, q3, features, scalars, rules[0], steps[i], dparams, admissible, frames, bounds,
-                          _take_draws(i, dparams, draws, cursor, dkern.N_STEP_DRAWS), outcome[i], noisy[i])
+        _step_row(i, actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2,
+                  q3, features, scalars, rules, steps, dparams, admissible, frames, bounds, draws, cursor, outcome,
+                  noisy)
+
+
+@njit
+def step_batch_serial(actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near,
+                      q2, q3, features, scalars, rules, steps, dparams, admissible, frames, bounds, draws, cursor,
+                      outcome, noisy):
+    """:func:`step_batch` one row after another: with detours (an :class:`~._step_kernels.AttachCosts`,
+    whose pricing writes into shared dicts and which a parallel loop cannot take)."""
+    for i in range(st.shape[0]):
+        _step_row(i, actions, autoreset, goals, st, fs, masks, obs, flags3, flags2, per_sample, attach_cost, near, q2,
+                  q3, features, scalars, rules, steps, dparams, admissible, frames, bounds, draws, cursor, outcome,
+                  noisy)
 
 
 @njit

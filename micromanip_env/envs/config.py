@@ -55,6 +55,11 @@ class MicroHandConfig:
     :param substrate_band: inaccessible band above the substrate while resting, µm.
     :param detach_distance: back-off ``C`` and cost of a detach, µm; ``None`` = ``finger_radius``.
     :param w_rot: rotation weight of the cost, ``w_rot·ρ·|Δθ|`` µm (≥ 0).
+    :param detours: an attaching finger's path keeps ``2r`` from the other two fingers too and
+        costs the way around them (``inf``, an illegal attach, where there is none); ``False``
+        (the default): the path around the part alone (:class:`~micromanip_env.lattice.LatticeRules`).
+        Each attach the other fingers block is priced once per process (about 1 ms), so the
+        first visits of states slow down.
     :param goal_range: ``(low, high)``, rad: ``θ_goal`` is drawn uniformly from it at reset.
     :param goal_tolerance: success when held within this of ``θ_goal``, rad (0 ≤ tol ≤ π/4).
     :param reward_mode: ``"sparse"``, ``"dense"`` or ``"planner"`` (dense + shaping).
@@ -97,6 +102,7 @@ class MicroHandConfig:
     substrate_band: float = _HAND.substrate_band  # µm
     detach_distance: float | None = None  # µm; None -> finger_radius
     w_rot: float = 0.01  # 1
+    detours: bool = False
     goal_range: tuple[float, float] = field(default=(-math.pi, math.pi))  # rad
     goal_tolerance: float = 1e-6  # rad
     reward_mode: str = "dense"
@@ -150,6 +156,8 @@ class MicroHandConfig:
             object.__setattr__(self, name, _real(name, getattr(self, name)))
         if self.w_rot < 0:
             raise ValueError(f"w_rot must be ≥ 0, got {self.w_rot}")
+        if not isinstance(self.detours, bool):
+            raise TypeError(f"detours must be true or false, got {self.detours!r}")
         goal = self.goal_range
         if isinstance(goal, str) or not hasattr(goal, "__len__") or len(goal) != 2:
             raise ValueError(f"goal_range must be a (low, high) pair in rad, got {goal!r}")

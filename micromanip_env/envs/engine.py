@@ -1,6 +1,6 @@
 """The environment's model: hand model, lattice rules and the flat arrays of the step kernels.
 
-One :class:`LatticeEngine` per (object, hand, sample count, ``w_rot``) per process: every
+One :class:`LatticeEngine` per (object, hand, sample count, ``w_rot``, detours) per process: every
 environment of the same configuration shares it (the stability tables come from the disk
 cache across processes, see :mod:`micromanip_env.tables`).
 """
@@ -33,7 +33,7 @@ class StepModel(NamedTuple):
     flags3: np.ndarray
     flags2: np.ndarray
     per_sample: np.ndarray
-    attach_cost: np.ndarray
+    attach_cost: np.ndarray | kern.AttachCosts
     near: np.ndarray
     q2: np.ndarray
     q3: np.ndarray
@@ -47,21 +47,21 @@ class StepModel(NamedTuple):
         return tuple(self)
 
 
-_ENGINES: dict[tuple[str, float], LatticeEngine] = {}
+_ENGINES: dict[tuple[str, float, bool], LatticeEngine] = {}
 _LOCK = threading.Lock()
 
 
 def engine_for(config: MicroHandConfig) -> LatticeEngine:
-    """The shared engine of ``config``'s object, hand, sample count and ``w_rot``."""
+    """The shared engine of ``config``'s object, hand, sample count, ``w_rot`` and detours."""
     obj = config.planar_object()
     params = config.hand_params()
     n_samples = obj.default_samples if config.n_samples is None else config.n_samples
-    key = (table_key(obj, params, n_samples), config.w_rot)
+    key = (table_key(obj, params, n_samples), config.w_rot, config.detours)
     with _LOCK:
         engine = _ENGINES.get(key)
         if engine is None:
             model = HandModel(obj, params, n_samples, progress=False)
-            engine = LatticeEngine(LatticeRules(model, w_rot=config.w_rot))
+            engine = LatticeEngine(LatticeRules(model, w_rot=config.w_rot, detours=config.detours))
             _ENGINES[key] = engine
     return engine
 
@@ -94,9 +94,13 @@ class LatticeEngine:
             np.column_stack([t.accessible.astype(np.int64), model.samples.edges.astype(np.int64),
                              rules.detach_clear_resting.astype(np.int64)])
         )
-        self.attach_cost = np.ascontiguousarray(
-            np.stack([rules.attach_cost_held, rules.attach_cost_resting]).astype(np.float64)
-        )
+        #: ``[resting, park row, j]`` (µm); with detours wrapped in an :class:`AttachCosts`
+        self.attach_table = np.ascontiguousarray(
+            np.stack([rules.attach_cost_held, rules.attach_cost_resting]).astype(np.float64))
+        self.attach_cost: np.ndarray | kern.AttachCosts = self.attach_table
+        if rules.finger_detours:  # attaches priced around the other fingers, as the planners
+            self.attach_cost = kern.AttachCosts(self.attach_table, True, rules.detour_model(False),
+                                                rules.detour_model(True))
         self.near = np.ascontiguousarray(rules.near, dtype=np.uint8)
         self.quality2 = np.ascontiguousarray(t.quality2, dtype=np.float64)
         self.quality3 = np.ascontiguousarray(t.quality3, dtype=np.float64)
@@ -120,7 +124,8 @@ class LatticeEngine:
         with _LOCK:
             potential = self._potentials.get(no_plan_potential)
             if potential is None:
-                potential = PlannerPotential(self.model, self.rules.w_rot, no_plan_potential)
+                potential = PlannerPotential(self.model, self.rules.w_rot, no_plan_potential,
+                                             detours=self.rules.finger_detours)
                 self._potentials[no_plan_potential] = potential
         return potential
 
@@ -178,4 +183,4 @@ class LatticeEngine:
     def nbytes(self) -> int:
         """Bytes of the arrays this engine adds to its hand model's tables."""
         return int(sum(a.nbytes for a in (self.flags3, self.flags2, self.per_sample,
-                                          self.attach_cost, self.near, self.features)))
+                                          self.attach_table, self.near, self.features)))

@@ -129,10 +129,11 @@ class PlannerPotential:
         measured (p99 ≤ 10 ms), so that rewards do not depend on the machine's load.
     :param max_expansions: the oracle's expansion budget per query, the one that decides (a query
         out of budget counts as no plan; the same state and goal always get the same reward).
+    :param detours: attach paths around the other fingers (the env's ``detours``).
     """
 
     def __init__(self, model: Any, w_rot: float, no_plan_potential: float, max_cached: int = 200_000,
-                 time_budget: float = 60.0, max_expansions: int = 2_000_000) -> None:
+                 time_budget: float = 60.0, max_expansions: int = 2_000_000, detours: bool = False) -> None:
         try:
             from planner import StableRotationPlanner
         except ImportError as exc:  # pragma: no cover - depends on the install
@@ -140,7 +141,7 @@ class PlannerPotential:
                 f"reward_mode='planner' needs planner.StableRotationPlanner: {exc}"
             ) from None
         self.planner = StableRotationPlanner(model, w_rot=w_rot, time_budget=time_budget,
-                                             max_expansions=max_expansions)
+                                             max_expansions=max_expansions, detours=detours)
         self.planner.oracle_cache_size = int(max_cached)
         self.rho = float(model.rho)
         self.no_plan_potential = float(no_plan_potential)

@@ -280,9 +280,10 @@ class MicroHandVectorEnv(VectorEnv):
         previous = numba.get_num_threads()
         numba.set_num_threads(self._threads)
         try:
-            vkern.step_batch(chosen, autoreset, self._goals, self._st, self._fs, self._masks, self._obs,
-                             *self._model, self._rules, records, self._dparams, engine.admissible, engine.frames,
-                             self._obs_bound, self._draws, self._cursor, self._outcome, self._noisy_obs)
+            step = vkern.step_batch_serial if engine.rules.finger_detours else vkern.step_batch
+            step(chosen, autoreset, self._goals, self._st, self._fs, self._masks, self._obs,
+                 *self._model, self._rules, records, self._dparams, engine.admissible, engine.frames,
+                 self._obs_bound, self._draws, self._cursor, self._outcome, self._noisy_obs)
         finally:
             numba.set_num_threads(previous)
         pending = np.flatnonzero(records["pending"])
