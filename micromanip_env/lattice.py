@@ -31,6 +31,7 @@ finger can be (rows of :attr:`LatticeRules.places`).
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import NamedTuple
@@ -183,6 +184,22 @@ def finger_proximity(centres: np.ndarray, backed_off: np.ndarray, places: np.nda
     return near
 
 
+_SHARED_DETOURS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _new_detours() -> dict:
+    return {"detours": Dict.empty(key_type=types.int64, value_type=types.float64),
+            "priced": Dict.empty(key_type=types.int64, value_type=types.float64), "models": {}}
+
+
+def _shared_detours(model: HandModel) -> dict:
+    """The priced attaches and block tables of ``model``, one set per model in the process."""
+    shared = _SHARED_DETOURS.get(model)
+    if shared is None:
+        shared = _SHARED_DETOURS[model] = _new_detours()
+    return shared
+
+
 class LatticeRules:
     """Legality, effect and cost of every action on a :class:`HandModel` (DESIGN §3.1).
 
@@ -244,10 +261,26 @@ class LatticeRules:
         #: the exact attach costs evaluated so far that exceed the tabulated one (``inf``: no
         #: path around the other fingers), keyed by :func:`micromanip_env._path_kernels.detour_key`;
         #: the planners' searches read the tabulated cost, a lower bound, for any other attach
-        self.detours = Dict.empty(key_type=types.int64, value_type=types.float64)
+        #: (shared by every ``detours=True`` rules of the same model: the costs do not depend on
+        #: ``w_rot``; the rules without detours keep theirs apart, and their searches never read them)
+        shared = _shared_detours(model) if self.finger_detours else _new_detours()
+        self.detours = shared["detours"]
         #: every attach priced around the other fingers so far, its exact cost (same keys)
-        self.priced = Dict.empty(key_type=types.int64, value_type=types.float64)
-        self._detour_models: dict[bool, _path_kernels.DetourModel] = {}
+        self.priced = shared["priced"]
+        self._detour_models: dict[bool, _path_kernels.DetourModel] = shared["models"]
+
+    def __getstate__(self) -> dict:
+        # numba's typed dicts do not pickle: a copy starts with the priced attaches of its
+        # process (the block tables are made again on first use)
+        state = self.__dict__.copy()
+        for name in ("detours", "priced", "_detour_models"):
+            del state[name]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        shared = _shared_detours(self.model) if self.finger_detours else _new_detours()
+        self.detours, self.priced, self._detour_models = shared["detours"], shared["priced"], shared["models"]
 
     # -- attach costs around the other fingers ------------------------------------------------
     def blocks(self, resting: bool) -> np.ndarray:

@@ -68,6 +68,11 @@ class RestingModel(NamedTuple):
     detours: object
 
 
+def no_detours() -> Dict:
+    """An empty dict of exact attach costs, for rules without detours."""
+    return Dict.empty(key_type=types.int64, value_type=types.float64)
+
+
 @njit
 def encode(a, b, c, base):
     """The key of the places ``a, b, c`` (any order)."""

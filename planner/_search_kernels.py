@@ -695,15 +695,19 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
             qq = a_q[e]
             if qq < lo or qq > hi:
                 continue
-            price = attach_held[park, a_sample[e]]
-            if use_detours and len(dm.detours) > 0:  # its exact cost where known to be dearer
-                key = detour_key(0, park, a_sample[e], a_lo[e], a_hi[e], n_rows, n_samples, n_places)
-                if key in dm.detours:
-                    price = dm.detours[key]
-            c = g + price + step_cost * abs(qq - entry)
+            base = attach_held[park, a_sample[e]]
+            c = g + base + step_cost * abs(qq - entry)
+            # offers of one edge compare at the tabulated cost: its exact cost exceeds it by
+            # the same amount from every entry of the slot, known or not yet
             if not c < offered[off + e - a]:
                 continue
             offered[off + e - a] = c
+            if use_detours and len(dm.detours) > 0:  # its exact cost where known to be dearer
+                key = detour_key(0, park, a_sample[e], a_lo[e], a_hi[e], n_rows, n_samples, n_places)
+                if key in dm.detours:
+                    c += dm.detours[key] - base
+                    if c == inf:
+                        continue
             edge_idx[n_better] = e
             edge_cost[n_better] = c
             n_better += 1

@@ -215,7 +215,7 @@ class StableRotationGraph:
         e, rules = self.attach_edges, self.rules
         samples = e["sample"][a:b]
         out = rules.attach_cost_held[park, samples].astype(float)
-        if len(rules.detours):
+        if rules.finger_detours and len(rules.detours):
             for i in range(b - a):
                 key = rules.detour_key(False, park, int(samples[i]), int(e["lo"][a + i]), int(e["hi"][a + i]))
                 if key in rules.detours:

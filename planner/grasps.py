@@ -182,8 +182,7 @@ class _GraspSearch:
             return
         f = next(i for i in range(3) if contacts[i] is None)
         for j, c in self._attach_costs(state, f, np.flatnonzero(tables.stable3[present[0], present[1]])):
-            if c < math.inf:
-                self.push((k, _put(contacts, f, j), _put(parks, f, None), False), g + c, key, ATTACH + f * self.n + j)
+            self.push((k, _put(contacts, f, j), _put(parks, f, None), False), g + c, key, ATTACH + f * self.n + j)
 
     def _attach_costs(self, state: LatticeState, finger: int, samples: np.ndarray) -> list[tuple[int, float]]:
         """``(sample, cost)`` of attaching ``finger`` at each of ``samples`` (µm)."""

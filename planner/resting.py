@@ -168,7 +168,8 @@ def resting_model(rules: LatticeRules):
             clear=np.ascontiguousarray(rules.detach_clear_resting, dtype=np.bool_),
             near=np.ascontiguousarray(rules.near, dtype=np.uint8),
             attach=np.ascontiguousarray(rules.attach_cost_resting, dtype=np.float64),
-            detach_cost=float(rules.detach_cost), detours=rules.detours)
+            detach_cost=float(rules.detach_cost),
+            detours=rules.detours if rules.finger_detours else rk.no_detours())
         cached = _RESTING_MODELS[rules] = (model, np.ascontiguousarray(straight_costs(rules)))
     return cached
 
@@ -236,7 +237,7 @@ def resting_moves(rules: LatticeRules, key: RestingKey, detaches: bool = True) -
         for other in rest:  # no attach ends within 2r of a parked finger
             ends = ends[(near[ends, l + other] & CLOSE) == 0]
         costs = rules.attach_cost_resting[row, ends].tolist()
-        if len(rules.detours):  # the exact costs known to exceed the tabulated ones (the kernels read them too)
+        if rules.finger_detours and len(rules.detours):  # exact costs known to be dearer (as the kernels)
             others = [*present, *(l + other for other in rest)]
             for i, j in enumerate(ends.tolist()):
                 costs[i] = rules.detours.get(rules.detour_key(True, row, j, others[0], others[1]), costs[i])

@@ -355,7 +355,10 @@ class StableRotationPlanner(PlannerSettings):
         if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
         if self.rules.finger_detours:  # the plan is replayed to price its attaches
-            return float(self.plan(theta_goal, start).cost)
+            plan = self.plan(theta_goal, start)
+            if not plan.found and plan.reason.startswith("budget exhausted"):
+                self.oracle_stats["budget_exhausted"] += 1
+            return float(plan.cost)
         t0 = time.perf_counter()
         bounded = self._bounded_query(theta_goal, start, bounds, {}, cost_only=True) if start.resting else None
         if bounded is not None:

@@ -426,8 +426,12 @@ class LabelFreeSearch(SearchQuery):
         e = graph.attach_edges
         entry, a, b, q, idx = self._placed_edges(key, g, int(graph.pair_length[node]), e)
         samples = e["sample"][a:b][idx]
-        costs = g + graph.attach_prices(park, a, b)[idx] + self.step_cost * np.abs(q[idx] - entry)
+        base = rules.attach_cost_held[park, samples]
+        costs = g + base + self.step_cost * np.abs(q[idx] - entry)
+        # offers compare at the tabulated cost (an edge's exact cost exceeds it by one amount)
         better = self._improving(("p", node, park, k0), b - a, idx, costs)
+        costs = costs + (graph.attach_prices(park, a, b)[idx] - base)
+        better &= np.isfinite(costs)
         idx, costs, samples = idx[better], costs[better], samples[better]
         lo, hi = e["lo"][a:b][idx].tolist(), e["hi"][a:b][idx].tolist()  # the contacts of each edge
         priced = [not rules.finger_detours or rules.is_priced(False, park, j, x, y)

@@ -282,3 +282,14 @@ def test_env_detours_must_be_a_bool():
 
     with pytest.raises(TypeError, match="detours must be true or false"):
         gym.make("MicroHand-v0", object="b", detours=1)
+
+
+def test_rules_with_detours_pickle():
+    import pickle
+
+    rules = LatticeRules(small_model("b", 20), detours=True)
+    state = rules.initial_state()
+    copy = pickle.loads(pickle.dumps(rules))
+    assert copy.finger_detours
+    for f in range(3):
+        np.testing.assert_array_equal(copy.attach_mask(state, f), rules.attach_mask(state, f))

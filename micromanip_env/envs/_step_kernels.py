@@ -145,17 +145,6 @@ class AttachCosts(NamedTuple):
     resting: DetourModel
 
 
-@njit
-def _place(st, finger, l):
-    """The place (row of :attr:`micromanip_env.lattice.LatticeRules.places`) of a finger: its
-    contact sample, else ``l`` + its park row."""
-    j = st[C0 + finger]
-    if j >= 0:
-        return j
-    code = st[P0 + finger]
-    return l + (l + finger if code == HOME else code)
-
-
 def attach_price(attach_cost, st, finger, row, j):
     """The cost of attaching free ``finger`` (park row ``row``) at ``j``, µm (``inf``: no path):
     ``attach_cost`` the tabulated ``[resting, park row, j]`` array, or an :class:`AttachCosts`

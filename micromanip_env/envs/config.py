@@ -59,7 +59,8 @@ class MicroHandConfig:
         costs the way around them (``inf``, an illegal attach, where there is none); ``False``
         (the default): the path around the part alone (:class:`~micromanip_env.lattice.LatticeRules`).
         Each attach the other fingers block is priced once per process (about 1 ms), so the
-        first visits of states slow down.
+        first visits of states slow down; the priced attaches are shared by every env of the
+        model in the process, so step such envs from one thread at a time.
     :param goal_range: ``(low, high)``, rad: ``θ_goal`` is drawn uniformly from it at reset.
     :param goal_tolerance: success when held within this of ``θ_goal``, rad (0 ≤ tol ≤ π/4).
     :param reward_mode: ``"sparse"``, ``"dense"`` or ``"planner"`` (dense + shaping).
