@@ -284,6 +284,13 @@ def attach_blocked(dm, row, sample, place_a, place_b):
 
 
 @njit
+def model_key(dm, row, sample, place_a, place_b):
+    """:func:`detour_key` of an attach of ``dm``'s resting flag and tables."""
+    return detour_key(1 if dm.resting else 0, row, sample, place_a, place_b, dm.table.shape[0], dm.table.shape[1],
+                      dm.places.shape[0])
+
+
+@njit
 def price_attach(dm, row, sample, place_a, place_b):
     """The exact cost of an attach from park row ``row`` to ``sample`` with the other two
     fingers at places ``place_a`` and ``place_b``: the tabulated cost where its path keeps
@@ -293,8 +300,7 @@ def price_attach(dm, row, sample, place_a, place_b):
     base = dm.table[row, sample]
     if base == np.inf or not attach_blocked(dm, row, sample, place_a, place_b):
         return base
-    n_rows, n_samples, n_places = dm.table.shape[0], dm.table.shape[1], dm.places.shape[0]
-    key = detour_key(1 if dm.resting else 0, row, sample, place_a, place_b, n_rows, n_samples, n_places)
+    key = model_key(dm, row, sample, place_a, place_b)
     if key in dm.priced:
         return dm.priced[key]
     lo, hi = (place_a, place_b) if place_a <= place_b else (place_b, place_a)

@@ -280,15 +280,11 @@ def _exercise_paths() -> None:
     rules = LatticeRules(exercise_model(), detours=True)
     path, _ = rules.paths.path(rules.home[0], rules.park_points[0], False)
     rules.paths.path(rules.home[0], rules.park_points[0], False, path[len(path) // 2][None])  # blocked
-    l = rules.n_samples
+    l, n = rules.n_samples, len(rules.places)
     for resting in (False, True):  # the block tables, and one attach priced around two fingers
-        bits = rules.blocks(resting)[l]
-        blocked = [(j, q) for j in range(l) for q in range(len(rules.places)) if int(bits[j, q >> 6]) >> (q & 63) & 1]
-        if blocked:
-            j, q = blocked[0]
-            from ._path_kernels import price_attach
-
-            price_attach(rules.detour_model(resting), l, j, q, (q + 1) % len(rules.places))
+        blocked = next(((j, q) for j in range(l) for q in range(n) if rules.attach_blocked(resting, l, j, q, q)), None)
+        if blocked is not None:
+            rules.exact_attach_cost(resting, l, blocked[0], blocked[1], (blocked[1] + 1) % n)
 
 
 def _exercise_env() -> None:

@@ -27,7 +27,7 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-from micromanip_env._path_kernels import DetourModel, attach_blocked, detour_key, price_attach
+from micromanip_env._path_kernels import DetourModel, attach_blocked, model_key, price_attach
 
 from ._kernels import JIT, finger_costs, lift2_costs, lift3_cost, pair_lookahead, seed_bound
 
@@ -394,8 +394,6 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
     tri_length, pair_length, attach_held = gr.tri_length, gr.pair_length, gr.attach_held
     a_lo, a_hi = gr.a_lo, gr.a_hi
     use_detours = hq.detours
-    n_rows, n_samples = attach_held.shape[0], attach_held.shape[1]
-    n_places = 2 * n_samples + 3
     d_start, d_q, d_chain, d_pos, d_park = gr.d_start, gr.d_q, gr.d_chain, gr.d_pos, gr.d_park
     a_start, a_q, a_sample, a_chain, a_pos = gr.a_start, gr.a_q, gr.a_sample, gr.a_chain, gr.a_pos
     use_gait, gait_tri, offset_lo = gt.use_gait, gt.tri, gt.offset_lo
@@ -587,12 +585,10 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
                 exact = price_attach(dm, ppark, sample, a_lo[ae], a_hi[ae])
                 if exact > base:  # back to the open list at its exact cost, a batch of its own
                     if exact < inf:
-                        b_f, b_i, batches, fronts = _one_edge_batch(
-                            b_f, b_i, batches, fronts, n_b, n_batches, parent, q, sample, chain, pos, ae, 1,
-                            c + (exact - base), b_f[e, 1])
                         counter += 1
-                        heapq.heappush(heap, (np.floor(b_f[n_b, 0] / bucket) * bucket, -b_f[n_b, 2],
-                                              np.int64(counter), np.int64(-n_batches - 1), b_f[n_b, 0]))
+                        b_f, b_i, batches, fronts = _one_edge_batch(
+                            b_f, b_i, batches, fronts, heap, counter, bucket, n_b, n_batches, parent, q, sample,
+                            chain, pos, ae, 1, c + (exact - base), b_f[e, 1])
                         n_batches += 1
                         n_b += 1
                     continue
@@ -703,7 +699,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
                 continue
             offered[off + e - a] = c
             if use_detours and len(dm.detours) > 0:  # its exact cost where known to be dearer
-                key = detour_key(0, park, a_sample[e], a_lo[e], a_hi[e], n_rows, n_samples, n_places)
+                key = model_key(dm, park, a_sample[e], a_lo[e], a_hi[e])
                 if key in dm.detours:
                     c += dm.detours[key] - base
                     if c == inf:
@@ -768,11 +764,9 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
                 h = _tri_h(chain, nk0, k0 + qq, gr, gt, hq)
                 if h == inf:
                     continue
-                b_f, b_i, batches, fronts = _one_edge_batch(b_f, b_i, batches, fronts, n_b, n_batches, s, qq, j,
-                                                            chain, pos, e, 0, c, h)
                 counter += 1
-                heapq.heappush(heap, (np.floor(b_f[n_b, 0] / bucket) * bucket, -c, np.int64(counter),
-                                      np.int64(-n_batches - 1), b_f[n_b, 0]))
+                b_f, b_i, batches, fronts = _one_edge_batch(b_f, b_i, batches, fronts, heap, counter, bucket, n_b,
+                                                            n_batches, s, qq, j, chain, pos, e, 0, c, h)
                 n_batches += 1
                 n_b += 1
                 continue
@@ -813,9 +807,11 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
 
 
 @njit
-def _one_edge_batch(b_f, b_i, batches, fronts, n_b, n_batches, parent, q, sample, chain, pos, edge, priced, c, h):
+def _one_edge_batch(b_f, b_i, batches, fronts, heap, counter, bucket, n_b, n_batches, parent, q, sample, chain, pos,
+                    edge, priced, c, h):
     """Append an attach batch of one edge (cost ``c``, heuristic ``h``) as row ``n_b`` of the
-    edge arrays and row ``n_batches`` of the batch arrays; returns the arrays (grown)."""
+    edge arrays and row ``n_batches`` of the batch arrays, and put it on the open list (tie
+    counter ``counter``); returns the arrays (grown)."""
     while n_b + 1 > b_f.shape[0]:
         b_f = _grow_rows(b_f, b_f.shape[0])
         b_i = _grow_rows(b_i, b_i.shape[0])
@@ -826,6 +822,8 @@ def _one_edge_batch(b_f, b_i, batches, fronts, n_b, n_batches, parent, q, sample
     batches[n_batches, 0], batches[n_batches, 1], batches[n_batches, 2] = parent, n_b, 1
     batches[n_batches, 3], batches[n_batches, 4], batches[n_batches, 5] = 0, 1, 0
     fronts[n_batches, 0] = n_b
+    heapq.heappush(heap, (np.floor((c + h) / bucket) * bucket, -c, np.int64(counter), np.int64(-n_batches - 1),
+                          c + h))
     return b_f, b_i, batches, fronts
 
 
@@ -833,10 +831,7 @@ def _one_edge_batch(b_f, b_i, batches, fronts, n_b, n_batches, parent, q, sample
 def _unpriced(dm, row, sample, lo, hi):
     """The held attach's tabulated path passes within ``2r`` of a contact finger and its exact
     cost is not priced yet."""
-    if not attach_blocked(dm, row, sample, lo, hi):
-        return False
-    n_rows, n_samples = dm.table.shape[0], dm.table.shape[1]
-    return detour_key(0, row, sample, lo, hi, n_rows, n_samples, dm.places.shape[0]) not in dm.priced
+    return attach_blocked(dm, row, sample, lo, hi) and model_key(dm, row, sample, lo, hi) not in dm.priced
 
 
 @njit

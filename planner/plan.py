@@ -236,34 +236,33 @@ def empty_plan(rules: LatticeRules, start: LatticeState, stats: dict[str, Any]) 
                 start.theta, rules)
 
 
-def replay_cost(rules: LatticeRules, start: LatticeState, actions: list[int], theta_goal: float) -> float:
-    """What ``actions`` cost replayed from ``start`` through :meth:`LatticeRules.apply` (µm;
-    ``inf`` where one of them is illegal: an attach with no path around the other fingers)."""
-    state, cost = start, 0.0
+def replay(rules: LatticeRules, start: LatticeState, actions: list[int],
+           theta_goal: float) -> tuple[list[LatticeState], float]:
+    """``actions`` replayed from ``start`` through :meth:`LatticeRules.apply`: the states (the
+    start first) and the cost, µm; where an action is illegal (an attach with no path around the
+    other fingers) the states stop before it and the cost is ``inf``."""
+    states, cost = [start], 0.0
     for a in actions:
         try:
-            state, c = rules.apply(state, a, theta_goal)
+            new, c = rules.apply(states[-1], a, theta_goal)
         except IllegalActionError:
-            return math.inf
+            return states, math.inf
+        states.append(new)
         cost += c
-    return cost
+    return states, cost
 
 
 def plan_from_actions(
     rules: LatticeRules, start: LatticeState, actions: list[int], theta_goal: float,
-    expected_cost: float, stats: dict[str, Any],
+    expected_cost: float, stats: dict[str, Any], replayed: tuple[list[LatticeState], float] | None = None,
 ) -> Plan:
-    """Replay ``actions`` through :meth:`LatticeRules.apply` and build the :class:`Plan`; the
-    replayed cost must match the search's ``expected_cost``."""
-    states = [start]
-    cost = 0.0
-    for a in actions:
-        try:
-            new, c = rules.apply(states[-1], a, theta_goal)
-        except IllegalActionError as exc:  # pragma: no cover - a planner bug
-            raise RuntimeError(f"planned action {a} is illegal in {states[-1]}: {exc}") from exc
-        states.append(new)
-        cost += c
+    """Replay ``actions`` through :meth:`LatticeRules.apply` (or take the ``replayed`` result of
+    :func:`replay`) and build the :class:`Plan`; the replayed cost must match the search's
+    ``expected_cost``."""
+    states, cost = replay(rules, start, actions, theta_goal) if replayed is None else replayed
+    if len(states) <= len(actions):  # pragma: no cover - a planner bug
+        a = actions[len(states) - 1]
+        raise RuntimeError(f"planned action {a} is illegal in {states[-1]}")
     if not math.isclose(cost, expected_cost, rel_tol=1e-9, abs_tol=1e-9):  # pragma: no cover
         raise RuntimeError(f"replayed cost {cost} differs from the searched cost {expected_cost}")
     if not rules.at_goal(states[-1], theta_goal):  # pragma: no cover

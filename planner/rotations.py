@@ -43,7 +43,7 @@ from .plan import (
     Plan,
     no_plan,
     plan_from_actions,
-    replay_cost,
+    replay,
 )
 from .resting import (
     CompiledRestingPath,
@@ -398,10 +398,11 @@ class StableRotationPlanner(PlannerSettings):
         collecting = gc.isenabled()
         gc.disable()  # a query allocates many small objects; collect after it, not during it
         rounds = 0
+        replayed = None
+        deadline = t0 + self.time_budget
         try:
             while True:
                 rounds += 1
-                deadline = t0 + self.time_budget
                 bounded = self._bounded_query(theta_goal, start, bounds, stats, deadline=deadline) \
                     if start.resting else None
                 if bounded is not None:
@@ -421,7 +422,8 @@ class StableRotationPlanner(PlannerSettings):
                 # fingers; where one costs more than the search charged, its exact cost is now
                 # in rules.detours, the resting trees grown with the lower bound go, and the
                 # query searches again
-                if replay_cost(self.rules, start, result[0], float(theta_goal)) <= result[1] * (1 + 1e-9) + 1e-9:
+                replayed = replay(self.rules, start, result[0], float(theta_goal))
+                if replayed[1] <= result[1] * (1 + 1e-9) + 1e-9:
                     break
                 self._trees.clear()
                 if time.perf_counter() > deadline:
@@ -436,7 +438,7 @@ class StableRotationPlanner(PlannerSettings):
         if result is None:
             return no_plan(search.failure_reason(), stats)
         actions, cost = result
-        plan = plan_from_actions(self.rules, start, actions, float(theta_goal), cost, stats)
+        plan = plan_from_actions(self.rules, start, actions, float(theta_goal), cost, stats, replayed)
         stats["search_seconds"] = stats["seconds"]
         stats["seconds"] = time.perf_counter() - t0  # the whole query: search, labelling and replay
         return plan
