@@ -232,7 +232,8 @@ class DetourModel(NamedTuple):
     """What pricing an attach around the other fingers reads, for one resting flag
     (:meth:`micromanip_env.lattice.LatticeRules.detour_model`): the block table of the
     tabulated paths (:func:`path_blocks`), the tabulated costs, the park points, contact centres
-    and places, the tangent graph of :func:`finger_path`, and two dicts shared by every reader:
+    and places, the tangent graph of :func:`finger_path`, per place the :func:`obstacle_runs` of
+    its finger's polygon (``runs``, read by :func:`attach_possible`), and two dicts shared by every reader:
     ``priced`` (every attach priced so far, its exact cost) and ``detours`` (those whose exact
     cost exceeds the tabulated one: what a search reads in place of the table)."""
 
@@ -252,6 +253,7 @@ class DetourModel(NamedTuple):
     radius: float
     floor: float
     step: float
+    runs: np.ndarray
     priced: object
     detours: object
 
@@ -270,6 +272,7 @@ def placeholder_detour_model() -> DetourModel:
             resting=False, blocks=np.zeros((0, 0, 0), dtype=np.uint64), table=np.zeros((0, 0)), park_points=f2,
             centres=f2, places=f2, edges=np.zeros((0, 4)), frame=np.zeros((0, 9)), adj_start=i1, adj_dst=i1,
             adj_len=f1, node_ok=np.zeros(0, dtype=np.bool_), apsp=np.zeros((0, 0)), radius=1.0, floor=0.0, step=0.1,
+            runs=i1,
             priced=Dict.empty(key_type=types.int64, value_type=types.float64),
             detours=Dict.empty(key_type=types.int64, value_type=types.float64)))
     return _PLACEHOLDER[0]
@@ -361,6 +364,152 @@ def _clear_of(centres, limit2, ax, ay, bx, by):
         if _point_segment_d2(centres[c, 0], centres[c, 1], ax, ay, bx, by) < limit2:
             return False
     return True
+
+
+# -- whether an attach has a path around the other fingers, without pricing it ----------------
+#
+# Another finger is an obstacle of the moving one: the circumscribed polygon of its circle of
+# radius 2r (as :func:`detour_path` builds it). Where that polygon's boundary meets the part-only
+# free space in at most one connected run, removing the polygon disconnects nothing: a path that
+# crosses it enters and leaves it on that run, and can follow the run round instead. Two such
+# polygons apart from each other disconnect nothing either, so an attach whose part-only path
+# exists has a path around them. Only the other cases need :func:`price_attach` to tell.
+
+
+@njit
+def _side_roots(edges, radius, floor, use_floor, sx, sy, dx, dy, out):
+    """The parameters ``t ∈ (0, 1)`` where the segment ``S + t·D`` may cross the boundary of the
+    part-only free space (distance ``r`` from an edge's line or end, the line ``r`` above the
+    floor), written to ``out``; returns their number (a superset of the crossings)."""
+    n = 0
+    a2 = dx * dx + dy * dy
+    for e in range(edges.shape[0]):
+        x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+        for cx, cy in ((x0, y0), (x1, y1)):  # |S + tD − C|² = r²
+            fx, fy = sx - cx, sy - cy
+            b = 2.0 * (fx * dx + fy * dy)
+            c = fx * fx + fy * fy - radius * radius
+            disc = b * b - 4.0 * a2 * c
+            if disc >= 0.0:
+                root = math.sqrt(disc)
+                for t in ((-b - root) / (2.0 * a2), (-b + root) / (2.0 * a2)):
+                    if 0.0 < t < 1.0:
+                        out[n] = t
+                        n += 1
+        ex, ey = x1 - x0, y1 - y0
+        length = math.hypot(ex, ey)
+        if length > 0.0:
+            nx, ny = -ey / length, ex / length  # n·(S + tD − P0) = ±r
+            nd = nx * dx + ny * dy
+            if nd != 0.0:
+                base = nx * (sx - x0) + ny * (sy - y0)
+                for side in (-radius, radius):
+                    t = (side - base) / nd
+                    if 0.0 < t < 1.0:
+                        out[n] = t
+                        n += 1
+    if use_floor and dy != 0.0:
+        t = (floor + radius - sy) / dy
+        if 0.0 < t < 1.0:
+            out[n] = t
+            n += 1
+    return n
+
+
+@njit
+def obstacle_runs(edges, radius, floor, use_floor, cx, cy, step):
+    """The number of connected runs in which the boundary of the circumscribed polygon of the
+    circle of radius ``2r`` around ``(cx, cy)`` (``⌈2π/step⌉`` sides, as :func:`detour_path`)
+    keeps the part rule: 0 (none of it does), 1 (one run, or the whole boundary), or more (the
+    polygon may split the free space). Each side is cut at every parameter where it may cross
+    the free space's boundary; each piece is classified at its middle."""
+    sides = max(3, int(math.ceil(2.0 * math.pi / step - 1e-9)))  # noqa: RUF046 (numba's ceil)
+    half = math.pi / sides
+    far = 2.0 * radius / math.cos(half)
+    roots = np.empty(6 * edges.shape[0] + 2)
+    first = -1  # classification of the boundary's first piece, of the last one, free→blocked count
+    last = -1
+    starts = 0
+    for i in range(sides):
+        a0, a1 = (2 * i + 1) * half, (2 * i + 3) * half
+        sx, sy = cx + far * math.cos(a0), cy + far * math.sin(a0)
+        dx, dy = cx + far * math.cos(a1) - sx, cy + far * math.sin(a1) - sy
+        n = _side_roots(edges, radius, floor, use_floor, sx, sy, dx, dy, roots)
+        ts = np.sort(roots[:n])
+        prev = 0.0
+        for k in range(n + 1):
+            t = ts[k] if k < n else 1.0
+            if t <= prev:
+                continue
+            mid = 0.5 * (prev + t)
+            free = 1 if point_free(edges, radius, floor, use_floor, sx + mid * dx, sy + mid * dy) else 0
+            if first < 0:
+                first = free
+            elif free == 1 and last == 0:
+                starts += 1
+            last = free
+            prev = t
+    if first < 0:
+        return 0
+    if first == 1 and last == 0:
+        starts += 1  # the run that wraps round to the first piece
+    if starts == 0:
+        return 1 if first == 1 else 0
+    return starts
+
+
+@njit
+def place_runs(edges, radius, floor, use_floor, places, step):
+    """:func:`obstacle_runs` of every place (``(n,)`` int64)."""
+    out = np.empty(places.shape[0], dtype=np.int64)
+    for q in range(places.shape[0]):
+        out[q] = obstacle_runs(edges, radius, floor, use_floor, places[q, 0], places[q, 1], step)
+    return out
+
+
+@njit
+def attach_possible(dm, row, sample, place_a, place_b):
+    """Whether an attach from park row ``row`` to ``sample`` has a path around the other two
+    fingers at places ``place_a`` and ``place_b`` (``price_attach(…) < inf``), pricing it only
+    where the geometry does not already tell: its part-only path exists, and either keeps ``2r``
+    from both, or both fingers' polygons split nothing (``dm.runs ≤ 1``), lie apart from each
+    other and from both ends of the path."""
+    if dm.table[row, sample] == np.inf:
+        return False
+    if not attach_blocked(dm, row, sample, place_a, place_b):
+        return True
+    key = model_key(dm, row, sample, place_a, place_b)
+    if key in dm.priced:  # a price known decides (the masks and the step costs always agree)
+        return dm.priced[key] < np.inf
+    if dm.runs[place_a] <= 1 and dm.runs[place_b] <= 1:
+        sides = max(3, int(math.ceil(2.0 * math.pi / dm.step - 1e-9)))  # noqa: RUF046 (numba's ceil)
+        far = 2.0 * dm.radius / math.cos(math.pi / sides)
+        ax, ay, bx, by = dm.places[place_a, 0], dm.places[place_a, 1], dm.places[place_b, 0], dm.places[place_b, 1]
+        apart = math.hypot(ax - bx, ay - by) > 2.0 * far + 2.0 * TOL
+        for px, py in ((dm.park_points[row, 0], dm.park_points[row, 1]),
+                       (dm.centres[sample, 0], dm.centres[sample, 1])):
+            apart = apart and math.hypot(px - ax, py - ay) > far + TOL and math.hypot(px - bx, py - by) > far + TOL
+        if apart:
+            return True
+    return price_attach(dm, row, sample, place_a, place_b) < np.inf
+
+
+@njit
+def price_many(dm, row, samples, place_a, place_b):
+    """:func:`price_attach` of each of ``samples``."""
+    out = np.empty(samples.shape[0])
+    for i in range(samples.shape[0]):
+        out[i] = price_attach(dm, row, samples[i], place_a, place_b)
+    return out
+
+
+@njit
+def attach_possible_many(dm, row, samples, place_a, place_b):
+    """:func:`attach_possible` of each of ``samples`` (one call per mask)."""
+    out = np.empty(samples.shape[0], dtype=np.bool_)
+    for i in range(samples.shape[0]):
+        out[i] = attach_possible(dm, row, samples[i], place_a, place_b)
+    return out
 
 
 # -- other fingers as obstacles ----------------------------------------------------------------

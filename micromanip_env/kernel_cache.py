@@ -275,6 +275,8 @@ def _exercise_grasps() -> None:
 def _exercise_paths() -> None:
     """Finger path kernels: the attach-cost tables of the lattice rules, a path and a detour
     around a finger that blocks it."""
+    import numpy as np
+
     from .lattice import LatticeRules
 
     rules = LatticeRules(exercise_model(), detours=True)
@@ -285,11 +287,16 @@ def _exercise_paths() -> None:
         blocked = next(((j, q) for j in range(l) for q in range(n) if rules.attach_blocked(resting, l, j, q, q)), None)
         if blocked is not None:
             rules.exact_attach_cost(resting, l, blocked[0], blocked[1], (blocked[1] + 1) % n)
+            rules.attach_possible(resting, l, blocked[0], blocked[1], (blocked[1] + 2) % n)
+    state = rules.initial_state()
+    rules.attach_mask(state, 0)  # the masks and the costs of many samples in one call
+    rules.attach_costs(state, 0, np.flatnonzero(rules.attach_mask(state, 0)))
 
 
 def _exercise_env() -> None:
-    """Env step kernels: reset, a few masked steps, a success left undecided, compute_reward,
-    a pickled copy (refreshed from its arrays)."""
+    """Env step kernels, with the attach paths around the other fingers and without: reset, a
+    few masked steps, a success left undecided, compute_reward, a pickled copy (refreshed from
+    its arrays)."""
     import pickle
 
     import numpy as np
@@ -297,35 +304,38 @@ def _exercise_env() -> None:
     from .envs import _env_kernels
     from .envs.micro_hand import MicroHandEnv
 
-    env = MicroHandEnv(object=EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES)
-    obs, info = env.reset(seed=0)
-    for _ in range(4):
-        feasible = np.flatnonzero(info["action_mask"])
-        if not len(feasible):
-            break
-        obs, _, terminated, truncated, info = env.step(int(feasible[0]))
-        if terminated or truncated:
-            obs, info = env.reset(seed=1)
-    env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
-    _env_kernels.settle(env._rules, env._step, False, env._outcome, env._fs)
-    pickle.loads(pickle.dumps(env)).close()
-    env.close()
+    for detours in (True, False):
+        env = MicroHandEnv(object=EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES, detours=detours)
+        obs, info = env.reset(seed=0)
+        for _ in range(4):
+            feasible = np.flatnonzero(info["action_mask"])
+            if not len(feasible):
+                break
+            obs, _, terminated, truncated, info = env.step(int(feasible[0]))
+            if terminated or truncated:
+                obs, info = env.reset(seed=1)
+        env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        _env_kernels.settle(env._rules, env._step, False, env._outcome, env._fs)
+        pickle.loads(pickle.dumps(env)).close()
+        env.close()
 
 
 def _exercise_vector() -> None:
-    """Batched env kernels: reset, masked steps, pending successes."""
+    """Batched env kernels, with the attach paths around the other fingers (rows stepped in
+    turn) and without (in parallel): reset, masked steps, pending successes."""
     import numpy as np
 
     from .envs.vector import MicroHandVectorEnv, sample_masked_actions
 
-    venv = MicroHandVectorEnv(num_envs=2, object=EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES)
-    rng = np.random.default_rng(0)
-    _, info = venv.reset(seed=0)
-    for _ in range(3):
-        actions = sample_masked_actions(info["action_mask"], rng)
-        _, _, _, _, info = venv.step(np.maximum(actions, 0))
-    venv._finish_pending(np.flatnonzero(np.zeros(2, dtype=bool)))
-    venv.close()
+    for detours in (True, False):
+        venv = MicroHandVectorEnv(num_envs=2, object=EXERCISE_OBJECT, n_samples=EXERCISE_SAMPLES, detours=detours)
+        rng = np.random.default_rng(0)
+        _, info = venv.reset(seed=0)
+        for _ in range(3):
+            actions = sample_masked_actions(info["action_mask"], rng)
+            _, _, _, _, info = venv.step(np.maximum(actions, 0))
+        venv._finish_pending(np.flatnonzero(np.zeros(2, dtype=bool)))
+        venv.close()
 
 
 def _kernels_of(module: str, *functions: str) -> tuple[str, ...]:
@@ -340,13 +350,14 @@ GRASPS = KernelGroup("grasps", _kernels_of("micromanip_env._kernels", "quality_i
                                            "batch_quality"),
                      f"{__name__}:_exercise_grasps", 5.0, (TABLES,))
 PATHS = KernelGroup("paths", _kernels_of("micromanip_env._path_kernels", "visibility_weights", "path_table",
-                                          "tangent_adjacency", "finger_path", "path_blocks", "price_attach"),
+                                          "tangent_adjacency", "finger_path", "path_blocks", "price_attach",
+                                          "place_runs", "attach_possible", "attach_possible_many", "price_many"),
                     f"{__name__}:_exercise_paths", 4.0, (TABLES,))
 ENV = KernelGroup("env", _kernels_of("micromanip_env.envs._step_kernels", "refresh")
                   + _kernels_of("micromanip_env.envs._env_kernels", "step_quiet", "restart", "settle")
                   + _kernels_of("micromanip_env.envs._rules", "rewards"),
                   f"{__name__}:_exercise_env", 3.0, (TABLES, PATHS))
-VECTOR = KernelGroup("vector", _kernels_of("micromanip_env.envs._vector_kernels", "step_batch", "reset_rows",
-                                           "finish_rows", "sample_masked"),
+VECTOR = KernelGroup("vector", _kernels_of("micromanip_env.envs._vector_kernels", "step_batch", "step_batch_serial",
+                                           "reset_rows", "finish_rows", "sample_masked"),
                      f"{__name__}:_exercise_vector", 9.0, (ENV,))
 ENV_GROUPS = (TABLES, GRASPS, PATHS, ENV, VECTOR)

@@ -16,7 +16,7 @@ action                meaning
 Costs (µm): detach ``C``; attach = length of the finger's path from its park point to the
 contact's finger centre that keeps ``≥ r`` from the part's true outline (and, while it rests,
 ``≥ r`` above the substrate line), ``inf`` (illegal) where none exists; rotation ``w_rot·ρ·|Δθ|``.
-With ``detours=True`` the attach path also keeps ``≥ 2r`` from the other two fingers (DESIGN
+The attach path also keeps ``≥ 2r`` from the other two fingers (``detours``, the default; DESIGN
 §3): where the tabulated path passes within ``2r`` of one of them (:attr:`LatticeRules.blocks`),
 the cost is that of the path around them (:meth:`LatticeRules.exact_attach_cost`), evaluated
 once per (park row, sample, the other fingers' places) and kept in :attr:`LatticeRules.detours`.
@@ -189,7 +189,7 @@ _SHARED_DETOURS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def _new_detours() -> dict:
     return {"detours": Dict.empty(key_type=types.int64, value_type=types.float64),
-            "priced": Dict.empty(key_type=types.int64, value_type=types.float64), "models": {}}
+            "priced": Dict.empty(key_type=types.int64, value_type=types.float64), "models": {}, "entries": {}}
 
 
 def _shared_detours(model: HandModel) -> dict:
@@ -206,10 +206,11 @@ class LatticeRules:
     :param model: the hand model.
     :param w_rot: weight of rotation in the cost, ``w_rot·ρ·|Δθ|`` (≥ 0).
     :param detours: an attach's path keeps ``≥ 2r`` from the other two fingers too, and costs
-        the path around them where they block the tabulated one (``False``: the part-only path).
+        the path around them where they block the tabulated one (the default; ``False``: the
+        part-only path, the rule before the fingers were obstacles along a path).
     """
 
-    def __init__(self, model: HandModel, w_rot: float = 0.01, detours: bool = False) -> None:
+    def __init__(self, model: HandModel, w_rot: float = 0.01, detours: bool = True) -> None:
         if not isinstance(model, HandModel):
             raise TypeError(f"model must be a HandModel, got {type(model).__name__}")
         if not (isinstance(w_rot, int | float) and math.isfinite(w_rot) and w_rot >= 0):
@@ -268,12 +269,13 @@ class LatticeRules:
         #: every attach priced around the other fingers so far, its exact cost (same keys)
         self.priced = shared["priced"]
         self._detour_models: dict[bool, _path_kernels.DetourModel] = shared["models"]
+        self._entries: dict = shared["entries"]
 
     def __getstate__(self) -> dict:
         # numba's typed dicts do not pickle: a copy starts with the priced attaches of its
         # process (the block tables are made again on first use)
         state = self.__dict__.copy()
-        for name in ("detours", "priced", "_detour_models"):
+        for name in ("detours", "priced", "_detour_models", "_entries"):
             del state[name]
         return state
 
@@ -281,6 +283,7 @@ class LatticeRules:
         self.__dict__.update(state)
         shared = _shared_detours(self.model) if self.finger_detours else _new_detours()
         self.detours, self.priced, self._detour_models = shared["detours"], shared["priced"], shared["models"]
+        self._entries = shared["entries"]
 
     # -- attach costs around the other fingers ------------------------------------------------
     def blocks(self, resting: bool) -> np.ndarray:
@@ -305,6 +308,8 @@ class LatticeRules:
                 centres=c(self.model.centres, dtype=np.float64), places=c(self.places, dtype=np.float64),
                 edges=paths.edges, frame=paths.frame, adj_start=start, adj_dst=dst, adj_len=length, node_ok=ok,
                 apsp=apsp, radius=paths.radius, floor=paths.floor, step=paths.finger_step,
+                runs=_path_kernels.place_runs(paths.edges, paths.radius, paths.floor, resting,
+                                              c(self.places, dtype=np.float64), paths.finger_step),
                 priced=self.priced, detours=self.detours)
         return dm
 
@@ -331,16 +336,36 @@ class LatticeRules:
         base = float(dm.table[row, sample])
         if not math.isfinite(base) or not self.attach_blocked(resting, row, sample, place_a, place_b):
             return base
-        cost = self.priced.get(self.detour_key(resting, row, sample, place_a, place_b))
-        if cost is None:
-            cost = _path_kernels.price_attach(dm, row, sample, place_a, place_b)
-        return float(cost)
+        return float(self._detour_call(_path_kernels.price_attach, resting, int(row), int(sample), int(place_a),
+                                       int(place_b)))
+
+    def _detour_call(self, kernel, resting: bool, *args):
+        """``kernel(detour_model(resting), *args)`` through its compiled entry point once the
+        first call has chosen it (numba's dispatcher types the model's many arrays on every call,
+        about 0.3 ms; the entry point about 5 µs, and it checks no types: every argument is made
+        a Python int or a C-contiguous int64 array here)."""
+        args = tuple(np.ascontiguousarray(a, dtype=np.int64) if isinstance(a, np.ndarray) else int(a) for a in args)
+        dm = self.detour_model(resting)
+        entry = self._entries.get((kernel, bool(resting)))
+        if entry is not None:
+            return entry(dm, *args)
+        out = kernel(dm, *args)  # compiles or loads it, and checks the types
+        signature = tuple(kernel.typeof_pyval(a) for a in (dm, *args))
+        self._entries[(kernel, bool(resting))] = kernel.overloads[signature].entry_point
+        return out
 
     def attach_blocked(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:
         """The tabulated path of that attach passes within ``2r`` of place ``place_a`` or
         ``place_b`` (:meth:`blocks`; the kernels' ``attach_blocked``)."""
         bits = self.detour_model(resting).blocks[row, sample]
         return any(int(bits[q >> 6]) >> (q & 63) & 1 for q in (int(place_a), int(place_b)))
+
+    def attach_possible(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:
+        """Whether that attach has a path around the other two fingers (a finite
+        :meth:`exact_attach_cost`), priced only where the geometry does not tell
+        (:func:`micromanip_env._path_kernels.attach_possible`, the env's masks too)."""
+        return bool(self._detour_call(_path_kernels.attach_possible, resting, int(row), int(sample), int(place_a),
+                                      int(place_b)))
 
     def is_priced(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:
         """That attach's exact cost is known without pricing it: its tabulated path keeps ``2r``
@@ -359,6 +384,19 @@ class LatticeRules:
     def park_row(self, finger: int, code: int) -> int:
         """Row of :attr:`park_points` for a free finger's park code."""
         return self.n_samples + finger if code == HOME else code
+
+    def attach_costs(self, state: LatticeState, finger: int, samples: np.ndarray) -> np.ndarray:
+        """:meth:`attach_cost` of free ``finger`` at each of ``samples`` (float64 array, µm),
+        priced in one kernel call with detours."""
+        code = state.parks[finger]
+        assert code is not None
+        row = self.park_row(finger, code)
+        samples = np.ascontiguousarray(samples, dtype=np.int64)
+        if self.finger_detours:
+            a, b = self.other_places(state, finger)
+            return self._detour_call(_path_kernels.price_many, state.resting, int(row), samples, int(a), int(b))
+        table = self.attach_cost_resting if state.resting else self.attach_cost_held
+        return np.asarray(table[row, samples], dtype=np.float64)
 
     def attach_cost(self, state: LatticeState, finger: int, sample: int) -> float:
         """The cost of attaching free finger ``finger`` at ``sample`` (µm, ``inf``: no path)."""
@@ -498,9 +536,10 @@ class LatticeRules:
         if self.finger_detours:  # a path around the other fingers exists
             code = state.parks[finger]
             row = self.park_row(finger, HOME if code is None else code)
-            places = self.other_places(state, finger)
-            for j in np.flatnonzero(mask):
-                mask[j] = math.isfinite(self.exact_attach_cost(state.resting, row, int(j), *places))
+            samples = np.ascontiguousarray(np.flatnonzero(mask), dtype=np.int64)
+            a, b = self.other_places(state, finger)
+            mask[samples] = self._detour_call(_path_kernels.attach_possible_many, state.resting, int(row), samples,
+                                              int(a), int(b))
         return mask
 
     def _tabulated_attach_mask(self, state: LatticeState, finger: int) -> np.ndarray:

@@ -30,8 +30,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--w-rot", type=float, default=None,
                    help="rotation weight w_rot ≥ 0 (default: the --config's, else 0.01)")
     p.add_argument("--time-budget", type=float, default=120.0, help="search budget, s")
-    p.add_argument("--detours", action="store_true",
-                   help="attach paths keep 2r from the other fingers and cost the way around them")
+    p.add_argument("--detours", action=argparse.BooleanOptionalAction, default=True,
+                   help="attach paths keep 2r from the other fingers and cost the way around them "
+                        "(default; --no-detours: the paths around the part alone)")
     p.add_argument("--out", default=None, help="storyboard PNG")
     p.add_argument("--export", default=None, metavar="FILE",
                    help="write the plan as a world-frame trajectory: FILE.json the microhand-trajectory/1 "
@@ -105,7 +106,7 @@ def _plan(args: argparse.Namespace) -> int:
     plan = planner.plan(goal)
     print(f"{planner.name} planner, object {model.obj.name} (l = {model.n_samples}), "
           f"rotate {args.rotate:g}°, w_rot = {config.w_rot:g}"
-          + (", attach paths around the other fingers" if args.detours else ""))
+          + ("" if args.detours else ", attach paths around the part alone"))
     for line in describe_plan(planner.rules, plan, goal):
         print(line)
     print(search_summary(plan.stats, tables_seconds, kernels))

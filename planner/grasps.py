@@ -51,14 +51,15 @@ class StableGraspPlanner(PlannerSettings):
     :param time_budget: wall-clock budget per query, s.
     :param heuristic: use the admissible heuristic (``False``: Dijkstra, ``h = 0``).
     :param detours: attach paths keep ``2r`` from the other fingers and cost the way around
-        them (:class:`~micromanip_env.lattice.LatticeRules`), each evaluated as it is relaxed.
+        them (:class:`~micromanip_env.lattice.LatticeRules`; the default), each evaluated as it is
+        relaxed.
     """
 
     name = "stable-grasp"
 
     def __init__(
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 5_000_000,
-        time_budget: float = 120.0, heuristic: bool = True, detours: bool = False,
+        time_budget: float = 120.0, heuristic: bool = True, detours: bool = True,
     ) -> None:
         super().__init__(model, w_rot, max_expansions, time_budget, heuristic, detours)
 
@@ -186,12 +187,7 @@ class _GraspSearch:
 
     def _attach_costs(self, state: LatticeState, finger: int, samples: np.ndarray) -> list[tuple[int, float]]:
         """``(sample, cost)`` of attaching ``finger`` at each of ``samples`` (µm)."""
-        rules = self.rules
-        if rules.finger_detours:
-            return [(j, rules.attach_cost(state, finger, j)) for j in samples.tolist()]
-        table = rules.attach_cost_resting if state.resting else rules.attach_cost_held
-        row = table[rules.park_row(finger, state.parks[finger])]  # type: ignore[arg-type]
-        return list(zip(samples.tolist(), row[samples].tolist(), strict=True))
+        return list(zip(samples.tolist(), self.rules.attach_costs(state, finger, samples).tolist(), strict=True))
 
     def counts(self, expansions: int) -> dict[str, int]:
         return {"nodes": len(self.best), "edges": self.relaxed, "expansions": expansions}

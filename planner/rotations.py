@@ -91,7 +91,8 @@ class StableRotationPlanner(PlannerSettings):
         they fit in memory (:func:`~planner.heuristic.default_max_goal`). Beyond it the planner is
         still exact, with a weaker heuristic; a smaller table builds faster and is not cached on disk.
     :param detours: attach paths keep ``2r`` from the other fingers and cost the way around them
-        (:class:`~micromanip_env.lattice.LatticeRules`). The searches charge the tabulated cost, a
+        (:class:`~micromanip_env.lattice.LatticeRules`; the default, ``False`` the part-only
+        paths). The searches charge the tabulated cost, a
         lower bound, for every attach whose exact cost is not known yet; a plan whose replay
         costs more (an attach the other fingers block) puts its exact costs in
         :attr:`LatticeRules.detours` and the query searches again, until the plan it finds costs
@@ -108,7 +109,7 @@ class StableRotationPlanner(PlannerSettings):
     def __init__(
         self, model: HandModel, w_rot: float = 0.01, max_expansions: int = 2_000_000,
         time_budget: float = 60.0, heuristic: bool = True, gait_goal: float | None = None,
-        detours: bool = False,
+        detours: bool = True,
     ) -> None:
         super().__init__(model, w_rot, max_expansions, time_budget, heuristic, detours)
         if gait_goal is not None and not (isinstance(gait_goal, int | float) and not isinstance(gait_goal, bool)
@@ -354,11 +355,13 @@ class StableRotationPlanner(PlannerSettings):
         start, bounds = query
         if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
-        if self.rules.finger_detours:  # the plan is replayed to price its attaches
-            plan = self.plan(theta_goal, start)
-            if not plan.found and plan.reason.startswith("budget exhausted"):
-                self.oracle_stats["budget_exhausted"] += 1
-            return float(plan.cost)
+        if self.rules.finger_detours:  # the actions are replayed to price their attaches
+            result, search, _, replayed = self._priced_search(theta_goal, start, bounds, {})
+            if result is None:
+                if search.failure_reason().startswith("budget exhausted"):
+                    self.oracle_stats["budget_exhausted"] += 1
+                return math.inf
+            return float(replayed[1])  # the cost plan() returns
         t0 = time.perf_counter()
         bounded = self._bounded_query(theta_goal, start, bounds, {}, cost_only=True) if start.resting else None
         if bounded is not None:
@@ -397,39 +400,8 @@ class StableRotationPlanner(PlannerSettings):
         t0 = time.perf_counter()
         collecting = gc.isenabled()
         gc.disable()  # a query allocates many small objects; collect after it, not during it
-        rounds = 0
-        replayed = None
-        deadline = t0 + self.time_budget
         try:
-            while True:
-                rounds += 1
-                bounded = self._bounded_query(theta_goal, start, bounds, stats, deadline=deadline) \
-                    if start.resting else None
-                if bounded is not None:
-                    actions, cost, search = bounded
-                    result = None if actions is None else (actions, cost)
-                else:
-                    tree = self._tree(start) if start.resting else None  # made within the budget
-                    search = self.query_type(
-                        self.rules, graph, bounds, use_heuristic=self.heuristic,
-                        max_expansions=self.max_expansions,
-                        time_budget=max(1e-3, deadline - time.perf_counter()), gait=gait,
-                    )
-                    result = search.run(start, tree)
-                if result is None or not self.rules.finger_detours:
-                    break
-                # lazy edge evaluation: the replay prices the plan's attaches around the other
-                # fingers; where one costs more than the search charged, its exact cost is now
-                # in rules.detours, the resting trees grown with the lower bound go, and the
-                # query searches again
-                replayed = replay(self.rules, start, result[0], float(theta_goal))
-                if replayed[1] <= result[1] * (1 + 1e-9) + 1e-9:
-                    break
-                self._trees.clear()
-                if time.perf_counter() > deadline:
-                    search.exhausted = f"budget exhausted: {self.time_budget:g} s"
-                    result = None
-                    break
+            result, search, rounds, replayed = self._priced_search(theta_goal, start, bounds, stats)
         finally:
             if collecting:
                 gc.enable()
@@ -442,5 +414,45 @@ class StableRotationPlanner(PlannerSettings):
         stats["search_seconds"] = stats["seconds"]
         stats["seconds"] = time.perf_counter() - t0  # the whole query: search, labelling and replay
         return plan
+
+    def _priced_search(self, theta_goal: float, start: LatticeState, bounds, stats: dict) -> tuple:
+        """One query's search: ``(result, search, rounds, replayed)``, ``result`` the
+        ``(actions, cost)`` found or ``None``, ``replayed`` the :func:`~planner.plan.replay` of
+        its actions with detours (else ``None``)."""
+        graph = self.graph
+        gait = self.gait if self.heuristic else None
+        rounds = 0
+        replayed = None
+        deadline = time.perf_counter() + self.time_budget
+        while True:
+            rounds += 1
+            bounded = self._bounded_query(theta_goal, start, bounds, stats, deadline=deadline) \
+                if start.resting else None
+            if bounded is not None:
+                actions, cost, search = bounded
+                result = None if actions is None else (actions, cost)
+            else:
+                tree = self._tree(start) if start.resting else None  # made within the budget
+                search = self.query_type(
+                    self.rules, graph, bounds, use_heuristic=self.heuristic,
+                    max_expansions=self.max_expansions,
+                    time_budget=max(1e-3, deadline - time.perf_counter()), gait=gait,
+                )
+                result = search.run(start, tree)
+            if result is None or not self.rules.finger_detours:
+                break
+            # lazy edge evaluation: the replay prices the plan's attaches around the other
+            # fingers; where one costs more than the search charged, its exact cost is now
+            # in rules.detours, the resting trees grown with the lower bound go, and the
+            # query searches again
+            replayed = replay(self.rules, start, result[0], float(theta_goal))
+            if replayed[1] <= result[1] * (1 + 1e-9) + 1e-9:
+                break
+            self._trees.clear()
+            if time.perf_counter() > deadline:
+                search.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                result = None
+                break
+        return result, search, rounds, replayed
 
 

@@ -39,7 +39,7 @@ class PlannerSettings:
 
     def __init__(
         self, model: HandModel, w_rot: float, max_expansions: int, time_budget: float, heuristic: bool,
-        detours: bool = False,
+        detours: bool = True,
     ) -> None:
         self.rules = LatticeRules(model, w_rot, detours)
         check_budget(max_expansions, time_budget)

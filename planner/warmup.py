@@ -63,8 +63,9 @@ def _exercise_search() -> None:
     from .rotations import StableRotationPlanner
 
     read_clock()  # called from Python by prepare(), and from the search
-    # a budget the first call's compilation (inside the query, tens of seconds) cannot spend
-    planner = StableRotationPlanner(exercise_model(), time_budget=3600.0)
+    # a budget the first call's compilation (inside the query, tens of seconds) cannot spend;
+    # the part-only paths first (the closed-form resting phase), then the default
+    planner = StableRotationPlanner(exercise_model(), time_budget=3600.0, detours=False)
     plan = planner.plan(math.radians(100))
     later = [s for s in plan.states[1:] if s.resting]
     if later:
@@ -81,7 +82,7 @@ def _exercise_search() -> None:
     path = CompiledRestingPath(rules, resting_root(rules, rules.initial_state()), resting_root(rules, lift))
     path.advance(1 << 20)
     path.bound  # noqa: B018 - compiles the frontier read
-    # with the attaches priced around the other fingers (the held search's lazy pricing)
+    # the default: the attaches priced around the other fingers (the held search's lazy pricing)
     detours = StableRotationPlanner(exercise_model(), time_budget=3600.0, detours=True)
     detours.plan(math.radians(100))
     if later:

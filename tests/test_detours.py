@@ -95,11 +95,15 @@ def test_block_table_matches_its_numpy_twin(models, name):
 @seed(5)
 @settings(max_examples=6)
 @given(data=st.data())
-def test_block_table_twin_random_polygons(data):
+def test_block_table_and_runs_twins_random_polygons(data):
+    """The block table and the places' obstacle runs against their twins on random polygons."""
     model = small_model(random_planar_object(np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))), 16)
     rules = LatticeRules(model, detours=True)
+    rng = np.random.default_rng(3)
     for resting in (False, True):
         assert np.array_equal(_bits(rules.blocks(resting), len(rules.places)), _blocks_twin(rules, resting))
+        places = _runs_checked(rules, resting, rng, others=20)
+        assert np.array_equal(rules.detour_model(resting).runs[places], _runs_twin(rules, resting, places))
 
 
 @pytest.mark.parametrize("name", ["a", "b", "c"])
@@ -153,6 +157,103 @@ def test_priced_attaches_are_the_paths_around_the_other_fingers(models, name):
         checked += 1
 
 
+def _runs_twin(rules: LatticeRules, resting: bool, places: np.ndarray, per_side: int = 120) -> np.ndarray:
+    """numpy/shapely twin of :func:`micromanip_env._path_kernels.place_runs` for the rows
+    ``places`` of :attr:`LatticeRules.places`: each place's polygon boundary sampled densely,
+    each sample kept where shapely puts it ``≥ r`` from the part (outside it) and, resting,
+    ``≥ r`` above the floor; the cyclic runs of kept samples."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    paths = rules.paths
+    r, floor = paths.radius, paths.floor
+    part = Polygon(rules.model.obj.vertices)
+    sides = max(3, math.ceil(2 * math.pi / paths.finger_step - 1e-9))
+    half = math.pi / sides
+    far = 2 * r / math.cos(half)
+    corners = np.array([[math.cos((2 * i + 1) * half), math.sin((2 * i + 1) * half)] for i in range(sides + 1)])
+    t = (np.arange(per_side) + 0.5) / per_side
+    unit = (corners[:-1, None] * (1 - t)[None, :, None] + corners[1:, None] * t[None, :, None]).reshape(-1, 2)
+    out = np.empty(len(places), dtype=np.int64)
+    tol = _path_kernels.TOL
+    for i, centre in enumerate(rules.places[places]):
+        pts = centre + far * unit
+        free = (shapely.distance(part.exterior, shapely.points(pts)) >= r - tol) & ~shapely.contains_xy(
+            part, pts[:, 0], pts[:, 1])
+        if resting:
+            free &= pts[:, 1] >= floor + r - tol
+        if free.all() or not free.any():
+            out[i] = int(free.all())
+        else:
+            out[i] = int(np.count_nonzero(free & ~np.roll(free, 1)))
+    return out
+
+
+def _runs_checked(rules: LatticeRules, resting: bool, rng: np.random.Generator, others: int = 40) -> np.ndarray:
+    """The places whose runs the twin checks: every one the kernel finds split or closed, and
+    ``others`` drawn from the rest."""
+    runs = rules.detour_model(resting).runs
+    rest = np.flatnonzero(runs == 1)
+    return np.union1d(np.flatnonzero(runs != 1), rng.choice(rest, min(others, len(rest)), replace=False))
+
+
+@pytest.mark.parametrize("name", ["b", "c"])
+def test_obstacle_runs_match_their_twin(models, name):
+    """The runs in which each place's finger polygon keeps the part rule, against the dense
+    sampling of :func:`_runs_twin`; on the comb some polygons split the free space."""
+    rules = LatticeRules(models[name], detours=True)
+    rng = np.random.default_rng(2)
+    for resting in (False, True):
+        places = _runs_checked(rules, resting, rng)
+        got = rules.detour_model(resting).runs[places]
+        want = _runs_twin(rules, resting, places)
+        assert np.array_equal(got, want), places[got != want]
+        assert (got == 1).any()
+    assert (rules.detour_model(True).runs == 0).any()  # the contacts under the floor line while resting
+    if name == "c":
+        assert (rules.detour_model(False).runs >= 2).any()
+
+
+@pytest.mark.parametrize("name", ["a", "b", "c"])
+def test_attach_possible_agrees_with_pricing(models, name):
+    """Whether an attach has a path around the other fingers, told from the geometry where it
+    can (:func:`~micromanip_env._path_kernels.attach_possible`), against the pricing kernel run
+    on its own memo: the same verdict on every attach whose tabulated path a finger blocks, many
+    told without pricing, some without a path."""
+    from numba import types
+    from numba.typed import Dict
+
+    rules = LatticeRules(models[name], detours=True)
+    rng = np.random.default_rng(11)
+
+    def fresh(dm):
+        return dm._replace(priced=Dict.empty(key_type=types.int64, value_type=types.float64),
+                           detours=Dict.empty(key_type=types.int64, value_type=types.float64))
+
+    told = impossible = checked = 0
+    for resting in (False, True):
+        told_dm, priced_dm = fresh(rules.detour_model(resting)), fresh(rules.detour_model(resting))
+        bits = _bits(told_dm.blocks, len(rules.places))
+        rows, samples = np.nonzero(np.isfinite(told_dm.table))
+        for k in rng.choice(len(rows), 1500, replace=False):
+            row, j = int(rows[k]), int(samples[k])
+            flagged = np.flatnonzero(bits[row, j])
+            if not len(flagged):
+                continue
+            a = int(rng.choice(flagged))
+            b = int(rng.choice(flagged) if rng.random() < 0.3 else rng.integers(len(rules.places)))
+            if a == b:
+                continue
+            before = len(told_dm.priced)
+            possible = _path_kernels.attach_possible(told_dm, row, j, a, b)
+            told += len(told_dm.priced) == before
+            exact = _path_kernels.price_attach(priced_dm, row, j, a, b)
+            assert possible == math.isfinite(exact), (resting, row, j, a, b)
+            impossible += not possible
+            checked += 1
+    assert checked > 500 and told > 100 and impossible > 0
+
+
 def test_detours_is_a_bool():
     with pytest.raises(TypeError, match="detours must be True or False"):
         LatticeRules(small_model("b", 20), detours="yes")  # type: ignore[arg-type]
@@ -163,7 +264,7 @@ def _compare(model, w_rot: float, episodes: int, count: int, baseline: bool = Fa
     """Random-policy starts: the planner with lazy pricing, its plain Python twin, plain
     Dijkstra (and the baseline) with detours agree; returns how many costs the detours
     changed and how many starts had a plan."""
-    rules = LatticeRules(model, w_rot)
+    rules = LatticeRules(model, w_rot, detours=False)
     rng = np.random.default_rng(model.n_samples + int(100 * w_rot) if seed is None else seed)
     starts = random_walk_starts(rules, rng, episodes=episodes)[:count]
     budget = {"time_budget": 3600.0}  # exactness is tested, not speed (a first call compiles)
@@ -171,7 +272,7 @@ def _compare(model, w_rot: float, episodes: int, count: int, baseline: bool = Fa
     twin = ReferencePlanner(model, w_rot=w_rot, detours=True, **budget)
     ref = StableRotationPlanner(model, w_rot=w_rot, heuristic=False, detours=True, **budget)
     others = [twin, ref] + ([StableGraspPlanner(model, w_rot=w_rot, detours=True, **budget)] if baseline else [])
-    plain = StableRotationPlanner(model, w_rot=w_rot)
+    plain = StableRotationPlanner(model, w_rot=w_rot, detours=False)
     changed = found = 0
     for state, goal in starts:
         a = fast.plan(goal, start=state)

@@ -61,8 +61,10 @@ def test_defaults_are_off() -> None:
 def test_disturbances_off_reproduce_the_rollout_of_the_code_before_them() -> None:
     """The digest was recorded with the environment as it was before disturbances existed, and
     again when attach costs became the exact finger paths (only the costs and the rewards that
-    count them changed: actions, masks and observations are those of the first recording)."""
-    env = gym.make("MicroHand-v0", object="b")
+    count them changed: actions, masks and observations are those of the first recording), with
+    those paths around the part alone (``detours=False``: the default rules are checked against
+    the lattice rules in ``tests/test_detours.py``)."""
+    env = gym.make("MicroHand-v0", object="b", detours=False)
     digest, events = _fingerprint(env, 11, 400)
     assert events > 400
     assert digest == "280e2749163de87b54e2cc9d3586904267cf4c13ffbf5ca49d342bdcf919f215"

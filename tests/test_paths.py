@@ -540,8 +540,10 @@ def test_a_blocked_resting_detach_is_illegal_everywhere(models):
         np.testing.assert_array_equal(_kernel_mask(engine, start), want)
         if j in blocked:
             goal = math.radians(90)
-            plans = [StableRotationPlanner(model, heuristic=False).plan(goal, start=start),
-                     StableGraspPlanner(model, time_budget=300).plan(goal, start=start)]
+            # the part-only paths: the baseline prices every attach around the other fingers as
+            # it relaxes it, minutes on the comb at full resolution (the detach rule is the same)
+            plans = [StableRotationPlanner(model, heuristic=False, detours=False).plan(goal, start=start),
+                     StableGraspPlanner(model, time_budget=300, detours=False).plan(goal, start=start)]
             assert plans[0].found == plans[1].found and plans[0].cost == pytest.approx(plans[1].cost)
             assert all(DETACH not in plan.actions for plan in plans)
         checked += 1
@@ -575,9 +577,9 @@ def test_env_masks_leave_out_attaches_without_a_path(models):
             want = rules.action_mask(start, 1.0)
             np.testing.assert_array_equal(_kernel_mask(engine, start), want)
             # with every path feasible, more attaches would be allowed
-            differs += not np.array_equal(_kernel_mask(engine, start, np.zeros_like(engine.attach_cost)), want)
+            differs += not np.array_equal(_kernel_mask(engine, start, np.zeros_like(engine.attach_table)), want)
             f = 0 if start.resting else 2
-            costs = engine.attach_cost[1 if start.resting else 0, start.parks[f]]
+            costs = engine.attach_table[1 if start.resting else 0, start.parks[f]]
             allowed = [j for j in range(l) if want[attach_action(f, j, l)]]
             assert all(np.isfinite(costs[allowed]))
             unreachable += int(np.isinf(costs).sum())

@@ -70,14 +70,15 @@ def test_held_starts_agree_with_the_python_reference(model):
 
 def test_a_fresh_resting_tree_grows_between_kernel_runs():
     """The first query meets the resting tree's frontier: the tree grows and the kernel runs
-    again, with the reference's cost; after ``prepare`` nearby goals need no growth."""
+    again, with the reference's cost; after ``prepare`` nearby goals need no growth (with the
+    part-only paths: the paths around the other fingers take the search over lower bounds)."""
     model = HandModel("b", n_samples=20, cache=False, progress=False)
-    fresh = StableRotationPlanner(model)
+    fresh = StableRotationPlanner(model, detours=False)
     plan = fresh.plan(1.5 * np.pi)
     assert plan.found and plan.stats["kernel_runs"] >= 2 and plan.stats["resting_expansions"] > 0
-    want = ReferencePlanner(model).plan(1.5 * np.pi)
+    want = ReferencePlanner(model, detours=False).plan(1.5 * np.pi)
     assert math.isclose(plan.cost, want.cost, rel_tol=1e-9)
-    warm = StableRotationPlanner(model)
+    warm = StableRotationPlanner(model, detours=False)
     warm.prepare(warm_up=(2 * np.pi, -2 * np.pi))
     for theta_goal in (1.9 * np.pi, -1.7 * np.pi, 0.6 * np.pi):
         again = warm.plan(theta_goal)

@@ -609,11 +609,13 @@ def test_lift_groups_are_runs_of_one_first_pair(model):
     assert len(start) - 1 > 0
 
 
-def test_oracle_from_the_rest_start_matches_plans(model):
-    """From the rest start the oracle's closed-form resting phase gives the plans' costs (which
-    keep the rest start's Dijkstra tree), to rounding, for goals of either sign and several
-    turns; a second query is memoised."""
-    planner = StableRotationPlanner(model)
+@pytest.mark.parametrize("detours", [True, False])
+def test_oracle_from_the_rest_start_matches_plans(model, detours):
+    """From the rest start the oracle gives the plans' costs, to rounding, for goals of either
+    sign and several turns: through the closed-form resting phase with the part-only paths
+    (the plans keep the rest start's Dijkstra tree), through the search over its lower bounds
+    with the paths around the other fingers."""
+    planner = StableRotationPlanner(model, detours=detours)
     rest = planner.rules.initial_state()
     goals = [0.7, -1.9, 3.3, -2 * np.pi - 0.4, 4 * np.pi + 0.2]
     costs = planner.cost_to_go([rest] * len(goals), goals)
@@ -622,7 +624,8 @@ def test_oracle_from_the_rest_start_matches_plans(model):
     found = np.isfinite(want)
     np.testing.assert_allclose(costs[found], want[found], rtol=1e-12)
     assert found.sum() >= 3
-    assert planner.graph.resting_is_simple(resting_root(planner.rules, rest)) == (planner._rest_lifts is not None)
+    closed_form = planner.graph.resting_is_simple(resting_root(planner.rules, rest)) and not detours
+    assert closed_form == (planner._rest_lifts is not None)
 
 
 def test_bounded_search_hands_far_off_starts_to_the_resting_tree(models):

@@ -21,8 +21,8 @@ SMALL = [("b", 20), ("square120", 16), ("a", 24), ("c", 28)]
 #: concave parts no planner was tuned for: a hook opening low and a T
 HOOK = [(0, 0), (300, 0), (300, 70), (100, 70), (100, 180), (300, 180), (300, 250), (0, 250)]
 TEE = [(100, 0), (200, 0), (200, 200), (300, 200), (300, 280), (0, 280), (0, 200), (100, 200)]
-#: the finger-overlap check is reported but not asserted here: without ``detours`` an attach's
-#: path may pass another finger (asserted with them, below)
+#: the checks that hold whatever the attach paths: with ``detours=False`` an attach's path may
+#: pass another finger, so the finger-overlap check holds only with the default rules
 GEOMETRIC = ("penetration", "contact error", "substrate", "jumps", "travel vs cost", "goal")
 
 
@@ -62,21 +62,20 @@ def exported(tmp_path_factory):
 
 
 def test_exported_plans_pass_the_verifier(exported):
+    """Every check holds, the finger overlap included: no finger comes within ``2r`` of
+    another beyond ``1e-3`` µm (the attach paths keep ``2r`` from the other fingers)."""
     names = set()
-    overlaps = []
     for model, _, data in exported:
         checks = {c.name: c for c in verify_trajectory(data)}
         assert set(checks) == {*GEOMETRIC, "finger overlap"}
-        for name in GEOMETRIC:
-            assert checks[name].passed, (model.obj.name, name, checks[name])
+        for check in checks.values():
+            assert check.passed, (model.obj.name, check)
         assert checks["contact error"].value <= 1e-6
         assert checks["penetration"].value <= 1e-9
         assert checks["travel vs cost"].value <= 1e-9  # the samples follow the charged path exactly
-        overlaps.append(checks["finger overlap"].value)
         names.add(model.obj.name)
     assert len(exported) >= 12
     assert {"a", "b", "c", "square120", "hook", "tee"} <= names
-    assert len(overlaps) == len(exported)
 
 
 def test_trajectory_fields_and_world_frame(exported):
@@ -202,20 +201,23 @@ def test_trajectory_rejects_bad_parameters(exported):
             plan.trajectory(**kwargs)
 
 
-def test_plans_with_detours_pass_every_check_finger_overlap_included(tmp_path):
-    """With the attach paths around the other fingers (``detours=True``), every check holds,
-    the finger overlap too: no finger comes within ``2r`` of another beyond ``1e-3`` µm."""
+def test_part_only_plans_pass_the_geometric_checks(tmp_path):
+    """With the part-only attach paths (``detours=False``) every check but the finger overlap
+    holds; that one is reported with its depth (a path may pass another finger)."""
     count = 0
     for model in _models():
-        planner = StableRotationPlanner(model, detours=True)
+        planner = StableRotationPlanner(model, detours=False)
         for degrees in (150.0, -400.0):
             plan = planner.plan(math.radians(degrees))
             if not plan.found:
                 continue
             data = load_trajectory(save_trajectory(plan.trajectory(max_step=2.0, speed=50.0),
                                                    tmp_path / f"{model.obj.name}_{degrees:g}.json"))
-            for check in verify_trajectory(data):
-                assert check.passed, (model.obj.name, degrees, check)
+            checks = {c.name: c for c in verify_trajectory(data)}
+            for name in GEOMETRIC:
+                assert checks[name].passed, (model.obj.name, degrees, checks[name])
+            overlap = checks["finger overlap"]
+            assert overlap.value >= 0.0 and overlap.passed == (overlap.value <= 1e-3)
             count += 1
     assert count >= 12
 
@@ -237,10 +239,12 @@ def test_plan_export_and_verify_commands(tmp_path):
     assert main(["verify", str(bad)]) == 1
     bad.write_text(json.dumps({"format": FORMAT}))
     assert main(["verify", str(bad)]) == 2
-    around = tmp_path / "b_detours.json"
-    assert main(["plan", "--object", "b", "--samples", "20", "--rotate", "120", "--detours", "--export",
-                 str(around)]) == 0
-    assert main(["verify", str(around)]) == 0  # every check, the finger overlap included
+    assert code == 0  # every check, the finger overlap included
+    part_only = tmp_path / "b_part_only.json"
+    assert main(["plan", "--object", "b", "--samples", "20", "--rotate", "120", "--no-detours", "--export",
+                 str(part_only)]) == 0
+    checks = {c.name: c.passed for c in verify_trajectory(json.loads(part_only.read_text()))}
+    assert all(checks[name] for name in GEOMETRIC)
 
 
 def test_csv_export_holds_every_sample_and_writes_atomically(exported, tmp_path, monkeypatch):

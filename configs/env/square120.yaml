@@ -13,7 +13,7 @@ vertex_margin: 2.0  # µm
 substrate_band: 2.0  # µm
 detach_distance: null  # µm (null = finger_radius)
 w_rot: 0.01  # 1 (rotation cost w_rot·ρ·|Δθ|, µm)
-detours: false  # attach paths around the other fingers too (priced once per process, ~1 ms each)
+detours: true  # attach paths keep 2r from the other fingers too (false: around the part alone)
 goal_range: [-3.141592653589793, 3.141592653589793]  # rad, θ_goal ~ uniform(low, high)
 goal_tolerance: 1.0e-6  # rad
 reward_mode: dense  # sparse | dense | planner

@@ -32,7 +32,7 @@ from numba import types
 from numba.extending import overload
 
 from .._kernels import njit
-from .._path_kernels import DetourModel, price_attach
+from .._path_kernels import DetourModel, attach_possible, price_attach
 from ..lattice import GOAL_EPS
 
 STABLE, DETACH_OK, PICKUP, SEPARATED = 1, 2, 4, 8
@@ -173,6 +173,33 @@ def _attach_price(attach_cost, st, finger, row, j):
     return around_fingers
 
 
+def attach_open(attach_cost, st, finger, row, j):
+    """Whether free ``finger`` (park row ``row``) has a path to ``j``: a finite
+    :func:`attach_price`, priced only where the geometry does not tell
+    (:func:`~micromanip_env._path_kernels.attach_possible`)."""
+    raise NotImplementedError("attach_open runs compiled only")  # pragma: no cover
+
+
+@overload(attach_open, jit_options={"cache": True})
+def _attach_open(attach_cost, st, finger, row, j):
+    if isinstance(attach_cost, types.Array):
+        def tabulated(attach_cost, st, finger, row, j):
+            return attach_cost[1 if st[RESTING] != 0 else 0, row, j] < math.inf
+
+        return tabulated
+
+    def around_fingers(attach_cost, st, finger, row, j):
+        resting = st[RESTING] != 0
+        if not attach_cost.detours or attach_cost.table[1 if resting else 0, row, j] == math.inf:
+            return attach_cost.table[1 if resting else 0, row, j] < math.inf
+        l = attach_cost.table.shape[2]
+        a, b = (1, 2) if finger == 0 else ((0, 2) if finger == 1 else (0, 1))
+        dm = attach_cost.resting if resting else attach_cost.held
+        return attach_possible(dm, row, j, _place(st, a, l), _place(st, b, l))
+
+    return around_fingers
+
+
 @njit
 def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, near, finger, row, out, offset):
     """Write the attach mask of free finger ``finger`` parked at park row ``row`` into
@@ -192,14 +219,14 @@ def _attach_allowed(st, flags2, flags3, per_sample, attach_cost, near, finger, r
             if ok and n < 2:
                 ok = not _near_parked(st, j, near, CLOSE, finger, l)
             if ok:
-                ok = attach_price(attach_cost, st, finger, row, j) < math.inf
+                ok = attach_open(attach_cost, st, finger, row, j)
             out[offset + j] = 1 if ok else 0
             count += 1 if ok else 0
         return count
     if n != 2 or (flags2[a, b] & STABLE) == 0:
         return 0
     for j in range(l):
-        ok = (flags3[a, b, j] & STABLE) != 0 and attach_price(attach_cost, st, finger, row, j) < math.inf
+        ok = (flags3[a, b, j] & STABLE) != 0 and attach_open(attach_cost, st, finger, row, j)
         out[offset + j] = 1 if ok else 0
         count += 1 if ok else 0
     return count

@@ -56,11 +56,12 @@ class MicroHandConfig:
     :param detach_distance: back-off ``C`` and cost of a detach, µm; ``None`` = ``finger_radius``.
     :param w_rot: rotation weight of the cost, ``w_rot·ρ·|Δθ|`` µm (≥ 0).
     :param detours: an attaching finger's path keeps ``2r`` from the other two fingers too and
-        costs the way around them (``inf``, an illegal attach, where there is none); ``False``
-        (the default): the path around the part alone (:class:`~micromanip_env.lattice.LatticeRules`).
-        Each attach the other fingers block is priced once per process (about 1 ms), so the
-        first visits of states slow down; the priced attaches are shared by every env of the
-        model in the process, so step such envs from one thread at a time.
+        costs the way around them (``inf``, an illegal attach, where there is none), the default;
+        ``False``: the path around the part alone (:class:`~micromanip_env.lattice.LatticeRules`).
+        The masks tell from the geometry whether such a path exists wherever they can
+        (:func:`~micromanip_env._path_kernels.attach_possible`); an attach taken, or one they
+        cannot tell, is priced once per process (about 1 ms). The priced attaches are shared by
+        every env of the model in the process, so step such envs from one thread at a time.
     :param goal_range: ``(low, high)``, rad: ``θ_goal`` is drawn uniformly from it at reset.
     :param goal_tolerance: success when held within this of ``θ_goal``, rad (0 ≤ tol ≤ π/4).
     :param reward_mode: ``"sparse"``, ``"dense"`` or ``"planner"`` (dense + shaping).
@@ -103,7 +104,7 @@ class MicroHandConfig:
     substrate_band: float = _HAND.substrate_band  # µm
     detach_distance: float | None = None  # µm; None -> finger_radius
     w_rot: float = 0.01  # 1
-    detours: bool = False
+    detours: bool = True
     goal_range: tuple[float, float] = field(default=(-math.pi, math.pi))  # rad
     goal_tolerance: float = 1e-6  # rad
     reward_mode: str = "dense"

@@ -133,7 +133,7 @@ class PlannerPotential:
     """
 
     def __init__(self, model: Any, w_rot: float, no_plan_potential: float, max_cached: int = 200_000,
-                 time_budget: float = 60.0, max_expansions: int = 2_000_000, detours: bool = False) -> None:
+                 time_budget: float = 60.0, max_expansions: int = 2_000_000, detours: bool = True) -> None:
         try:
             from planner import StableRotationPlanner
         except ImportError as exc:  # pragma: no cover - depends on the install
