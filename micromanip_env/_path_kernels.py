@@ -377,6 +377,16 @@ def _clear_of(centres, limit2, ax, ay, bx, by):
 
 
 @njit
+def finger_polygon(radius, step):
+    """The circumscribed polygon of another finger's circle of radius ``2r``, as every detour
+    kernel builds it: its number of sides ``⌈2π/step⌉`` (at least 3), half the angle of a side,
+    and its circumradius."""
+    sides = max(3, int(math.ceil(2.0 * math.pi / step - 1e-9)))  # noqa: RUF046 (numba's ceil)
+    half = math.pi / sides
+    return sides, half, 2.0 * radius / math.cos(half)
+
+
+@njit
 def _side_roots(edges, radius, floor, use_floor, sx, sy, dx, dy, out):
     """The parameters ``t ∈ (0, 1)`` where the segment ``S + t·D`` may cross the boundary of the
     part-only free space (distance ``r`` from an edge's line or end, the line ``r`` above the
@@ -423,9 +433,7 @@ def obstacle_runs(edges, radius, floor, use_floor, cx, cy, step):
     keeps the part rule: 0 (none of it does), 1 (one run, or the whole boundary), or more (the
     polygon may split the free space). Each side is cut at every parameter where it may cross
     the free space's boundary; each piece is classified at its middle."""
-    sides = max(3, int(math.ceil(2.0 * math.pi / step - 1e-9)))  # noqa: RUF046 (numba's ceil)
-    half = math.pi / sides
-    far = 2.0 * radius / math.cos(half)
+    sides, half, far = finger_polygon(radius, step)
     roots = np.empty(6 * edges.shape[0] + 2)
     first = -1  # classification of the boundary's first piece, of the last one, free→blocked count
     last = -1
@@ -482,8 +490,7 @@ def attach_possible(dm, row, sample, place_a, place_b):
     if key in dm.priced:  # a price known decides (the masks and the step costs always agree)
         return dm.priced[key] < np.inf
     if dm.runs[place_a] <= 1 and dm.runs[place_b] <= 1:
-        sides = max(3, int(math.ceil(2.0 * math.pi / dm.step - 1e-9)))  # noqa: RUF046 (numba's ceil)
-        far = 2.0 * dm.radius / math.cos(math.pi / sides)
+        far = finger_polygon(dm.radius, dm.step)[2]
         ax, ay, bx, by = dm.places[place_a, 0], dm.places[place_a, 1], dm.places[place_b, 0], dm.places[place_b, 1]
         apart = math.hypot(ax - bx, ay - by) > 2.0 * far + 2.0 * TOL
         for px, py in ((dm.park_points[row, 0], dm.park_points[row, 1]),
@@ -659,9 +666,7 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
         return empty, math.hypot(bx - ax, by - ay)  # straight
     n_part = frame.shape[0]
     n_disc = centres.shape[0]
-    sides = max(3, int(math.ceil(2.0 * math.pi / step - 1e-9)))  # noqa: RUF046 (numba's ceil)
-    half = math.pi / sides
-    far = limit / math.cos(half)
+    sides, half, far = finger_polygon(radius, step)
     total = n_part + n_disc * sides + 2
     start, goal = total - 2, total - 1
     pts = np.empty((total, 2))

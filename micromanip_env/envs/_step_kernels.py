@@ -165,12 +165,17 @@ def _attach_price(attach_cost, st, finger, row, j):
         base = attach_cost.table[1 if resting else 0, row, j]
         if not attach_cost.detours or base == math.inf:
             return base
-        l = attach_cost.table.shape[2]
-        a, b = (1, 2) if finger == 0 else ((0, 2) if finger == 1 else (0, 1))
-        dm = attach_cost.resting if resting else attach_cost.held
-        return price_attach(dm, row, j, _place(st, a, l), _place(st, b, l))
+        a, b = _other_places(st, finger, attach_cost.table.shape[2])
+        return price_attach(attach_cost.resting if resting else attach_cost.held, row, j, a, b)
 
     return around_fingers
+
+
+@njit
+def _other_places(st, finger, l):
+    """The places of the two fingers other than ``finger`` (the rows of the detour tables)."""
+    a, b = (1, 2) if finger == 0 else ((0, 2) if finger == 1 else (0, 1))
+    return _place(st, a, l), _place(st, b, l)
 
 
 def attach_open(attach_cost, st, finger, row, j):
@@ -190,12 +195,10 @@ def _attach_open(attach_cost, st, finger, row, j):
 
     def around_fingers(attach_cost, st, finger, row, j):
         resting = st[RESTING] != 0
-        if not attach_cost.detours or attach_cost.table[1 if resting else 0, row, j] == math.inf:
+        if not attach_cost.detours:
             return attach_cost.table[1 if resting else 0, row, j] < math.inf
-        l = attach_cost.table.shape[2]
-        a, b = (1, 2) if finger == 0 else ((0, 2) if finger == 1 else (0, 1))
-        dm = attach_cost.resting if resting else attach_cost.held
-        return attach_possible(dm, row, j, _place(st, a, l), _place(st, b, l))
+        a, b = _other_places(st, finger, attach_cost.table.shape[2])
+        return attach_possible(attach_cost.resting if resting else attach_cost.held, row, j, a, b)
 
     return around_fingers
 
