@@ -24,6 +24,60 @@ njit_parallel = numba.njit(parallel=True, **JIT)
 _REL_TOL = 1e-9
 
 
+# -- calls that skip the dispatcher's typing ---------------------------------------------------
+#
+# numba's dispatcher types every argument on every call. For plain arrays and scalars that runs
+# in C, but a record (a namedtuple of arrays) or a typed container is typed in Python, field by
+# field: 0.3 ms a call for the search's records, more than a short search itself takes. A
+# compiled overload's entry point takes the arguments as they are and checks nothing, so it may
+# only see arguments of the very types it was compiled for. :func:`call_compiled` keys the entry
+# point by a layout of the arguments that fixes their numba types (each array's dtype, rank,
+# contiguity, alignment and write flag; each record's class and fields; each typed container's
+# type; each scalar's class) and goes through the dispatcher wherever that layout is new.
+
+_ENTRIES: dict = {}
+#: The layouts of the last records of many fields seen (the graph's and the detour model's,
+#: which every query passes again), by ``id``, each beside the record it was read from (kept
+#: alive, so that its ``id`` is not reused while it is here).
+_RECORDS: dict = {}
+_RECORDS_KEPT = 32
+
+
+def _layout(value):
+    """What fixes ``value``'s numba type, cheaply (:func:`call_compiled`)."""
+    if isinstance(value, np.ndarray):
+        f = value.flags
+        return value.dtype.num, value.ndim, f.c_contiguous, f.f_contiguous, f.aligned, f.writeable
+    if isinstance(value, tuple):
+        if len(value) < 8:
+            return (type(value), *map(_layout, value))
+        known = _RECORDS.get(id(value))
+        if known is not None and known[0] is value:
+            return known[1]
+        layout = (type(value), *map(_layout, value))
+        if len(_RECORDS) >= _RECORDS_KEPT:
+            _RECORDS.pop(next(iter(_RECORDS)))
+        _RECORDS[id(value)] = (value, layout)
+        return layout
+    kind = getattr(value, "_numba_type_", None)  # typed Dict and List
+    return type(value) if kind is None else kind
+
+
+def call_compiled(kernel, *args):
+    """``kernel(*args)`` through the entry point of the overload compiled for these arguments'
+    types, once a first call through the dispatcher (compiling or loading it, and checking the
+    types) has chosen it for their layout."""
+    key = (kernel, tuple(map(_layout, args)))
+    entry = _ENTRIES.get(key)
+    if entry is not None:
+        return entry(*args)
+    out = kernel(*args)
+    overload = kernel.overloads.get(tuple(kernel.typeof_pyval(a) for a in args))
+    if overload is not None:
+        _ENTRIES[key] = overload.entry_point
+    return out
+
+
 @njit
 def wrench_triangles(points, normals, mu, f_po, f_max, rho):
     """``(k, 3, 3)`` wrench triangles ``[v_po, v_+, v_-]`` of contacts at ``points`` (µm) with

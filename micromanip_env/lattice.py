@@ -41,6 +41,7 @@ from numba import types
 from numba.typed import Dict
 
 from . import _path_kernels
+from ._kernels import call_compiled
 from .finger_paths import FingerPaths
 from .hand import N_FINGERS, Grasp, HandModel
 
@@ -189,7 +190,7 @@ _SHARED_DETOURS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def _new_detours() -> dict:
     return {"detours": Dict.empty(key_type=types.int64, value_type=types.float64),
-            "priced": Dict.empty(key_type=types.int64, value_type=types.float64), "models": {}, "entries": {}}
+            "priced": Dict.empty(key_type=types.int64, value_type=types.float64), "models": {}}
 
 
 def _shared_detours(model: HandModel) -> dict:
@@ -269,13 +270,12 @@ class LatticeRules:
         #: every attach priced around the other fingers so far, its exact cost (same keys)
         self.priced = shared["priced"]
         self._detour_models: dict[bool, _path_kernels.DetourModel] = shared["models"]
-        self._entries: dict = shared["entries"]
 
     def __getstate__(self) -> dict:
         # numba's typed dicts do not pickle: a copy starts with the priced attaches of its
         # process (the block tables are made again on first use)
         state = self.__dict__.copy()
-        for name in ("detours", "priced", "_detour_models", "_entries"):
+        for name in ("detours", "priced", "_detour_models"):
             del state[name]
         return state
 
@@ -283,7 +283,6 @@ class LatticeRules:
         self.__dict__.update(state)
         shared = _shared_detours(self.model) if self.finger_detours else _new_detours()
         self.detours, self.priced, self._detour_models = shared["detours"], shared["priced"], shared["models"]
-        self._entries = shared["entries"]
 
     # -- attach costs around the other fingers ------------------------------------------------
     def blocks(self, resting: bool) -> np.ndarray:
@@ -340,19 +339,12 @@ class LatticeRules:
                                        int(place_b)))
 
     def _detour_call(self, kernel, resting: bool, *args):
-        """``kernel(detour_model(resting), *args)`` through its compiled entry point once the
-        first call has chosen it (numba's dispatcher types the model's many arrays on every call,
-        about 0.3 ms; the entry point about 5 µs, and it checks no types: every argument is made
-        a Python int or a C-contiguous int64 array here)."""
-        args = tuple(np.ascontiguousarray(a, dtype=np.int64) if isinstance(a, np.ndarray) else int(a) for a in args)
-        dm = self.detour_model(resting)
-        entry = self._entries.get((kernel, bool(resting)))
-        if entry is not None:
-            return entry(dm, *args)
-        out = kernel(dm, *args)  # compiles or loads it, and checks the types
-        signature = tuple(kernel.typeof_pyval(a) for a in (dm, *args))
-        self._entries[(kernel, bool(resting))] = kernel.overloads[signature].entry_point
-        return out
+        """``kernel(detour_model(resting), *args)`` through its compiled entry point
+        (:func:`~micromanip_env._kernels.call_compiled`: numba's dispatcher types the model's
+        many arrays on every call, about 0.3 ms; the entry point about 5 µs). Sample arrays go
+        in as C-contiguous int64, so that one overload serves every caller."""
+        args = tuple(np.ascontiguousarray(a, dtype=np.int64) if isinstance(a, np.ndarray) else a for a in args)
+        return call_compiled(kernel, self.detour_model(resting), *args)
 
     def attach_blocked(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:
         """The tabulated path of that attach passes within ``2r`` of place ``place_a`` or

@@ -101,31 +101,36 @@ _PLANNERS: dict[str, Any] = {}
 
 def time_job(
     name: str, amplitude_deg: float, n_goals: int, w_rot: float, baseline_goals: int,
-    baseline_budget: float, rotation_budget: float,
+    baseline_budget: float, rotation_budget: float, detours: bool = True,
 ) -> dict[str, Any]:
     """:func:`time_row` with the planners of this process (a pure function of its arguments
     but for the timings, so it can run as a Ray task: ``bench planners --ray``)."""
     return time_row(name, amplitude_deg, n_goals, w_rot=w_rot, baseline_goals=baseline_goals,
-                    baseline_budget=baseline_budget, rotation_budget=rotation_budget, planners=_PLANNERS)
+                    baseline_budget=baseline_budget, rotation_budget=rotation_budget, planners=_PLANNERS,
+                    detours=detours)
 
 
 def time_row(
     name: str, amplitude_deg: float, n_goals: int, *, w_rot: float, baseline_goals: int,
     baseline_budget: float, rotation_budget: float, planners: dict[str, Any], warm_up_deg: float = 360.0,
+    detours: bool = True,
 ) -> dict[str, Any]:
     """Planning times of both planners at one amplitude (goals ``±amplitude`` and small offsets
     of it): median, 95th percentile and maximum of the stable-rotation queries, median of the
     baseline's (``baseline_budget`` s each; a query that runs out makes the ratio a lower
-    bound). The first call per object prepares the stable-rotation planner (:func:`prepare`,
-    reported apart, never in the query times)."""
-    if name not in planners:
+    bound). The first call per object and rules prepares the stable-rotation planner
+    (:func:`prepare`, reported apart, never in the query times); both planners follow the attach
+    paths around the other fingers with ``detours`` (the default model), else the paths around
+    the part alone."""
+    slot = f"{name}:detours={bool(detours)}"
+    if slot not in planners:
         model = HandModel(name, progress=False)
-        planners[name] = (
-            StableRotationPlanner(model, w_rot=w_rot, time_budget=rotation_budget),
-            StableGraspPlanner(model, w_rot=w_rot, time_budget=baseline_budget),
+        planners[slot] = (
+            StableRotationPlanner(model, w_rot=w_rot, time_budget=rotation_budget, detours=detours),
+            StableGraspPlanner(model, w_rot=w_rot, time_budget=baseline_budget, detours=detours),
         )
-        planners[name + ":prepare"] = prepare(planners[name][0], warm_up_deg)
-    rotation, grasp = planners[name]
+        planners[slot + ":prepare"] = prepare(planners[slot][0], warm_up_deg)
+    rotation, grasp = planners[slot]
     grasp.time_budget = float(baseline_budget)
     dtheta = rotation.model.dtheta
     goals = [math.radians(amplitude_deg) * (1 if i % 2 == 0 else -1) + (i // 2) * dtheta / 3 for i in range(n_goals)]
@@ -144,7 +149,7 @@ def time_row(
             costs_match = False
     r_med = statistics.median(r_times)
     g_med = statistics.median(g_times) if g_times else math.nan
-    prep = planners[name + ":prepare"]
+    prep = planners[slot + ":prepare"]
     return {
         "object": name, "amplitude_deg": amplitude_deg, "goals": len(goals),
         "rotation_median_s": r_med, "rotation_p95_s": float(np.percentile(r_times, 95)),
@@ -202,8 +207,8 @@ def midepisode_row(planner: StableRotationPlanner, name: str, n_starts: int = 20
         found += plan.found
         budget += "budget" in plan.reason
         resting += state.resting
-    return {"object": name, "starts": len(starts), "resting_starts": resting, "no_plan": len(starts) - found,
-            "budget_hits": budget} | _percentiles(times)
+    return {"object": name, "starts": len(starts), "seed": seed, "resting_starts": resting,
+            "no_plan": len(starts) - found, "budget_hits": budget} | _percentiles(times)
 
 
 def _query_seconds(plan: Any) -> float:
@@ -251,11 +256,11 @@ def oracle_row(planner: StableRotationPlanner, name: str, n_starts: int = 400, s
 
 
 def reward_row(name: str, steps: int = 20_000, vector_envs: int = 1024, vector_steps: int = 20,
-               seed: int = 0) -> dict[str, Any]:
+               seed: int = 0, detours: bool = True) -> dict[str, Any]:
     """Steps/s of a uniform masked random policy in ``MicroHand-v0`` with the dense reward and
     with the planner reward, in the same run (single env, ``steps`` steps each, planner prepared
     and its first episode untimed), and of the vector env with the planner reward at
-    ``vector_envs`` environments."""
+    ``vector_envs`` environments; ``detours``: the env's ``detours`` setting."""
     import gymnasium as gym
 
     import micromanip_env  # noqa: F401  (registers the env)
@@ -263,7 +268,7 @@ def reward_row(name: str, steps: int = 20_000, vector_envs: int = 1024, vector_s
 
     out: dict[str, Any] = {"object": name, "steps": steps}
     for mode in ("dense", "planner"):
-        env = gym.make("MicroHand-v0", object=name, reward_mode=mode)
+        env = gym.make("MicroHand-v0", object=name, reward_mode=mode, detours=detours)
         rng = np.random.default_rng(seed)
         _, info = env.reset(seed=seed)
         for _ in range(50):  # warm-up: kernels, the planner's graph and tables
@@ -279,7 +284,7 @@ def reward_row(name: str, steps: int = 20_000, vector_envs: int = 1024, vector_s
         env.close()
     out["planner_over_dense"] = out["planner_steps_per_s"] / out["dense_steps_per_s"]
     envs = gym.make_vec("MicroHand-v0", num_envs=vector_envs, vectorization_mode="vector_entry_point",
-                        object=name, reward_mode="planner")
+                        object=name, reward_mode="planner", detours=detours)
     rng = np.random.default_rng(seed)
     _, infos = envs.reset(seed=seed)
     _, _, _, _, infos = envs.step(sample_masked_actions(infos["action_mask"], rng))

@@ -57,6 +57,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--goals", type=int, default=10, help="goals per amplitude (stable-rotation)")
     b.add_argument("--starts", type=int, default=200,
                    help="mid-episode starts per object (states of a uniform masked random policy; 0: skip)")
+    b.add_argument("--start-seed", type=int, default=0,
+                   help="seed of the random policy whose states are the mid-episode starts (default 0)")
     b.add_argument("--turns", nargs="*", type=int, default=list(range(1, 11)),
                    help="multi-turn amplitudes from rest, turns (none: skip)")
     b.add_argument("--oracle-starts", type=int, default=400,
@@ -72,6 +74,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--ratio-budget", type=float, default=60.0, help="baseline budget per query there, s")
     b.add_argument("--rotation-budget", type=float, default=5.0, help="stable-rotation budget per query, s")
     b.add_argument("--w-rot", type=float, default=0.01)
+    b.add_argument("--detours", action=argparse.BooleanOptionalAction, default=True,
+                   help="attach paths keep 2r from the other fingers and cost the way around them, in "
+                        "every section (default; --no-detours: the paths around the part alone)")
     b.add_argument("--no-growth", action="store_true", help="skip the sample-doubling study")
     b.add_argument("--out", default="out/bench-planners")
     add_ray_option(b)
@@ -160,7 +165,7 @@ def _bench(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    report: dict[str, Any] = {"cores": available_cpus(), "w_rot": args.w_rot}
+    report: dict[str, Any] = {"cores": available_cpus(), "w_rot": args.w_rot, "detours": args.detours}
     if args.realtime_only:
         report |= _realtime(args, tqdm)
         (out / "planners.json").write_text(json.dumps(report, indent=2))
@@ -179,7 +184,8 @@ def _bench(args: argparse.Namespace) -> int:
         report["growth"] = growth
     jobs = [
         (n, a, args.goals, args.w_rot, args.baseline_goals,
-         args.ratio_budget if a == args.ratio_amplitude else args.baseline_budget, args.rotation_budget)
+         args.ratio_budget if a == args.ratio_amplitude else args.baseline_budget, args.rotation_budget,
+         args.detours)
         for n in args.objects for a in args.amplitudes
     ]
     # object-major chunks: each Ray worker prepares the planners of one object only
@@ -206,9 +212,10 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
     out: dict[str, Any] = {"midepisode": [], "multiturn": [], "oracle": [], "reward": []}
     for name in tqdm(args.objects, desc="real time"):
         model = HandModel(name, progress=False)
-        planner = StableRotationPlanner(model, w_rot=args.w_rot, time_budget=args.rotation_budget)
+        planner = StableRotationPlanner(model, w_rot=args.w_rot, time_budget=args.rotation_budget,
+                                        detours=args.detours)
         if args.starts:
-            out["midepisode"].append(midepisode_row(planner, name, args.starts))
+            out["midepisode"].append(midepisode_row(planner, name, args.starts, seed=args.start_seed))
         if args.turns:  # untimed: the rest start's resting tree grown for the widest goals
             widest = multiturn_goal(max(args.turns), model.dtheta)
             planner.prepare(warm_up=(widest, -widest))
@@ -217,5 +224,5 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
         if args.oracle_starts:
             out["oracle"].append(oracle_row(planner, name, args.oracle_starts))
         if args.reward_steps:
-            out["reward"].append(reward_row(name, args.reward_steps, args.vector_envs))
+            out["reward"].append(reward_row(name, args.reward_steps, args.vector_envs, detours=args.detours))
     return out

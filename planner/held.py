@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numba.typed import Dict
 
+from micromanip_env._kernels import call_compiled
 from micromanip_env._path_kernels import placeholder_detour_model
 from micromanip_env.lattice import LatticeRules, LatticeState
 
@@ -251,7 +252,8 @@ class CompiledSearch(SearchQuery):
         if known_select is None:
             while len(tree.selected) >= SELECTED_KEPT:
                 tree.selected.pop(next(iter(tree.selected)))
-            known_select = tree.selected[(d, self.lift_take)] = kernels.lift_select(
+            known_select = tree.selected[(d, self.lift_take)] = call_compiled(
+                kernels.lift_select,
                 lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, tree.clear, rules.attach_cost_resting,
                 rules.detach_cost,
                 values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples,
@@ -305,7 +307,8 @@ class CompiledSearch(SearchQuery):
                 keep_entry=bool(self.keep_entry), bucket=float(self.bucket), max_len=int(graph.max_length),
                 n_park=int(rules.attach_cost_held.shape[0]), max_expansions=int(self.max_expansions - self.expansions),
                 deadline=deadline, free_rate=rates[0], grow_rate=rates[1], detours=rules.finger_detours)
-            out = kernels.held_search(graph.kernel_arrays, table, query, self._seeds(start), detour_model)
+            out = call_compiled(kernels.held_search, graph.kernel_arrays, table, query, self._seeds(start),
+                                detour_model)
             status, cost, moves, seed = out.status, out.cost, out.moves, out.seed
             self.seed_row = int(seed)  #: the kernel's seed index of the plan found (−1: a held start)
             expansions, relaxed, nodes, level = out.expansions, out.relaxed, out.nodes, out.stop_level

@@ -6,15 +6,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["planners_figure", "planners_markdown", "realtime_markdown"]
+__all__ = ["planners_figure", "planners_markdown", "realtime_markdown", "rules_line"]
 
 
-def realtime_markdown(report: dict[str, Any]) -> list[str]:
-    """The real-time sections of a ``bench planners`` report as Markdown lines."""
-    lines: list[str] = []
+def realtime_markdown(report: dict[str, Any], rules: bool = True) -> list[str]:
+    """The real-time sections of a ``bench planners`` report as Markdown lines (led by the
+    rules they ran, unless ``rules`` is false: the whole report names them first)."""
+    lines: list[str] = ["", f"Rules: {rules_line(report)}."] if rules else []
     if report.get("midepisode"):
-        lines += ["", "Mid-episode starts (uniform masked random policy, 40+ episodes × ≤ 12 steps, goals in ±π; "
-                  "no-plan verdicts included):", "",
+        seed = report["midepisode"][0].get("seed", 0)
+        lines += ["", "Mid-episode starts (uniform masked random policy, 40+ episodes × ≤ 12 steps, goals in ±π, "
+                  f"seed {seed}; no-plan verdicts included):", "",
                   "| object | starts | resting | no plan | over budget | median ms | p95 ms | p99 ms | max ms |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for r in report["midepisode"]:
@@ -44,13 +46,21 @@ def realtime_markdown(report: dict[str, Any]) -> list[str]:
     return lines
 
 
+def rules_line(report: dict[str, Any]) -> str:
+    """Which attach paths a report's planners and env charge (``detours``, the default when the
+    report predates the setting)."""
+    if report.get("detours", True):
+        return "attach paths keep 2r from the other fingers (`detours`, the default)"
+    return "attach paths around the part alone (`--no-detours`)"
+
+
 def planners_markdown(report: dict[str, Any]) -> str:
     """The whole ``bench planners`` report as Markdown."""
     import numpy as np
 
     lines = [
-        f"Planner comparison ({report['cores']} cores, w_rot = {report['w_rot']:g}); counts over one turn of θ,"
-        " finger labels kept (see `planner/bench.py`).", "",
+        f"Planner comparison ({report['cores']} cores, w_rot = {report['w_rot']:g}; {rules_line(report)}); "
+        "counts over one turn of θ, finger labels kept (see `planner/bench.py`).", "",
         "| object | samples | stable-rotation nodes (paper) | stable-grasp nodes (paper) "
         "| stable-rotation edges | stable-grasp edges | rotation / grasp nodes without park codes |",
         "|---|---|---|---|---|---|---|",
@@ -101,7 +111,7 @@ def planners_markdown(report: dict[str, Any]) -> str:
                      f"{1000 * times.max():.1f} | {sum(t['rotation_budget_hits'] for t in rows)} | "
                      f"{rows[0]['prepare_s']:.1f} | {rows[0]['prepare_cached_s']:.2f} | "
                      f"{rows[0]['warm_up_s']:.2f} | {ratio} |")
-    lines += realtime_markdown(report)
+    lines += realtime_markdown(report, rules=False)
     return "\n".join(lines) + "\n"
 
 

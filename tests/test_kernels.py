@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import numba
 import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from numba import types
+from numba.typed import Dict
 
 from micromanip_env import HandParams, PlanarObject, _kernels
 from micromanip_env.contact import admissible_contacts, contact_wrench_triangles, grasp_quality, resists
@@ -160,3 +165,63 @@ def test_admissibility_on_random_polygons(vertices, n):
     mine = admissible_contacts(obj, smp.points, smp.normals, smp.edges, P)
     ref = _ref_admissible_samples(obj, smp, P)
     np.testing.assert_array_equal(mine, ref)
+
+
+# -- call_compiled: the entry point of the overload the arguments' types choose -----------------
+class _Record(NamedTuple):
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    e: np.ndarray
+    f: np.ndarray
+    g: np.ndarray
+    h: np.ndarray  # eight fields: its layout is kept by id
+    scale: float
+
+
+@numba.njit
+def _weighted(rec, extra):
+    return rec.scale * (rec.a.sum() + rec.h.sum()) + extra
+
+
+def _record(dtype=np.float64, scale=2.0):
+    fields = [np.arange(4, dtype=dtype) + k for k in range(8)]
+    return _Record(*fields, scale)
+
+
+def test_call_compiled_agrees_with_the_dispatcher_for_every_layout():
+    """Each layout of the arguments gets its own overload: float32 fields, an int scale, a
+    read-only field and a typed dict argument each give the dispatcher's answer, and a record
+    whose arrays changed in place is read afresh."""
+    rec = _record()
+    assert _kernels.call_compiled(_weighted, rec, 1.0) == _weighted(rec, 1.0) == 2.0 * (6 + 34) + 1.0
+    assert _kernels.call_compiled(_weighted, rec, 1.0) == 81.0  # now through the entry point
+    assert any(key[0] is _weighted for key in _kernels._ENTRIES)
+    rec.a[:] = 10.0  # same record, new values
+    assert _kernels.call_compiled(_weighted, rec, 1.0) == 2.0 * (40 + 34) + 1.0
+    small = _record(np.float32)
+    assert _kernels.call_compiled(_weighted, small, 1.0) == pytest.approx(_weighted(small, 1.0))
+    assert _kernels.call_compiled(_weighted, rec, 3) == _weighted(rec, 3)  # an int: another overload
+    frozen = _record()
+    frozen.h.flags.writeable = False
+    assert _kernels.call_compiled(_weighted, frozen, 0.5) == _weighted(frozen, 0.5)
+    layouts = {key[1] for key in _kernels._ENTRIES if key[0] is _weighted}
+    assert len(layouts) == 4  # float64, float32, int extra, read-only h
+    assert len({_weighted.typeof_pyval(r) for r in (rec, small, frozen)}) == 3
+
+
+def test_call_compiled_reads_typed_containers_by_their_type():
+    @numba.njit
+    def total(d):
+        s = 0.0
+        for v in d.values():
+            s += v
+        return s
+
+    floats = Dict.empty(key_type=types.int64, value_type=types.float64)
+    floats[1] = 2.5
+    ints = Dict.empty(key_type=types.int64, value_type=types.int64)
+    ints[1] = 7
+    assert _kernels.call_compiled(total, floats) == _kernels.call_compiled(total, floats) == 2.5
+    assert _kernels.call_compiled(total, ints) == _kernels.call_compiled(total, ints) == 7.0

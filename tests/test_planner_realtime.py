@@ -652,3 +652,33 @@ def test_bounded_search_hands_far_off_starts_to_the_resting_tree(models):
         plan = planner.plan(other, start=starts[0])
         assert plan.cost == pytest.approx(reference.plan(other, start=starts[0]).cost, rel=1e-9)
         assert plan.stats.get("resting_paths", 0) <= 16
+
+
+def test_bench_planners_runs_the_rules_it_is_given(tmp_path):
+    """`bench planners --no-detours` runs every section with the part-only paths and says so;
+    the default runs the paths around the other fingers; the mid-episode starts follow
+    `--start-seed` (another seed, other starts)."""
+    import json
+
+    from agents.cli import main
+    from planner.bench import time_row
+
+    common = ["bench", "planners", "--realtime-only", "--objects", "b", "--starts", "12", "--turns",
+              "--oracle-starts", "12", "--reward-steps", "0"]
+    reports = {}
+    for name, extra in (("default", []), ("part", ["--no-detours"]), ("seed", ["--start-seed", "5"])):
+        assert main([*common, *extra, "--out", str(tmp_path / name)]) == 0
+        reports[name] = (json.loads((tmp_path / name / "planners.json").read_text()),
+                         (tmp_path / name / "planners.md").read_text())
+    assert reports["default"][0]["detours"] is True and "2r from the other fingers" in reports["default"][1]
+    assert reports["part"][0]["detours"] is False and "around the part alone" in reports["part"][1]
+    rows = {name: r[0]["midepisode"][0] for name, r in reports.items()}
+    assert rows["default"]["seed"] == 0 and rows["seed"]["seed"] == 5 and "seed 5;" in reports["seed"][1]
+    assert rows["default"]["starts"] == rows["part"]["starts"] == 12
+    planners: dict = {}
+    for detours in (True, False):
+        row = time_row("b", 229.0, 1, w_rot=0.01, baseline_goals=0, baseline_budget=1.0, rotation_budget=5.0,
+                       planners=planners, detours=detours)
+        rotation, grasp = planners[f"b:detours={detours}"]
+        assert rotation.rules.finger_detours is detours and grasp.rules.finger_detours is detours
+        assert row["median_cost"] == pytest.approx(645.49, abs=0.01)  # b's plan keeps clear of the fingers
