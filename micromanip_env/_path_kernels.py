@@ -109,6 +109,13 @@ def segment_free(edges, radius, floor, use_floor, ax, ay, bx, by):
         return False
     if not point_free(edges, radius, floor, use_floor, bx, by):
         return False
+    return segment_clear(edges, radius, ax, ay, bx, by)
+
+
+@njit
+def segment_clear(edges, radius, ax, ay, bx, by):
+    """:func:`segment_free` of a segment whose two ends are known to keep the rule: it stays
+    ``≥ r`` from every edge (then it stays outside the part, and above the floor line)."""
     limit = radius - TOL
     for e in range(edges.shape[0]):
         if segment_segment_distance(ax, ay, bx, by, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]) < limit:
@@ -129,8 +136,7 @@ def visibility_weights(edges, nodes, radius, floor, use_floor):
         if not ok[i]:
             continue
         for j in range(i + 1, n):
-            if ok[j] and segment_free(edges, radius, floor, use_floor, nodes[i, 0], nodes[i, 1],
-                                      nodes[j, 0], nodes[j, 1]):
+            if ok[j] and segment_clear(edges, radius, nodes[i, 0], nodes[i, 1], nodes[j, 0], nodes[j, 1]):
                 d = math.hypot(nodes[j, 0] - nodes[i, 0], nodes[j, 1] - nodes[i, 1])
                 out[i, j] = d
                 out[j, i] = d
@@ -537,6 +543,10 @@ SUPPORT_TOL = 1e-9
 #: round the arcs by at most 1.0e-4 relative, the part-only distance may exceed an exact one
 #: by that much).
 HEURISTIC_MARGIN = 2e-4
+#: Neighbours either side of the vertex nearest a tangent angle offered as supporting vertices
+#: of a finger's polygon (:func:`_disc_candidates`), and the most candidates one call gives.
+TANGENT_WINDOW = 1
+_CANDIDATES = 3 * (2 * TANGENT_WINDOW + 1)
 #: Gap (µm) below which the part and another finger's circle count as meeting: the nodes of each
 #: there bend around the other (their polygons stand off the true outlines by up to 0.01 µm,
 #: an end on an arc sees few of its nodes).
@@ -709,8 +719,8 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
     last = np.empty(n_part, np.int64)
     n_last = 0
     for t in range(n_part):
-        if node_ok[t] and _part_supports(frame, t, bx, by) and segment_free(
-                edges, radius, floor, use_floor, frame[t, 0], frame[t, 1], bx, by):
+        if node_ok[t] and _part_supports(frame, t, bx, by) and segment_clear(
+                edges, radius, frame[t, 0], frame[t, 1], bx, by):
             last[n_last] = t
             n_last += 1
     # an end inside an arc's corner (on the arc: a contact centre) sees few of the arc's nodes;
@@ -721,10 +731,10 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
     h[goal] = 0.0
     dist = np.full(total, np.inf)
     pred = np.full(total, -1, np.int64)
-    cand = np.empty(24, np.int64)
+    cand = np.empty(_CANDIDATES, np.int64)
     built = np.zeros(n_disc, np.bool_)
     bucket_start = np.zeros((n_disc, sides + 1), np.int64)
-    bucket = np.empty((n_disc, 24 * n_part), np.int64)
+    bucket = np.empty((n_disc, _CANDIDATES * n_part), np.int64)
     keys = np.empty(256)
     vals = np.empty(256, np.int64)
     size = 0
@@ -741,7 +751,8 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
         own = (u - n_part) // sides if n_part <= u < start else -1
         free_bend = u == start and a_corner  # the first bend, from a start inside an arc's corner
         # the goal, straight
-        if b_corner or _bend_ok(frame, pts, centres, n_part, sides, far, u, bx, by, loose):
+        if _shorter(pts, dist, u, goal) and (b_corner or _bend_ok(frame, pts, centres, n_part, sides, far, u, bx,
+                                                                  by, loose)):
             keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2, pts,
                                         dist, pred, h, u, goal, -1.0, apsp, last, n_last)
         # part nodes
@@ -763,14 +774,16 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
                 lo, hi = bucket_start[own, i], bucket_start[own, i + 1]
             for e in range(lo, hi):
                 w = bucket[own, e] if own >= 0 else e
-                if state[w] == 1 and (free_bend or loose[w] or _part_supports(frame, w, ux, uy)) \
+                if state[w] == 1 and _shorter(pts, dist, u, w) \
+                        and (free_bend or loose[w] or _part_supports(frame, w, ux, uy)) \
                         and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose):
                     keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
                                                 pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)
         # the nodes where the part and a finger nearly meet
         for t in range(n_near):
             w = near[t]
-            if w != u and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose):
+            if w != u and _shorter(pts, dist, u, w) \
+                    and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose):
                 keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
                                             pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)
         # vertices of the fingers' polygons
@@ -785,7 +798,7 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
                 n_cand = _disc_candidates(centres, c, far, sides, half, ux, uy, n_part, cand)
             for t in range(n_cand):
                 w = cand[t]
-                if state[w] == 1 and (c == own or ((free_bend or loose[w] or _disc_supports(
+                if state[w] == 1 and _shorter(pts, dist, u, w) and (c == own or ((free_bend or loose[w] or _disc_supports(
                         pts, centres, n_part, sides, far, w, ux, uy))
                         and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose))):
                     keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
@@ -803,6 +816,13 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
         out[k] = pts[node]
         node = pred[node]
     return out, dist[goal]
+
+
+@njit
+def _shorter(pts, dist, u, w):
+    """Node ``w`` is reached shorter through ``u`` than so far (straight segment; the test
+    :func:`_improve` starts with, done first where the bend tests would come before it)."""
+    return dist[u] + math.hypot(pts[w, 0] - pts[u, 0], pts[w, 1] - pts[u, 1]) < dist[w]
 
 
 @njit
@@ -842,8 +862,11 @@ def _bend_ok(frame, pts, centres, n_part, sides, far, u, x, y, loose):
 
 @njit
 def _disc_candidates(centres, c, far, sides, half, px, py, n_part, cand):
-    """Vertices of finger ``c``'s polygon that may support it from ``P``: a few around each of
-    the circle's two tangent angles (and around ``P``'s own angle when ``P`` is in a corner)."""
+    """Vertices of finger ``c``'s polygon that may support it from ``P``: the vertex nearest
+    each of the circle's two tangent angles and its :data:`TANGENT_WINDOW` neighbours either side
+    (and around ``P``'s own angle when ``P`` is in a corner). The polygon lies between the
+    circle and its circumcircle, so a supporting vertex lies within two half-angles of the
+    circle's tangent angle: the nearest vertex and one neighbour either side cover it."""
     dx, dy = px - centres[c, 0], py - centres[c, 1]
     d = math.hypot(dx, dy)
     phi = math.atan2(dy, dx)
@@ -853,7 +876,7 @@ def _disc_candidates(centres, c, far, sides, half, px, py, n_part, cand):
     for k in range(3 if d < far else 2):
         a = phi + spread if k == 0 else (phi - spread if k == 1 else phi)
         mid = int(math.floor(a / (2.0 * half)))  # noqa: RUF046 (numba's floor)
-        for j in range(mid - 3, mid + 4):
+        for j in range(mid - TANGENT_WINDOW, mid + TANGENT_WINDOW + 1):
             cand[h] = n_part + c * sides + j % sides
             h += 1
     return h
@@ -901,7 +924,7 @@ def _heuristic(edges, radius, floor, use_floor, pts, h, w, apsp, last, n_last, d
         bx, by = pts[goal, 0], pts[goal, 1]
         x, y = pts[w, 0], pts[w, 1]
         best = math.hypot(bx - x, by - y)
-        if w < apsp.shape[0] and not (direct and segment_free(edges, radius, floor, use_floor, x, y, bx, by)):
+        if w < apsp.shape[0] and not (direct and segment_clear(edges, radius, x, y, bx, by)):
             best = np.inf
             for k in range(n_last):
                 t = last[k]
@@ -919,9 +942,9 @@ def _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
     d = length if length >= 0.0 else math.hypot(wx - ux, wy - uy)
     if dist[u] + d >= dist[w]:
         return keys, vals, size
-    if length < 0.0 and not segment_free(edges, radius, floor, use_floor, ux, uy, wx, wy):
-        return keys, vals, size
     if not _clear_of(centres, limit2, ux, uy, wx, wy):
+        return keys, vals, size
+    if length < 0.0 and not segment_clear(edges, radius, ux, uy, wx, wy):
         return keys, vals, size
     f = _heuristic(edges, radius, floor, use_floor, pts, h, w, apsp, last, n_last, centres.shape[0] > 0)
     if f == np.inf:
