@@ -36,11 +36,11 @@ _REL_TOL = 1e-9
 # type; each scalar's class) and goes through the dispatcher wherever that layout is new.
 
 _ENTRIES: dict = {}
-#: The layouts of the last records of many fields seen (the graph's and the detour model's,
-#: which every query passes again), by ``id``, each beside the record it was read from (kept
-#: alive, so that its ``id`` is not reused while it is here).
-_RECORDS: dict = {}
-_RECORDS_KEPT = 32
+#: Per kernel and argument position, the last record of many fields passed there and its layout
+#: (the graph's and the detour model's come back with every query): the record is kept alive
+#: while it is here, so that its ``id`` is not reused, and one record at most per position.
+_LAST: dict = {}
+_MANY_FIELDS = 8
 
 
 def _layout(value):
@@ -49,25 +49,27 @@ def _layout(value):
         f = value.flags
         return value.dtype.num, value.ndim, f.c_contiguous, f.f_contiguous, f.aligned, f.writeable
     if isinstance(value, tuple):
-        if len(value) < 8:
-            return (type(value), *map(_layout, value))
-        known = _RECORDS.get(id(value))
-        if known is not None and known[0] is value:
-            return known[1]
-        layout = (type(value), *map(_layout, value))
-        if len(_RECORDS) >= _RECORDS_KEPT:
-            _RECORDS.pop(next(iter(_RECORDS)))
-        _RECORDS[id(value)] = (value, layout)
-        return layout
+        return (type(value), *map(_layout, value))
     kind = getattr(value, "_numba_type_", None)  # typed Dict and List
     return type(value) if kind is None else kind
+
+
+def _argument_layout(kernel, position: int, value):
+    if not (isinstance(value, tuple) and len(value) >= _MANY_FIELDS):
+        return _layout(value)
+    known = _LAST.get((kernel, position))
+    if known is not None and known[0] is value:
+        return known[1]
+    layout = _layout(value)
+    _LAST[(kernel, position)] = (value, layout)
+    return layout
 
 
 def call_compiled(kernel, *args):
     """``kernel(*args)`` through the entry point of the overload compiled for these arguments'
     types, once a first call through the dispatcher (compiling or loading it, and checking the
     types) has chosen it for their layout."""
-    key = (kernel, tuple(map(_layout, args)))
+    key = (kernel, tuple(_argument_layout(kernel, i, a) for i, a in enumerate(args)))
     entry = _ENTRIES.get(key)
     if entry is not None:
         return entry(*args)

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from micromanip_env._kernels import call_compiled
 from micromanip_env.lattice import BACKOFF, CLOSE, LatticeRules, LatticeState
 
 from . import _kernels
@@ -387,7 +388,7 @@ class CompiledRestingPath(RestingPath):
         self._goal = np.array(goal, dtype=np.int64)
         self._target = int(rk.encode(*goal, self._base))
         self.result: tuple[float, list[tuple]] | None = None
-        h0 = float(rk.path_h(self._sc, *places, self._goal)) if self._enterable() else math.inf  # places sorted
+        h0 = float(call_compiled(rk.path_h, self._sc, *places, self._goal)) if self._enterable() else math.inf  # places sorted
         if not math.isfinite(h0):  # unreachable at once: no arrays
             self.result = (math.inf, [])
             self._ar = None
@@ -408,14 +409,14 @@ class CompiledRestingPath(RestingPath):
     def bound(self) -> float:
         if self.result is not None:
             return self.result[0]
-        return float(self._rk.frontier(self._ar))
+        return float(call_compiled(self._rk.frontier, self._ar))
 
     def advance(self, max_expansions: int, deadline: float = math.inf) -> tuple[float, list[tuple]] | None:
         if self.result is not None:
             return self.result
         rk = self._rk
-        self._ar, status, found = rk.path_advance(self._ar, self._index, self._model, self._sc, self._goal,
-                                                  self._target, int(max_expansions), float(deadline))
+        self._ar, status, found = call_compiled(rk.path_advance, self._ar, self._index, self._model, self._sc,
+                                                self._goal, self._target, int(max_expansions), float(deadline))
         if status == rk.PATH_FOUND:
             self.result = (float(self._ar.g[found]), _moves_of(self._ar, int(found)))
         elif status == rk.PATH_NONE:
@@ -592,14 +593,15 @@ class CompiledRestingTree(RestingTree):
         return self._table
 
     def frontier(self) -> float:
-        return float(self._rk.frontier(self._ar))
+        return float(call_compiled(self._rk.frontier, self._ar))
 
     def grow(self, limit: float, deadline: float = math.inf) -> None:
-        self._ar = self._rk.grow(self._ar, self._index, self._model, bool(self.detaches), float(limit),
-                                 float(deadline), np.iinfo(np.int64).max)
+        self._ar = call_compiled(self._rk.grow, self._ar, self._index, self._model, bool(self.detaches),
+                                 float(limit), float(deadline), int(np.iinfo(np.int64).max))
 
     def settle_one(self) -> None:
-        self._ar = self._rk.grow(self._ar, self._index, self._model, bool(self.detaches), math.inf, math.inf, 1)
+        self._ar = call_compiled(self._rk.grow, self._ar, self._index, self._model, bool(self.detaches), math.inf,
+                                 math.inf, 1)
 
     def moves_to(self, key: RestingKey) -> list[tuple]:
         present, parks = key

@@ -208,6 +208,11 @@ def test_call_compiled_agrees_with_the_dispatcher_for_every_layout():
     assert _kernels.call_compiled(_weighted, frozen, 0.5) == _weighted(frozen, 0.5)
     layouts = {key[1] for key in _kernels._ENTRIES if key[0] is _weighted}
     assert len(layouts) == 4  # float64, float32, int extra, read-only h
+    for _ in range(5):  # fresh records: one kept per argument position, the last
+        fresh = _record(scale=1.0)
+        assert _kernels.call_compiled(_weighted, fresh, 0.0) == 40.0
+    kept = [v for k, v in _kernels._LAST.items() if k[0] is _weighted]
+    assert len(kept) == 1 and kept[0][0] is fresh
     assert len({_weighted.typeof_pyval(r) for r in (rec, small, frozen)}) == 3
 
 
