@@ -11,6 +11,8 @@ A wrench triangle is a ``(3, 3)`` array of its vertices ``[v_po, v_+, v_-]`` in 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
@@ -65,19 +67,24 @@ def _argument_layout(kernel, position: int, value):
     return layout
 
 
-def call_compiled(kernel, *args):
-    """``kernel(*args)`` through the entry point of the overload compiled for these arguments'
-    types, once a first call through the dispatcher (compiling or loading it, and checking the
-    types) has chosen it for their layout."""
+def bind(kernel: Any, *args: Any) -> Callable[..., Any]:
+    """``kernel``'s machine code for the types of ``args`` (compiled, or loaded from numba's
+    cache, now), to be called with arguments of exactly those types and no type dispatch per
+    call. Under ``NUMBA_DISABLE_JIT``, ``kernel`` itself."""
+    compile_for = getattr(kernel, "compile", None)
+    if compile_for is None:
+        return kernel
+    return compile_for(tuple(numba.typeof(a) for a in args))
+
+
+def call_compiled(kernel: Any, *args: Any) -> Any:
+    """``kernel(*args)`` through the machine code for these arguments' types (:func:`bind`),
+    bound once per layout of the arguments."""
     key = (kernel, tuple(_argument_layout(kernel, i, a) for i, a in enumerate(args)))
     entry = _ENTRIES.get(key)
-    if entry is not None:
-        return entry(*args)
-    out = kernel(*args)
-    overload = kernel.overloads.get(tuple(kernel.typeof_pyval(a) for a in args))
-    if overload is not None:
-        _ENTRIES[key] = overload.entry_point
-    return out
+    if entry is None:
+        entry = _ENTRIES[key] = bind(kernel, *args)
+    return entry(*args)
 
 
 @njit

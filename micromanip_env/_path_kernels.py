@@ -798,8 +798,8 @@ def detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
                 n_cand = _disc_candidates(centres, c, far, sides, half, ux, uy, n_part, cand)
             for t in range(n_cand):
                 w = cand[t]
-                if state[w] == 1 and _shorter(pts, dist, u, w) and (c == own or ((free_bend or loose[w] or _disc_supports(
-                        pts, centres, n_part, sides, far, w, ux, uy))
+                if state[w] == 1 and _shorter(pts, dist, u, w) and (c == own or (
+                        (free_bend or loose[w] or _disc_supports(pts, centres, n_part, sides, far, w, ux, uy))
                         and _bend_ok(frame, pts, centres, n_part, sides, far, u, pts[w, 0], pts[w, 1], loose))):
                     keys, vals, size = _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
                                                 pts, dist, pred, h, u, w, -1.0, apsp, last, n_last)

@@ -388,7 +388,8 @@ class CompiledRestingPath(RestingPath):
         self._goal = np.array(goal, dtype=np.int64)
         self._target = int(rk.encode(*goal, self._base))
         self.result: tuple[float, list[tuple]] | None = None
-        h0 = float(call_compiled(rk.path_h, self._sc, *places, self._goal)) if self._enterable() else math.inf  # places sorted
+        # places sorted
+        h0 = float(call_compiled(rk.path_h, self._sc, *places, self._goal)) if self._enterable() else math.inf
         if not math.isfinite(h0):  # unreachable at once: no arrays
             self.result = (math.inf, [])
             self._ar = None

@@ -15,10 +15,6 @@ buffer) of :mod:`._disturb_kernels`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
-
-import numba
 
 from .._kernels import njit
 from . import _disturb_kernels as dkern
@@ -130,14 +126,3 @@ def restart(goal, st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3,
     """:func:`reset_state` of the single environment."""
     reset_state(goal, st, fs, flags3, flags2, per_sample, attach_cost, near, q2, q3, features, scalars, mask, obs,
                 step[0])
-
-
-def bind(kernel: Any, *args: Any) -> Callable[..., Any]:
-    """``kernel``'s machine code for the types of ``args`` (compiled, or loaded from numba's
-    cache, now), to be called with arguments of exactly those types and no type dispatch per
-    call: the dispatch of a one-environment step's arguments costs about a third of the
-    kernel call. Under ``NUMBA_DISABLE_JIT``, ``kernel`` itself."""
-    compile_for = getattr(kernel, "compile", None)
-    if compile_for is None:
-        return kernel
-    return compile_for(tuple(numba.typeof(a) for a in args))
