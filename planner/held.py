@@ -331,9 +331,9 @@ class CompiledSearch(SearchQuery):
                 status = kernels.OUT_OF_TIME
                 break
         if status == kernels.OUT_OF_EXPANSIONS:
-            self.exhausted = f"budget exhausted: {self.max_expansions} expansions"
+            self.exhausted = self.exhausted_expansions()
         elif status == kernels.OUT_OF_TIME:
-            self.exhausted = f"budget exhausted: {self.time_budget:g} s"
+            self.exhausted = self.exhausted_time()
         elif status == kernels.NEED_RESTING:  # pragma: no cover - the tree grows past the need each round
             self.exhausted = f"resting phase not settled after {_MAX_RERUNS} rounds"
         if status != kernels.FOUND:

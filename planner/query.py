@@ -44,6 +44,9 @@ class SearchQuery:
         self.gait = gait if use_heuristic and gait is not None and not on_lattice and gait.covers(
             self.goal_index, bounds.k_min, bounds.k_max) else None
         self.max_expansions, self.time_budget = max_expansions, time_budget
+        #: the budgets a "budget exhausted" reason names: the whole query's, where this search
+        #: got what an earlier part of the query left (:meth:`whole_budget`)
+        self.reported_expansions, self.reported_seconds = max_expansions, time_budget
         self.w_rho = rules.w_rot * rules.rho
         self.step_cost = self.w_rho * rules.dtheta  #: cost of one rotation step
         #: with ``w_rot > 0`` a node's entry position is part of the state (it fixes later rotation
@@ -69,6 +72,18 @@ class SearchQuery:
         if not self.use_heuristic:
             return 0.0
         return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta)
+
+    def whole_budget(self, max_expansions: int, time_budget: float) -> SearchQuery:
+        """Name the query's whole budgets in a "budget exhausted" reason (this search may have
+        been given what is left of them); returns ``self``."""
+        self.reported_expansions, self.reported_seconds = max_expansions, time_budget
+        return self
+
+    def exhausted_expansions(self) -> str:
+        return f"budget exhausted: {self.reported_expansions} expansions"
+
+    def exhausted_time(self) -> str:
+        return f"budget exhausted: {self.reported_seconds:g} s"
 
     def failure_reason(self) -> str:
         return self.exhausted or self.bounds.unreachable_reason()

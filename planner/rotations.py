@@ -255,7 +255,8 @@ class StableRotationPlanner(PlannerSettings):
         while True:
             search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True,
                                     max_expansions=max(1, self.max_expansions - expansions),
-                                    time_budget=max(1e-3, deadline - time.perf_counter()), gait=self.gait)
+                                    time_budget=max(1e-3, deadline - time.perf_counter()),
+                                    gait=self.gait).whole_budget(self.max_expansions, self.time_budget)
             if search.gait is None:  # a goal past the gait table: the lower bounds are read with it only
                 return None
             search.cost_only = cost_only
@@ -294,11 +295,11 @@ class StableRotationPlanner(PlannerSettings):
             expansions += path.expansions - settled  # its states count toward the budget too
             if expansions >= self.max_expansions:
                 stats["bounded_search"] = "budget exhausted"
-                search.exhausted = f"budget exhausted: {self.max_expansions} expansions"
+                search.exhausted = search.exhausted_expansions()
                 return None, math.inf, search
             if time.perf_counter() > deadline:
                 stats["bounded_search"] = "budget exhausted"
-                search.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                search.exhausted = search.exhausted_time()
                 return None, math.inf, search
             if path.result is not None and self.rules.finger_detours and \
                     resting_moves_cost(self.rules, root, path.result[1]) > path.result[0] * (1 + 1e-9) + 1e-9:
@@ -372,7 +373,7 @@ class StableRotationPlanner(PlannerSettings):
         search = CompiledSearch(
             self.rules, graph, bounds, use_heuristic=self.heuristic, max_expansions=self.max_expansions,
             time_budget=max(1e-3, self.time_budget - (time.perf_counter() - t0)), gait=gait,
-        )
+        ).whole_budget(self.max_expansions, self.time_budget)
         search.cost_only = True
         result = search.run(start, tree)
         if result is None:
@@ -437,7 +438,7 @@ class StableRotationPlanner(PlannerSettings):
                     self.rules, graph, bounds, use_heuristic=self.heuristic,
                     max_expansions=self.max_expansions,
                     time_budget=max(1e-3, deadline - time.perf_counter()), gait=gait,
-                )
+                ).whole_budget(self.max_expansions, self.time_budget)
                 result = search.run(start, tree)
             if result is None or not self.rules.finger_detours:
                 break
@@ -450,7 +451,7 @@ class StableRotationPlanner(PlannerSettings):
                 break
             self._trees.clear()
             if time.perf_counter() > deadline:
-                search.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                search.exhausted = search.exhausted_time()
                 result = None
                 break
         return result, search, rounds, replayed

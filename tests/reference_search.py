@@ -344,11 +344,11 @@ class LabelFreeSearch(SearchQuery):
                 continue
             self.expansions += 1
             if self.expansions > self.max_expansions:
-                self.exhausted = f"budget exhausted: {self.max_expansions} expansions"
+                self.exhausted = self.exhausted_expansions()
                 self.nodes = len(self.best)
                 return None
             if self.expansions % 256 == 0 and time.perf_counter() - t0 > self.time_budget:
-                self.exhausted = f"budget exhausted: {self.time_budget:g} s"
+                self.exhausted = self.exhausted_time()
                 self.nodes = len(self.best)
                 return None
             if self.keep_entry and self._dominated(key, g):

@@ -91,6 +91,19 @@ def test_budgets():
     assert not plan.found and "budget exhausted: 1 expansions" in plan.reason
 
 
+def test_budget_reasons_name_the_whole_budget():
+    """From resting starts the bounded search and its resting paths share one budget; a query
+    that runs out names the planner's budget, not what its last part was given."""
+    from planner.bench import random_walk_starts
+
+    model = HandModel("b", n_samples=20, cache=False, progress=False)
+    planner = StableRotationPlanner(model, max_expansions=10)
+    starts = random_walk_starts(planner.rules, np.random.default_rng(3), episodes=30)
+    reasons = {planner.plan(goal, start=state).reason for state, goal in starts if state.resting}
+    budget = {r for r in reasons if r.startswith("budget exhausted")}
+    assert budget == {"budget exhausted: 10 expansions"}  # some ran out in a later part of the query
+
+
 def test_held_search_keeps_the_release_of_its_memory_in_hand(monkeypatch):
     """The held search stops before its deadline by what releasing (and growing) its arrays
     would take at the measured rates: at an absurd rate (1 s per byte) a query with a minute's
@@ -104,7 +117,7 @@ def test_held_search_keeps_the_release_of_its_memory_in_hand(monkeypatch):
     assert StableRotationPlanner(model, time_budget=60.0).plan(1.7 * np.pi).found
     monkeypatch.setattr(held, "_MEMORY_RATES", [(1.0, 1.0)])
     plan = StableRotationPlanner(model, time_budget=60.0).plan(1.7 * np.pi)
-    assert not plan.found and plan.reason.startswith("budget exhausted: ") and plan.reason.endswith(" s")
+    assert not plan.found and plan.reason == "budget exhausted: 60 s"  # the query's budget, not what was left
     assert plan.stats["expansions"] < 256
 
 
