@@ -101,7 +101,9 @@ class StableGraspPlanner(PlannerSettings):
             expansions += 1
             if expansions > self.max_expansions:
                 return None, f"budget exhausted: {self.max_expansions} expansions", search.counts(expansions)
-            if expansions % 256 == 0 and time.perf_counter() - t0 > self.time_budget:
+            # the clock at every expansion: with the paths around the other fingers one expansion
+            # may price a whole row of attaches (tens of ms)
+            if time.perf_counter() - t0 > self.time_budget:
                 return None, f"budget exhausted: {self.time_budget:g} s", search.counts(expansions)
             if key[3]:
                 search.expand_resting(key, g)
