@@ -38,32 +38,45 @@ _REL_TOL = 1e-9
 # type; each scalar's class) and goes through the dispatcher wherever that layout is new.
 
 _ENTRIES: dict = {}
-#: Per kernel and argument position, the last record of many fields passed there and its layout
-#: (the graph's and the detour model's come back with every query): the record is kept alive
-#: while it is here, so that its ``id`` is not reused, and one record at most per position.
+#: Per kernel and argument position, the last few records of many fields passed there, by
+#: ``id``, each with its layout (the graph's and the detour models come back with every query,
+#: the resting and held detour models by turns): a record is kept alive while it is here, so
+#: that its ``id`` is not reused. A record's arrays must keep their flags (a record is built
+#: once and not changed).
 _LAST: dict = {}
 _MANY_FIELDS = 8
+_KEPT_PER_POSITION = 4
+_SCALARS = (bool, int, float, complex, np.bool_, np.integer, np.floating, np.complexfloating, type(None))
 
 
 def _layout(value):
-    """What fixes ``value``'s numba type, cheaply (:func:`call_compiled`)."""
+    """What fixes ``value``'s numba type, cheaply (:func:`call_compiled`): an array's dtype (its
+    byte order and fields included), rank, contiguity, alignment and write flag; a tuple's class
+    and fields; a typed container's type; a scalar's class; numba's own type of anything else."""
     if isinstance(value, np.ndarray):
         f = value.flags
-        return value.dtype.num, value.ndim, f.c_contiguous, f.f_contiguous, f.aligned, f.writeable
+        return value.dtype, value.ndim, f.c_contiguous, f.f_contiguous, f.aligned, f.writeable
     if isinstance(value, tuple):
         return (type(value), *map(_layout, value))
     kind = getattr(value, "_numba_type_", None)  # typed Dict and List
-    return type(value) if kind is None else kind
+    if kind is not None:
+        return kind
+    if isinstance(value, _SCALARS) and not (isinstance(value, int) and not -2**63 <= value < 2**63):
+        return type(value)
+    return numba.typeof(value)  # a list, a set, a big int: what the dispatcher would type it as
 
 
 def _argument_layout(kernel, position: int, value):
     if not (isinstance(value, tuple) and len(value) >= _MANY_FIELDS):
         return _layout(value)
-    known = _LAST.get((kernel, position))
+    kept = _LAST.setdefault((kernel, position), {})
+    known = kept.get(id(value))
     if known is not None and known[0] is value:
         return known[1]
     layout = _layout(value)
-    _LAST[(kernel, position)] = (value, layout)
+    while len(kept) >= _KEPT_PER_POSITION:
+        kept.pop(next(iter(kept)))
+    kept[id(value)] = (value, layout)
     return layout
 
 

@@ -342,8 +342,9 @@ class LatticeRules:
         """``kernel(detour_model(resting), *args)`` through its compiled entry point
         (:func:`~micromanip_env._kernels.call_compiled`: numba's dispatcher types the model's
         many arrays on every call, about 0.3 ms; the entry point about 5 µs). Sample arrays go
-        in as C-contiguous int64, so that one overload serves every caller."""
-        args = tuple(np.ascontiguousarray(a, dtype=np.int64) if isinstance(a, np.ndarray) else a for a in args)
+        in as aligned, writable, C-contiguous int64 and the other arguments as Python ints, so
+        that the one overload the warm-up compiles serves every caller."""
+        args = tuple(np.require(a, np.int64, ("C", "A", "W")) if isinstance(a, np.ndarray) else int(a) for a in args)
         return call_compiled(kernel, self.detour_model(resting), *args)
 
     def attach_blocked(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:

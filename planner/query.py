@@ -6,7 +6,7 @@ a resting start, the counters and the reason of a failure."""
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Self
 
 from micromanip_env.lattice import LatticeRules
 
@@ -73,7 +73,7 @@ class SearchQuery:
             return 0.0
         return self.w_rho * abs(self.bounds.theta_goal - k * self.bounds.dtheta)
 
-    def whole_budget(self, max_expansions: int, time_budget: float) -> SearchQuery:
+    def whole_budget(self, max_expansions: int, time_budget: float) -> Self:
         """Name the query's whole budgets in a "budget exhausted" reason (this search may have
         been given what is left of them); returns ``self``."""
         self.reported_expansions, self.reported_seconds = max_expansions, time_budget

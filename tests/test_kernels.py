@@ -185,6 +185,11 @@ def _weighted(rec, extra):
     return rec.scale * (rec.a.sum() + rec.h.sum()) + extra
 
 
+@numba.njit
+def _total(values):
+    return values.sum()
+
+
 def _record(dtype=np.float64, scale=2.0):
     fields = [np.arange(4, dtype=dtype) + k for k in range(8)]
     return _Record(*fields, scale)
@@ -208,11 +213,18 @@ def test_call_compiled_agrees_with_the_dispatcher_for_every_layout():
     assert _kernels.call_compiled(_weighted, frozen, 0.5) == _weighted(frozen, 0.5)
     layouts = {key[1] for key in _kernels._ENTRIES if key[0] is _weighted}
     assert len(layouts) == 4  # float64, float32, int extra, read-only h
-    for _ in range(5):  # fresh records: one kept per argument position, the last
+    for _ in range(6):  # fresh records: the last few kept per argument position
         fresh = _record(scale=1.0)
         assert _kernels.call_compiled(_weighted, fresh, 0.0) == 40.0
-    kept = [v for k, v in _kernels._LAST.items() if k[0] is _weighted]
-    assert len(kept) == 1 and kept[0][0] is fresh
+    kept = _kernels._LAST[(_weighted, 0)]
+    assert len(kept) == _kernels._KEPT_PER_POSITION and kept[id(fresh)][0] is fresh
+    native, swapped = np.arange(4.0), np.arange(4, dtype=">f8")
+    assert _kernels.call_compiled(_total, native) == 6.0
+    with pytest.raises(numba.core.errors.NumbaError):  # another byte order: refused, as the dispatcher does
+        _total(swapped)
+    with pytest.raises(numba.core.errors.NumbaError):  # not read through the native binding
+        _kernels.call_compiled(_total, swapped)
+
     assert len({_weighted.typeof_pyval(r) for r in (rec, small, frozen)}) == 3
 
 
