@@ -61,9 +61,9 @@ def _layout(value):
     kind = getattr(value, "_numba_type_", None)  # typed Dict and List
     if kind is not None:
         return kind
-    if isinstance(value, _SCALARS) and not (isinstance(value, int) and not -2**63 <= value < 2**63):
+    if isinstance(value, _SCALARS) and not (isinstance(value, int) and abs(value) >= 2**63):
         return type(value)
-    return numba.typeof(value)  # a list, a set, a big int: what the dispatcher would type it as
+    return numba.typeof(value)  # a list, a set, an int past int64: what the dispatcher types it as
 
 
 def _argument_layout(kernel, position: int, value):

@@ -335,8 +335,7 @@ class LatticeRules:
         base = float(dm.table[row, sample])
         if not math.isfinite(base) or not self.attach_blocked(resting, row, sample, place_a, place_b):
             return base
-        return float(self._detour_call(_path_kernels.price_attach, resting, int(row), int(sample), int(place_a),
-                                       int(place_b)))
+        return float(self._detour_call(_path_kernels.price_attach, resting, row, sample, place_a, place_b))
 
     def _detour_call(self, kernel, resting: bool, *args):
         """``kernel(detour_model(resting), *args)`` through its compiled entry point
@@ -357,8 +356,7 @@ class LatticeRules:
         """Whether that attach has a path around the other two fingers (a finite
         :meth:`exact_attach_cost`), priced only where the geometry does not tell
         (:func:`micromanip_env._path_kernels.attach_possible`, the env's masks too)."""
-        return bool(self._detour_call(_path_kernels.attach_possible, resting, int(row), int(sample), int(place_a),
-                                      int(place_b)))
+        return bool(self._detour_call(_path_kernels.attach_possible, resting, row, sample, place_a, place_b))
 
     def is_priced(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> bool:
         """That attach's exact cost is known without pricing it: its tabulated path keeps ``2r``
@@ -384,10 +382,9 @@ class LatticeRules:
         code = state.parks[finger]
         assert code is not None
         row = self.park_row(finger, code)
-        samples = np.ascontiguousarray(samples, dtype=np.int64)
         if self.finger_detours:
-            a, b = self.other_places(state, finger)
-            return self._detour_call(_path_kernels.price_many, state.resting, int(row), samples, int(a), int(b))
+            return self._detour_call(_path_kernels.price_many, state.resting, row, samples,
+                                     *self.other_places(state, finger))
         table = self.attach_cost_resting if state.resting else self.attach_cost_held
         return np.asarray(table[row, samples], dtype=np.float64)
 
@@ -529,10 +526,9 @@ class LatticeRules:
         if self.finger_detours:  # a path around the other fingers exists
             code = state.parks[finger]
             row = self.park_row(finger, HOME if code is None else code)
-            samples = np.ascontiguousarray(np.flatnonzero(mask), dtype=np.int64)
-            a, b = self.other_places(state, finger)
-            mask[samples] = self._detour_call(_path_kernels.attach_possible_many, state.resting, int(row), samples,
-                                              int(a), int(b))
+            samples = np.flatnonzero(mask)
+            mask[samples] = self._detour_call(_path_kernels.attach_possible_many, state.resting, row, samples,
+                                              *self.other_places(state, finger))
         return mask
 
     def _tabulated_attach_mask(self, state: LatticeState, finger: int) -> np.ndarray:

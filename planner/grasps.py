@@ -34,6 +34,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
 )
+from .query import expansions_exhausted, time_exhausted
 from .settings import PlannerSettings
 
 __all__ = ["StableGraspPlanner"]
@@ -100,11 +101,11 @@ class StableGraspPlanner(PlannerSettings):
             closed.add(key)
             expansions += 1
             if expansions > self.max_expansions:
-                return None, f"budget exhausted: {self.max_expansions} expansions", search.counts(expansions)
+                return None, expansions_exhausted(self.max_expansions), search.counts(expansions)
             # the clock at every expansion: with the paths around the other fingers one expansion
             # may price a whole row of attaches (tens of ms)
             if time.perf_counter() - t0 > self.time_budget:
-                return None, f"budget exhausted: {self.time_budget:g} s", search.counts(expansions)
+                return None, time_exhausted(self.time_budget), search.counts(expansions)
             if key[3]:
                 search.expand_resting(key, g)
             else:

@@ -18,6 +18,16 @@ from .resting import RestingTree
 __all__ = ["SearchQuery"]
 
 
+def expansions_exhausted(max_expansions: int) -> str:
+    """The reason of a query that ran out of its expansion budget."""
+    return f"budget exhausted: {max_expansions} expansions"
+
+
+def time_exhausted(time_budget: float) -> str:
+    """The reason of a query that ran out of its time budget."""
+    return f"budget exhausted: {time_budget:g} s"
+
+
 class SearchQuery:
     """What one stable-rotation query holds: the rules, graph and bounds, the goal's floor
     lattice index, the gait table when it covers the query (off-lattice goals within its
@@ -80,10 +90,10 @@ class SearchQuery:
         return self
 
     def exhausted_expansions(self) -> str:
-        return f"budget exhausted: {self.reported_expansions} expansions"
+        return expansions_exhausted(self.reported_expansions)
 
     def exhausted_time(self) -> str:
-        return f"budget exhausted: {self.reported_seconds:g} s"
+        return time_exhausted(self.reported_seconds)
 
     def failure_reason(self) -> str:
         return self.exhausted or self.bounds.unreachable_reason()

@@ -221,6 +221,17 @@ class StableRotationPlanner(PlannerSettings):
             self._rest_lifts = RestingLifts(self.rules, graph, root)
         return self._rest_lifts
 
+    def _search_within(self, query_type: type, bounds, use_heuristic: bool, gait: GaitHeuristic | None,
+                       deadline: float, expansions: int = 0):
+        """A search of ``query_type`` given what is left of the query's budgets (the time to
+        ``deadline``, the expansions past ``expansions``; at least 1 ms and 1 expansion), whose
+        "budget exhausted" reason names the whole budgets."""
+        return query_type(
+            self.rules, self.graph, bounds, use_heuristic=use_heuristic,
+            max_expansions=max(1, self.max_expansions - expansions),
+            time_budget=max(1e-3, deadline - time.perf_counter()), gait=gait,
+        ).whole_budget(self.max_expansions, self.time_budget)
+
     def _bounded_query(self, theta_goal: float, start: LatticeState, bounds, stats: dict,
                        cost_only: bool = False, deadline: float | None = None) -> tuple | None:
         """A resting start whose resting phase the closed form does not answer exactly (fingers
@@ -253,10 +264,7 @@ class StableRotationPlanner(PlannerSettings):
         expansions = 0
         kept_paths = len(lifts.paths)  # searched for earlier goals from this start (the cap is per query)
         while True:
-            search = CompiledSearch(self.rules, graph, bounds, use_heuristic=True,
-                                    max_expansions=max(1, self.max_expansions - expansions),
-                                    time_budget=max(1e-3, deadline - time.perf_counter()),
-                                    gait=self.gait).whole_budget(self.max_expansions, self.time_budget)
+            search = self._search_within(CompiledSearch, bounds, True, self.gait, deadline, expansions)
             if search.gait is None:  # a goal past the gait table: the lower bounds are read with it only
                 return None
             search.cost_only = cost_only
@@ -348,7 +356,6 @@ class StableRotationPlanner(PlannerSettings):
 
     def _cost_only(self, theta_goal: float, start: LatticeState) -> float:
         """The optimal cost of one query, without its plan (``inf``: none, or out of budget)."""
-        graph = self.graph
         gait = self.gait if self.heuristic else None
         query = self._open_query(theta_goal, start, {})
         if isinstance(query, Plan):
@@ -370,10 +377,7 @@ class StableRotationPlanner(PlannerSettings):
                 self.oracle_stats["budget_exhausted"] += 1
             return float(bounded[1])
         tree = self._oracle_tree(start) if start.resting else None  # made within the budget
-        search = CompiledSearch(
-            self.rules, graph, bounds, use_heuristic=self.heuristic, max_expansions=self.max_expansions,
-            time_budget=max(1e-3, self.time_budget - (time.perf_counter() - t0)), gait=gait,
-        ).whole_budget(self.max_expansions, self.time_budget)
+        search = self._search_within(CompiledSearch, bounds, self.heuristic, gait, t0 + self.time_budget)
         search.cost_only = True
         result = search.run(start, tree)
         if result is None:
@@ -420,7 +424,6 @@ class StableRotationPlanner(PlannerSettings):
         """One query's search: ``(result, search, rounds, replayed)``, ``result`` the
         ``(actions, cost)`` found or ``None``, ``replayed`` the :func:`~planner.plan.replay` of
         its actions with detours (else ``None``)."""
-        graph = self.graph
         gait = self.gait if self.heuristic else None
         rounds = 0
         replayed = None
@@ -434,11 +437,7 @@ class StableRotationPlanner(PlannerSettings):
                 result = None if actions is None else (actions, cost)
             else:
                 tree = self._tree(start) if start.resting else None  # made within the budget
-                search = self.query_type(
-                    self.rules, graph, bounds, use_heuristic=self.heuristic,
-                    max_expansions=self.max_expansions,
-                    time_budget=max(1e-3, deadline - time.perf_counter()), gait=gait,
-                ).whole_budget(self.max_expansions, self.time_budget)
+                search = self._search_within(self.query_type, bounds, self.heuristic, gait, deadline)
                 result = search.run(start, tree)
             if result is None or not self.rules.finger_detours:
                 break

@@ -236,15 +236,15 @@ class MicroHandEnv(gym.Env[ObsType, np.int64]):
         self._disturb_rng: np.random.Generator | None = None
         # the step and reset kernels bound to this env's argument types (its arrays keep them)
         self._restart_kernel = bind(ekern.restart, 0.0, self._st, self._fs, *self._refresh_tables,
-                                          self._mask_buf, self._obs_buf, self._step)
+                                    self._mask_buf, self._obs_buf, self._step)
         if self._disturbed:
             self._step_kernel = bind(ekern.step_disturbed, 0, self._st, self._fs, self._mask_buf,
-                                           self._obs_buf, *self._model, self._rules, self._step, self._dparams,
-                                           e.admissible, e.frames, self._obs_bound, self._draws, self._outcome,
-                                           self._noisy_buf)
+                                     self._obs_buf, *self._model, self._rules, self._step, self._dparams,
+                                     e.admissible, e.frames, self._obs_bound, self._draws, self._outcome,
+                                     self._noisy_buf)
         else:
             self._step_kernel = bind(ekern.step_quiet, 0, self._st, self._fs, self._mask_buf, self._obs_buf,
-                                           *self._model, self._rules, self._step)
+                                     *self._model, self._rules, self._step)
         self._restart(0.0)
 
     # -- public views ------------------------------------------------------------------------
