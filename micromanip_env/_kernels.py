@@ -44,7 +44,7 @@ _ENTRIES: dict = {}
 #: that its ``id`` is not reused. A record's arrays must keep their flags (a record is built
 #: once and not changed).
 _LAST: dict = {}
-_MANY_FIELDS = 8
+_MANY_FIELDS = 7
 _KEPT_PER_POSITION = 4
 _SCALARS = (bool, int, float, complex, np.bool_, np.integer, np.floating, np.complexfloating, type(None))
 
@@ -53,6 +53,11 @@ def _layout(value):
     """What fixes ``value``'s numba type, cheaply (:func:`call_compiled`): an array's dtype (its
     byte order and fields included), rank, contiguity, alignment and write flag; a tuple's class
     and fields; a typed container's type; a scalar's class; numba's own type of anything else."""
+    kind = type(value)
+    if kind is float or kind is bool:  # the common scalars first, by their exact class
+        return kind
+    if kind is int and -2**63 <= value < 2**63:
+        return kind
     if isinstance(value, np.ndarray):
         f = value.flags
         return value.dtype, value.ndim, f.c_contiguous, f.f_contiguous, f.aligned, f.writeable

@@ -12,6 +12,7 @@ plan is then replayed once through the lattice rules (:func:`~planner.plan.plan_
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import weakref
@@ -178,6 +179,16 @@ def memory_rates() -> tuple[float, float]:
     return _MEMORY_RATES[0]
 
 
+@functools.cache
+def no_gait_table() -> kernels.GaitTable:
+    """The kernels' placeholder gait table (``use_gait`` false: the one-edge heuristic), one
+    record for every query."""
+    return kernels.GaitTable(
+        use_gait=False, tri=np.zeros((1, 1), dtype=np.float32), pair=np.zeros((1, 1), dtype=np.float32),
+        pair_index=np.full((1, 1), -1, dtype=np.int64), pair_stop=np.zeros((1, 1), dtype=np.int64),
+        pair_run=np.zeros((1, 2), dtype=np.int64), offset_lo=0)
+
+
 class CompiledSearch(SearchQuery):
     """One query of the stable-rotation search, compiled (see the module docstring; parameters
     of :class:`~planner.query.SearchQuery`)."""
@@ -228,14 +239,7 @@ class CompiledSearch(SearchQuery):
 
     def _gait_table(self) -> kernels.GaitTable:
         """The gait table as the kernels read it (placeholders without one)."""
-        gait = self.gait
-        if gait is not None:
-            return kernels.GaitTable(use_gait=True, tri=gait.tri, pair=gait.pair, pair_index=gait.pair_index,
-                                     pair_stop=gait.pair_stop, pair_run=gait.pair_run, offset_lo=int(gait.offset_lo))
-        return kernels.GaitTable(
-            use_gait=False, tri=np.zeros((1, 1), dtype=np.float32), pair=np.zeros((1, 1), dtype=np.float32),
-            pair_index=np.full((1, 1), -1, dtype=np.int64), pair_stop=np.zeros((1, 1), dtype=np.int64),
-            pair_run=np.zeros((1, 2), dtype=np.int64), offset_lo=0)
+        return no_gait_table() if self.gait is None else self.gait.kernel_table
 
     def _lift_seeds(self, tree: RestingLifts, start: LatticeState) -> kernels.LiftSeeds:
         """The kernel's lift-state arguments from a closed-form resting phase with the gait table:

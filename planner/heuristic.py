@@ -34,6 +34,7 @@ tables when those are cached.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import math
@@ -47,7 +48,7 @@ from micromanip_env.lattice import LatticeRules
 from micromanip_env.tables import cache_path
 
 from . import _kernels
-from ._search_kernels import pair_runs
+from ._search_kernels import GaitTable, pair_runs
 from .graph import StableRotationGraph
 
 __all__ = ["GaitHeuristic", "chain_graph", "default_max_goal"]
@@ -231,6 +232,14 @@ class GaitHeuristic:
         return tri, pair_seed, pair, pair_index, pair_stop, pair_run
 
     # -- queries ---------------------------------------------------------------------------------
+    @functools.cached_property
+    def kernel_table(self) -> GaitTable:
+        """The table as the search kernels read it (:class:`~planner._search_kernels.GaitTable`),
+        one record for every query: :func:`~micromanip_env._kernels.call_compiled` then knows it
+        by its ``id``."""
+        return GaitTable(use_gait=True, tri=self.tri, pair=self.pair, pair_index=self.pair_index,
+                         pair_stop=self.pair_stop, pair_run=self.pair_run, offset_lo=int(self.offset_lo))
+
     def pair_row(self, node: int, park: int, entry: int) -> int:
         """The row of :attr:`pair` of 2-finger chain ``node`` with a finger parked at row
         ``park``, entered at position ``entry`` (the run of positions its rolling reaches from

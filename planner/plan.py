@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from micromanip_env.lattice import (
+    ATTACH,
+    DETACH,
     GOAL_EPS,
     GOAL_LIMIT,
     LIFT,
@@ -36,7 +38,7 @@ from ._search_kernels import MOVE_GOAL, MOVE_HATTACH, MOVE_HDETACH, MOVE_LIFT
 
 __all__ = [
     "GOAL_EPS", "MAX_GOAL", "Plan", "QueryBounds", "check_goal", "check_start", "empty_plan", "labelled_actions",
-    "no_plan", "plan_from_actions", "start_problem", "structural_reason",
+    "no_plan", "plan_from_actions", "replay_cost", "start_problem", "structural_reason",
 ]
 
 
@@ -250,6 +252,51 @@ def replay(rules: LatticeRules, start: LatticeState, actions: list[int],
         states.append(new)
         cost += c
     return states, cost
+
+
+def replay_cost(rules: LatticeRules, start: LatticeState, actions: list[int], theta_goal: float) -> float:
+    """The cost :func:`replay` gives ``actions`` found by a search, without its rule checks: the
+    same costs summed in the same order, ``inf`` where an attach has no path around the other
+    fingers (the one rule a search may have charged a lower bound for). The fingers and the
+    orientation are tracked as plain values; each action is taken to be legal otherwise, as the
+    searches make them. A plan with a rotation toward the goal before its last action goes
+    through :func:`replay`."""
+    n = rules.n_samples
+    contacts, parks = list(start.contacts), list(start.parks)
+    resting, k, theta = start.resting, start.k, start.theta
+    last = len(actions) - 1
+    cost = 0.0
+    for i, a in enumerate(actions):
+        if a >= ATTACH:
+            finger, sample = divmod(a - ATTACH, n)
+            row = rules.park_row(finger, parks[finger])
+            if rules.finger_detours:
+                places = [j if j is not None else n + rules.park_row(f, parks[f])
+                          for f, j in enumerate(contacts) if f != finger]
+                c = rules.exact_attach_cost(resting, row, sample, places[0], places[1])
+            else:
+                c = float((rules.attach_cost_resting if resting else rules.attach_cost_held)[row, sample])
+            if not math.isfinite(c):
+                return math.inf
+            contacts[finger], parks[finger] = sample, None
+        elif a >= DETACH:
+            finger = a - DETACH
+            contacts[finger], parks[finger] = None, contacts[finger]
+            c = rules.detach_cost
+        elif a == LIFT:
+            resting, c = False, 0.0
+        elif a == ROTATE_TO_GOAL:
+            if i != last:
+                return replay(rules, start, actions, theta_goal)[1]
+            c = rules.rotation_cost(float(theta_goal) - theta)
+        else:
+            direction = 1 if a == ROTATE_CCW else -1
+            contacts = list(rules.model._rolled(tuple(contacts), direction))
+            k += direction
+            theta = rules.theta_of(k)
+            c = rules.rotation_cost(rules.dtheta)
+        cost += c
+    return cost
 
 
 def plan_from_actions(

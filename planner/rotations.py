@@ -44,6 +44,7 @@ from .plan import (
     no_plan,
     plan_from_actions,
     replay,
+    replay_cost,
 )
 from .resting import (
     CompiledRestingPath,
@@ -364,7 +365,7 @@ class StableRotationPlanner(PlannerSettings):
         if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
         if self.rules.finger_detours:  # the actions are replayed to price their attaches
-            result, search, _, replayed = self._priced_search(theta_goal, start, bounds, {})
+            result, search, _, replayed = self._priced_search(theta_goal, start, bounds, {}, cost_only=True)
             if result is None:
                 if search.failure_reason().startswith("budget exhausted"):
                     self.oracle_stats["budget_exhausted"] += 1
@@ -420,10 +421,12 @@ class StableRotationPlanner(PlannerSettings):
         stats["seconds"] = time.perf_counter() - t0  # the whole query: search, labelling and replay
         return plan
 
-    def _priced_search(self, theta_goal: float, start: LatticeState, bounds, stats: dict) -> tuple:
+    def _priced_search(self, theta_goal: float, start: LatticeState, bounds, stats: dict,
+                       cost_only: bool = False) -> tuple:
         """One query's search: ``(result, search, rounds, replayed)``, ``result`` the
         ``(actions, cost)`` found or ``None``, ``replayed`` the :func:`~planner.plan.replay` of
-        its actions with detours (else ``None``)."""
+        its actions with detours (else ``None``; with ``cost_only``, ``(None, cost)`` from
+        :func:`~planner.plan.replay_cost`, the oracle's, which skips the rule checks)."""
         gait = self.gait if self.heuristic else None
         rounds = 0
         replayed = None
@@ -445,7 +448,8 @@ class StableRotationPlanner(PlannerSettings):
             # fingers; where one costs more than the search charged, its exact cost is now
             # in rules.detours, the resting trees grown with the lower bound go, and the
             # query searches again
-            replayed = replay(self.rules, start, result[0], float(theta_goal))
+            replayed = (None, replay_cost(self.rules, start, result[0], float(theta_goal))) if cost_only else \
+                replay(self.rules, start, result[0], float(theta_goal))
             if replayed[1] <= result[1] * (1 + 1e-9) + 1e-9:
                 break
             self._trees.clear()

@@ -213,6 +213,8 @@ def test_call_compiled_agrees_with_the_dispatcher_for_every_layout():
     assert _kernels.call_compiled(_weighted, frozen, 0.5) == _weighted(frozen, 0.5)
     layouts = {key[1] for key in _kernels._ENTRIES if key[0] is _weighted}
     assert len(layouts) == 4  # float64, float32, int extra, read-only h
+    assert _kernels.call_compiled(_weighted, rec, True) == _weighted(rec, True)  # a bool is not an int
+    assert len({key[1] for key in _kernels._ENTRIES if key[0] is _weighted}) == 5
     for _ in range(6):  # fresh records: the last few kept per argument position
         fresh = _record(scale=1.0)
         assert _kernels.call_compiled(_weighted, fresh, 0.0) == 40.0

@@ -12,11 +12,11 @@ from hypothesis import given, seed, settings
 from hypothesis import strategies as st
 from reference_search import ReferencePlanner
 
-from micromanip_env.lattice import LatticeRules, LatticeState
+from micromanip_env.lattice import ROTATE_TO_GOAL, LatticeRules, LatticeState, attach_action
 from planner import StableGraspPlanner, StableRotationPlanner
 from planner.bench import random_walk_starts as random_walk_states
 from planner.graph import StableRotationGraph
-from planner.plan import labelled_actions
+from planner.plan import labelled_actions, replay, replay_cost
 from planner.resting import (
     CompiledRestingPath,
     CompiledRestingTree,
@@ -403,6 +403,38 @@ def test_oracle_matches_plan_costs():
     np.testing.assert_allclose(planner.cost_to_go(states[:3], 1.0), [planner.plan(1.0, s).cost for s in states[:3]])
     with pytest.raises(ValueError, match="goals"):
         planner.cost_to_go(states[:3], [1.0, 2.0])
+
+
+@pytest.mark.parametrize("detours", [True, False])
+def test_replay_cost_is_the_cost_of_the_replay(model, detours):
+    """The oracle's :func:`~planner.plan.replay_cost` (no rule checks) gives the cost of the full
+    :func:`~planner.plan.replay`, bit for bit, on the plans of random-walk starts; ``inf`` for
+    an attach that has no path around the other fingers; a rotation toward the goal before the
+    last action goes through the replay."""
+    planner = StableRotationPlanner(model, detours=detours)
+    rules = planner.rules
+    starts = random_walk_states(rules, np.random.default_rng(31), episodes=14)[:50]
+    compared = 0
+    for state, goal in starts:
+        plan = planner.plan(goal, start=state)
+        if plan.found:
+            cost = replay_cost(rules, state, plan.actions, goal)
+            assert cost == replay(rules, state, plan.actions, goal)[1] == plan.cost
+            compared += 1
+    assert compared >= 30
+    if detours:  # attaches the tabulated paths allow and the other fingers block
+        rng, n, blocked = np.random.default_rng(5), rules.n_samples, 0
+        while blocked < 5:
+            resting = bool(rng.integers(2))
+            contacts = (None, *(int(j) for j in rng.choice(n, 2, replace=False)))
+            state = LatticeState(0, contacts, (int(rng.integers(-1, n)), None, None), resting, 0.0)
+            for j in np.flatnonzero(rules._tabulated_attach_mask(state, 0) & ~rules.attach_mask(state, 0))[:1]:
+                a = attach_action(0, int(j), n)
+                assert replay_cost(rules, state, [a], 0.5) == replay(rules, state, [a], 0.5)[1] == math.inf
+                blocked += 1
+    held = next(s for s, _ in starts if not s.resting)
+    actions = [ROTATE_TO_GOAL, ROTATE_TO_GOAL]
+    assert replay_cost(rules, held, actions, 0.5) == replay(rules, held, actions, 0.5)[1]
 
 
 def test_lift_select_kernel_matches_seed_orders(model):
