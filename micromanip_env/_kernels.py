@@ -44,7 +44,7 @@ _ENTRIES: dict = {}
 #: that its ``id`` is not reused. A record's arrays must keep their flags (a record is built
 #: once and not changed).
 _LAST: dict = {}
-_MANY_FIELDS = 7
+_MANY_FIELDS = 8
 _KEPT_PER_POSITION = 4
 _SCALARS = (bool, int, float, complex, np.bool_, np.integer, np.floating, np.complexfloating, type(None))
 

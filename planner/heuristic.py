@@ -235,8 +235,7 @@ class GaitHeuristic:
     @functools.cached_property
     def kernel_table(self) -> GaitTable:
         """The table as the search kernels read it (:class:`~planner._search_kernels.GaitTable`),
-        one record for every query: :func:`~micromanip_env._kernels.call_compiled` then knows it
-        by its ``id``."""
+        one record for every query."""
         return GaitTable(use_gait=True, tri=self.tri, pair=self.pair, pair_index=self.pair_index,
                          pair_stop=self.pair_stop, pair_run=self.pair_run, offset_lo=int(self.offset_lo))
 

@@ -12,7 +12,7 @@ env's action 3), however many lattice steps of one stable rotation it spans.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -192,7 +192,8 @@ def _check_resting(rules: LatticeRules, start: LatticeState, contacts: tuple) ->
 def check_start(rules: LatticeRules, start: LatticeState | None, theta_goal: float) -> LatticeState:
     """Validate a start state (``None``: the rest start); raises ``ValueError`` if it is not a
     lattice configuration the rules can reach. A held start may lie off the lattice only when it
-    is already at the goal (the end of a plan)."""
+    is already at the goal (the end of a plan); a θ within 1e-9 of ``k·dθ`` is taken at ``k·dθ``
+    (the searches work on the lattice index, and the plan's costs follow it)."""
     if start is None:
         return rules.initial_state()
     if not isinstance(start, LatticeState):
@@ -218,6 +219,8 @@ def check_start(rules: LatticeRules, start: LatticeState | None, theta_goal: flo
             f"start θ = {start.theta!r} is not the lattice orientation k·dθ = {start.k * rules.dtheta!r}; "
             "plans start from lattice states"
         )
+    if not off_lattice and start.theta != rules.theta_of(start.k):  # within 1e-9 of it: taken there
+        start = replace(start, theta=rules.theta_of(start.k))
     return start
 
 
@@ -259,8 +262,9 @@ def replay_cost(rules: LatticeRules, start: LatticeState, actions: list[int], th
     same costs summed in the same order, ``inf`` where an attach has no path around the other
     fingers (the one rule a search may have charged a lower bound for). The fingers and the
     orientation are tracked as plain values; each action is taken to be legal otherwise, as the
-    searches make them. A plan with a rotation toward the goal before its last action goes
-    through :func:`replay`."""
+    searches make them, and the closing rotation toward the goal ends where
+    :meth:`~micromanip_env.lattice.LatticeRules.rotate_toward` ends it. A plan with a rotation
+    toward the goal before its last action goes through :func:`replay`."""
     n = rules.n_samples
     contacts, parks = list(start.contacts), list(start.parks)
     resting, k, theta = start.resting, start.k, start.theta
@@ -285,10 +289,15 @@ def replay_cost(rules: LatticeRules, start: LatticeState, actions: list[int], th
             c = rules.detach_cost
         elif a == LIFT:
             resting, c = False, 0.0
-        elif a == ROTATE_TO_GOAL:
+        elif a == ROTATE_TO_GOAL:  # where it stops, as the replay finds it (at the goal, or at the
+            # grasp's last step where the goal lies a rounding error past it)
             if i != last:
                 return replay(rules, start, actions, theta_goal)[1]
-            c = rules.rotation_cost(float(theta_goal) - theta)
+            state = LatticeState(k, tuple(contacts), tuple(parks), resting, theta)  # type: ignore[arg-type]
+            end = rules.rotate_toward(state, theta_goal)
+            if end is None:
+                return math.inf
+            c = rules.rotation_cost(end.theta - theta)
         else:
             direction = 1 if a == ROTATE_CCW else -1
             contacts = list(rules.model._rolled(tuple(contacts), direction))

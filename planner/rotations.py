@@ -364,7 +364,7 @@ class StableRotationPlanner(PlannerSettings):
         start, bounds = query
         if self.query_type is not CompiledSearch:
             return float(self.plan(theta_goal, start).cost)
-        if self.rules.finger_detours:  # the actions are replayed to price their attaches
+        if self.rules.finger_detours:  # the actions' costs are summed to price their attaches
             result, search, _, replayed = self._priced_search(theta_goal, start, bounds, {}, cost_only=True)
             if result is None:
                 if search.failure_reason().startswith("budget exhausted"):

@@ -4,7 +4,9 @@ the resting tree and against the stable-grasp baseline, and the checks of bad qu
 
 from __future__ import annotations
 
+import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -435,6 +437,50 @@ def test_replay_cost_is_the_cost_of_the_replay(model, detours):
     held = next(s for s, _ in starts if not s.resting)
     actions = [ROTATE_TO_GOAL, ROTATE_TO_GOAL]
     assert replay_cost(rules, held, actions, 0.5) == replay(rules, held, actions, 0.5)[1]
+
+
+@pytest.mark.parametrize("detours", [True, False])
+def test_replay_cost_where_the_closing_rotation_stops_at_the_last_step(detours):
+    """A goal a rounding error past the last step a grasp rolls to counts as reached there: the
+    closing rotation stops at that step, and :func:`~planner.plan.replay_cost` charges the
+    rotation to it, as the replay does (it once charged the rotation to the goal)."""
+    planner = StableRotationPlanner(small_model("b", 20), detours=detours)
+    rules = planner.rules
+    starts = random_walk_states(rules, np.random.default_rng(31), episodes=14)[:50]
+    ends = 0
+    for (state, _), direction in itertools.product(starts, (1, -1)):
+        if state.resting or state.n_contacts < 2 or not rules.can_roll(state, direction):
+            continue
+        end = state
+        while rules.can_roll(end, direction):
+            end = rules._rolled(end, direction)
+        goal = float(np.nextafter(end.k * rules.dtheta, direction * math.inf))
+        plan = planner.plan(goal, start=state)
+        if plan.found and plan.actions[-1] == ROTATE_TO_GOAL:
+            assert replay_cost(rules, state, plan.actions, goal) == plan.cost
+            # the oracle sums the same costs with detours; without, it reads the kernel's sum
+            assert planner.cost_to_go([state], goal)[0] == pytest.approx(plan.cost, rel=0 if detours else 1e-12)
+            ends += 1
+    assert ends
+
+
+def test_a_start_within_a_rounding_error_of_the_lattice_is_taken_on_it():
+    """A held start whose θ lies within 1e-9 of ``k·dθ`` plans from ``k·dθ``: the same plan and
+    cost as from the lattice state, and the oracle's cost (it once raised "replayed cost …
+    differs from the searched cost")."""
+    planner = StableRotationPlanner(small_model("b", 20))
+    rules = planner.rules
+    starts = [(s, g) for s, g in random_walk_states(rules, np.random.default_rng(7), episodes=20) if not s.resting]
+    compared = 0
+    for state, goal in starts[:25]:
+        near = replace(state, theta=state.theta + 7e-10)
+        plan, want = planner.plan(goal, start=near), planner.plan(goal, start=state)
+        assert plan.found == want.found and plan.cost == want.cost and plan.actions == want.actions
+        assert planner.cost_to_go([near], goal)[0] == want.cost
+        if plan.found:
+            assert plan.states[0].theta == state.theta
+            compared += 1
+    assert compared >= 5
 
 
 def test_lift_select_kernel_matches_seed_orders(model):
