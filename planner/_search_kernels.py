@@ -990,7 +990,8 @@ def lift_pair_part(part: float, gr: HeldGraph, gt: GaitTable, node: int, park: i
 def lift_select(
     lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, clear: np.ndarray, rest: np.ndarray,
     detach_cost: float, values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
-    pair_out_cost: np.ndarray, n_samples: int, d: int, take: int, group_start: np.ndarray, group_s0: np.ndarray,
+    pair_out_cost: np.ndarray, n_samples: int, d: int, take: int, tight: bool, group_start: np.ndarray,
+    group_s0: np.ndarray,
     group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray, repark: bool,
     accessible: np.ndarray, clear_rest: np.ndarray, gr: HeldGraph, gt: GaitTable, memo: Dict,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
@@ -1009,6 +1010,14 @@ def lift_select(
     ``group_extra``) by the same bound over the run; the runs of least bound go first (they
     fill the heap with good rows), which changes nothing in what is chosen.
 
+    A row's chain holds the goal where ``−pos − 1 ≤ d ≤ length − 1 − pos`` (:func:`seed_orders`'
+    test, which also holds goals on the lattice indices ``d`` and ``d + 1``), or with ``tight``
+    where ``−pos ≤ d ≤ length − 2 − pos``: the search's test for a goal strictly inside
+    ``(d, d + 1)`` (more than its rounding from both ends). The tight bounds are the search's own
+    ``f`` at the lift state: a row whose chain cannot reach the goal is left out where its gait
+    value is ``inf`` (with the loose test such rows entered the selection at their cost ``g``,
+    and a search from a start without a plan asked for 8× more lift states round after round).
+
     With ``repark``, the 2-finger lift states whose free finger was parked again also take part
     (:func:`repark_costs`): row ``n3 + 3·n2 + p·l + s`` is 2-finger grasp ``p`` with the free
     finger parked behind sample ``s`` (``accessible[s]`` and ``clear_rest[s]``: it attached
@@ -1020,6 +1029,7 @@ def lift_select(
     """
     n3, n2 = lift3.shape[0], lift2.shape[0]
     l = rest.shape[1]
+    cut = 1 if tight else 0
     to = finger_costs(rows, contact, clear, rest, detach_cost)  # to[f, t]: finger f to sample t
     low = np.empty(l)  # the least finger cost per sample, a little under (a lower bound of each term)
     for t in range(l):
@@ -1051,7 +1061,7 @@ def lift_select(
             continue  # no row of the run can enter the heap
         for i in range(group_start[k], group_start[k + 1]):
             t = np.float64(values[i])
-            covered = -pos[i] - 1 <= d <= length[i] - 1 - pos[i]
+            covered = -pos[i] - 1 + cut <= d <= length[i] - 1 - pos[i] - cut
             extra = 0.0 if covered else (t if t > detach_cost else detach_cost)
             s0, s1, s2 = lift3[i, 0], lift3[i, 1], lift3[i, 2]
             if len(heap) > take and ((low[s0] + low[s1]) + low[s2]) + extra > -heap[0][0]:
@@ -1080,7 +1090,7 @@ def lift_select(
         t = np.float64(by_slot[slot, r])
         one = pair_out_cost[node[i], park]
         bnd = g
-        if not (-pos[i] - 1 <= d <= length[i] - 1 - pos[i]):
+        if not (-pos[i] - 1 + cut <= d <= length[i] - 1 - pos[i] - cut):
             part = t if t > one else one
             if park < n_samples and not (len(heap) > take and g + part > -heap[0][0]):
                 part = lift_pair_part(part, gr, gt, node[i], park, pos[i], d, memo)
@@ -1101,7 +1111,7 @@ def lift_select(
             lb = min(others[0] + reach_min[0], others[1] + reach_min[1], others[2] + reach_min[2])
             if not np.isfinite(lb):
                 continue
-            covered = -pos[i2] - 1 <= d <= length[i2] - 1 - pos[i2]
+            covered = -pos[i2] - 1 + cut <= d <= length[i2] - 1 - pos[i2] - cut
             t = np.float64(by_slot[3, 3 * p])
             if not covered:
                 lb += t if t > 0.0 else 0.0  # max(t, one edge) ≥ max(t, 0)

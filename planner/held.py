@@ -35,6 +35,9 @@ from .resting import SELECTED_KEPT, RestingLifts, RestingTree, lift_grasps, rest
 __all__ = ["CompiledSearch", "gait_offsets", "seed_columns", "seed_orders"]
 
 _MAX_RERUNS = 64  #: resting-tree growth rounds per query (each grows the tree past the need)
+#: a goal this far (rad) from both lattice indices around it is held exactly where the search's
+#: test says (:func:`~planner._search_kernels.lift_select`'s ``tight``): far above its rounding
+_INSIDE_CELL = 1e-9
 _MEMORY_RATES: list[tuple[float, float]] = []
 
 
@@ -252,16 +255,21 @@ class CompiledSearch(SearchQuery):
         d = self.goal_index - start.k
         values, by_slot, group_extra = lift_gait_row(graph, gait, d)
         lifts, groups = tree.lifts, lift_groups(graph)
-        known_select = tree.selected.get((d, self.lift_take))
+        # the search's own test of which chains hold the goal, where the goal lies well inside
+        # its lattice cell (else the test that also holds a goal on either end of it)
+        theta, dtheta = self.bounds.theta_goal, self.bounds.dtheta
+        tight = min(theta - self.goal_index * dtheta, (self.goal_index + 1) * dtheta - theta) > _INSIDE_CELL
+        key = (d, self.lift_take, tight)
+        known_select = tree.selected.get(key)
         if known_select is None:
             while len(tree.selected) >= SELECTED_KEPT:
                 tree.selected.pop(next(iter(tree.selected)))
-            known_select = tree.selected[(d, self.lift_take)] = call_compiled(
+            known_select = tree.selected[key] = call_compiled(
                 kernels.lift_select,
                 lifts["tri3"], lifts["pair2"], tree.rows, tree.contact, tree.clear, rules.attach_cost_resting,
                 rules.detach_cost,
                 values, by_slot, lifts["node"], lifts["pos"], lifts["length"], graph.pair_out_cost, rules.n_samples,
-                d, self.lift_take, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra,
+                d, self.lift_take, tight, groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra,
                 tree.reparks, rules.tables.accessible, rules.detach_clear_resting, graph.kernel_arrays,
                 self._gait_table(), lookahead_memo(graph, gait))
         chosen, g, lower, park, nxt = known_select

@@ -735,10 +735,10 @@ class RestingLifts:
         #: lift state rows whose straight moves have no legal order, searched with the obstacles
         #: (:class:`RestingPath`): ``row -> (cost or lower bound so far, resting moves or None)``
         self.overrides: dict[int, tuple[float, list[tuple] | None]] = {}
-        #: :func:`planner._search_kernels.lift_select`'s answers per ``(goal offset, count)``: they
+        #: :func:`planner._search_kernels.lift_select`'s answers per ``(goal offset, count, tight)``: they
         #: read the closed form's costs and the gait table, not the overrides (at most
         #: :data:`SELECTED_KEPT`, the oldest dropped first)
-        self.selected: dict[tuple[int, int], tuple] = {}
+        self.selected: dict[tuple[int, int, bool], tuple] = {}
         #: their searches, kept to run on
         self.paths: dict[int, RestingPath] = {}
         present, parks = root

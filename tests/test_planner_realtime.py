@@ -483,10 +483,12 @@ def test_a_start_within_a_rounding_error_of_the_lattice_is_taken_on_it():
     assert compared >= 5
 
 
-def test_lift_select_kernel_matches_seed_orders(model):
+@pytest.mark.parametrize("tight", [False, True])
+def test_lift_select_kernel_matches_seed_orders(model, tight):
     """:func:`lift_select` (one pass, the least bounds; rows and runs of rows passed over by a
     lower bound of their bound) against :func:`seed_orders` (all lift states sorted by bound)
-    and the closed-form costs."""
+    and the closed-form costs; with ``tight``, the search's own test of which chains hold a goal
+    inside the cell (``seed_orders`` reads it with each position one less and length two less)."""
     from planner import _search_kernels as kernels
     from planner.held import lift_gait_row, lift_groups
 
@@ -502,15 +504,17 @@ def test_lift_select_kernel_matches_seed_orders(model):
         pair_node = np.where(full["tri"], 0, full["node"])
         table = kernels.seed_table_values(gait.tri, gait.pair_seed, full["tri"], np.where(full["tri"], full["node"], 0),
                                           pair_node, full["slot"], full["pos"], d, 1, gait.offset_lo)
-        _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
-        idx, bound, up = _refined_orders(full, idx, bound, gait, graph, d)
+        cut = int(tight)
+        _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"] - cut,
+                                            full["length"] - 2 * cut, d)
+        idx, bound, up = _refined_orders(full, idx, bound, gait, graph, d, tight)
         raised += up
         for take in (1, 10, 64, len(full["g"])):
             rows, g, lower, park, nxt = kernels.lift_select(
                 lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, lifts.clear,
                 rules.attach_cost_resting,
                 rules.detach_cost, values, by_slot, lifts.lifts["node"], lifts.lifts["pos"], lifts.lifts["length"],
-                graph.pair_out_cost, rules.n_samples, d, take, groups["start"], groups["s0"], groups["s1"],
+                graph.pair_out_cost, rules.n_samples, d, take, tight, groups["start"], groups["s0"], groups["s1"],
                 groups["s2_min"], group_extra, False, rules.tables.accessible, rules.detach_clear_resting,
                 *_gait_args(gait, graph))
             assert rows.tolist() == idx[:take].tolist()
@@ -553,7 +557,7 @@ def _pair_part(gait, graph, part: float, node: int, park: int, pos: int, d: int)
     return max(part, exact)
 
 
-def _refined_orders(full, idx, bound, gait, graph, d) -> tuple[np.ndarray, np.ndarray, int]:
+def _refined_orders(full, idx, bound, gait, graph, d, tight=False) -> tuple[np.ndarray, np.ndarray, int]:
     """:func:`seed_orders`' order and bounds with the 2-finger rows parked behind a sample read
     as :func:`_pair_part` reads them (what :func:`lift_select` does), and how many it raised."""
     l = graph.rules.n_samples
@@ -563,7 +567,7 @@ def _refined_orders(full, idx, bound, gait, graph, d) -> tuple[np.ndarray, np.nd
         if full["tri"][r] or full["park"][r] >= l:
             continue
         pos, length = int(full["pos"][r]), int(full["length"][r])
-        if -pos - 1 <= d <= length - 1 - pos:
+        if -pos - 1 + tight <= d <= length - 1 - pos - tight:
             continue
         slot_value = float(gait.pair_seed[full["node"][r], 3, d + pos - int(gait.offset_lo)]) \
             if 0 <= d + pos - int(gait.offset_lo) < gait.pair_seed.shape[2] else 0.0
@@ -576,7 +580,8 @@ def _refined_orders(full, idx, bound, gait, graph, d) -> tuple[np.ndarray, np.nd
     return idx[order], bound[order], raised
 
 
-def _repark_bounds(lifts: RestingLifts, graph, gait, by_slot: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+def _repark_bounds(lifts: RestingLifts, graph, gait, by_slot: np.ndarray, d: int,
+                   tight: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Plain numpy twin of :func:`planner._search_kernels.lift_select`'s re-parked lift states:
     per row ``n3 + 3·n2 + p·l + s`` its cost (the two other fingers' straight moves to grasp
     ``p``, the free finger's straight move to ``s`` and its back-off) and its ``f`` bound (the
@@ -605,7 +610,7 @@ def _repark_bounds(lifts: RestingLifts, graph, gait, by_slot: np.ndarray, d: int
     n3 = len(lifts.lifts["tri3"])
     first = n3 + 3 * np.arange(len(pair))
     pos, length, node = lifts.lifts["pos"][first], lifts.lifts["length"][first], lifts.lifts["node"][first]
-    covered = (-pos - 1 <= d) & (d <= length - 1 - pos)
+    covered = (-pos - 1 + tight <= d) & (d <= length - 1 - pos - tight)
     t = by_slot[3, 3 * np.arange(len(pair))].astype(np.float64)
     part = np.maximum(t[:, None], graph.pair_out_cost[node][:, :l])
     for p, s in zip(*np.nonzero(np.isfinite(g) & ~covered[:, None]), strict=True):
@@ -614,7 +619,8 @@ def _repark_bounds(lifts: RestingLifts, graph, gait, by_slot: np.ndarray, d: int
     return g.ravel(), bound.ravel()
 
 
-def test_lift_select_reparks_match_their_numpy_twin(model):
+@pytest.mark.parametrize("tight", [False, True])
+def test_lift_select_reparks_match_their_numpy_twin(model, tight):
     """With the re-parked lift states (a free finger parked again behind a sample, the resting
     phase's lower bounds from a start where fingers can meet), :func:`lift_select` chooses the
     least bounds over the closed form's rows and the re-parked ones, as a plain numpy
@@ -635,9 +641,11 @@ def test_lift_select_reparks_match_their_numpy_twin(model):
         table = kernels.seed_table_values(gait.tri, gait.pair_seed, full["tri"], np.where(full["tri"], full["node"], 0),
                                           np.where(full["tri"], 0, full["node"]), full["slot"], full["pos"], d, 1,
                                           gait.offset_lo)
-        _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"], full["length"], d)
-        idx, bound, _ = _refined_orders(full, idx, bound, gait, graph, d)
-        g_re, b_re = _repark_bounds(lifts, graph, gait, by_slot, d)
+        cut = int(tight)
+        _, idx, bound = kernels.seed_orders(table, full["g"], full["out"], full["pos"] - cut,
+                                            full["length"] - 2 * cut, d)
+        idx, bound, _ = _refined_orders(full, idx, bound, gait, graph, d, tight)
+        g_re, b_re = _repark_bounds(lifts, graph, gait, by_slot, d, tight)
         keep = np.isfinite(b_re)
         all_rows = np.concatenate([idx, lifts.repark_base + np.flatnonzero(keep)])
         all_bounds = np.concatenate([bound, b_re[keep]])
@@ -649,7 +657,7 @@ def test_lift_select_reparks_match_their_numpy_twin(model):
             rows, g, lower, park, nxt = kernels.lift_select(
                 lifts.lifts["tri3"], lifts.lifts["pair2"], lifts.rows, lifts.contact, lifts.clear,
                 rules.attach_cost_resting, rules.detach_cost, values, by_slot, lifts.lifts["node"],
-                lifts.lifts["pos"], lifts.lifts["length"], graph.pair_out_cost, rules.n_samples, d, take,
+                lifts.lifts["pos"], lifts.lifts["length"], graph.pair_out_cost, rules.n_samples, d, take, tight,
                 groups["start"], groups["s0"], groups["s1"], groups["s2_min"], group_extra, True,
                 rules.tables.accessible, rules.detach_clear_resting, *_gait_args(gait, graph))
             assert rows.tolist() == all_rows[:take].tolist()
@@ -704,6 +712,24 @@ def test_oracle_from_the_rest_start_matches_plans(model, detours):
     assert found.sum() >= 3
     closed_form = planner.graph.resting_is_simple(resting_root(planner.rules, rest)) and not detours
     assert closed_form == (planner._rest_lifts is not None)
+
+
+def test_a_resting_start_without_a_plan_is_settled_in_one_search(models):
+    """From resting starts of c without a plan (goals inside their lattice cell), the lift
+    states whose chains cannot reach the goal are left out of the selection: the bounded
+    search's "no plan" comes from one run of the held search, where it took three or four (each
+    asking for 8× more lift states, ~5–11 ms). (The costs, no-plan verdicts included, are
+    compared with plain Dijkstra and the planner without the gait table in the tests above.)"""
+    planner = StableRotationPlanner(models["c"])
+    starts = [(s, g) for s, g in random_walk_states(planner.rules, np.random.default_rng(3), episodes=50)[:200]
+              if s.resting]
+    verdicts = 0
+    for state, goal in starts:
+        plan = planner.plan(goal, start=state)
+        if not plan.found and plan.stats.get("bounded_search") == "no plan":
+            assert plan.stats["kernel_runs"] == 1
+            verdicts += 1
+    assert verdicts >= 10
 
 
 def test_bounded_search_hands_far_off_starts_to_the_resting_tree(models):
