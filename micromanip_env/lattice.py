@@ -437,12 +437,15 @@ class LatticeRules:
 
     def _roll_clear(self, state: LatticeState, direction: int) -> bool:
         """After one rolling step no contact finger is within ``2r`` of a parked finger."""
-        parked = self._free_places(state)
+        return self._contacts_clear(state.contacts, self._free_places(state), direction)
+
+    def _contacts_clear(self, contacts: Grasp, parked: list[int], direction: int) -> bool:
+        """:meth:`_roll_clear` of ``contacts`` with the fingers parked at places ``parked``."""
         if not parked:
             return True
         l = self.n_samples
         near = self.near
-        return not any(near[(j - direction) % l, q] & CLOSE for j in state.contacts if j is not None for q in parked)
+        return not any(near[(j - direction) % l, q] & CLOSE for j in contacts if j is not None for q in parked)
 
     def _rolled(self, state: LatticeState, direction: int) -> LatticeState:
         k = state.k + direction
@@ -453,21 +456,21 @@ class LatticeRules:
         at the lattice limit toward it; ``None`` if the object cannot turn toward it at all."""
         if state.resting or state.n_contacts < 2:
             return None
-        cur = state
-        delta = theta_goal - cur.theta
+        delta = theta_goal - state.theta
         if abs(delta) <= GOAL_EPS:
             return None
         direction = 1 if delta > 0 else -1
-        moved = False
+        parked = self._free_places(state)  # the parks stay while the object rolls
+        contacts, k, theta = state.contacts, state.k, state.theta
         for _ in range(self.n_samples + 1):
-            remaining = direction * (theta_goal - cur.theta)
-            if not self._contacts_can_roll(cur.contacts, direction) or not self._roll_clear(cur, direction):
+            if not (self._contacts_can_roll(contacts, direction)
+                    and self._contacts_clear(contacts, parked, direction)):
                 break
-            if remaining <= self.dtheta:
-                return replace(cur, theta=float(theta_goal))
-            cur = self._rolled(cur, direction)
-            moved = True
-        return cur if moved else None
+            if direction * (theta_goal - theta) <= self.dtheta:
+                return LatticeState(k, contacts, state.parks, False, float(theta_goal))
+            k += direction
+            contacts, theta = self.model._rolled(contacts, direction), self.theta_of(k)
+        return None if k == state.k else LatticeState(k, contacts, state.parks, False, theta)
 
     def is_legal(self, state: LatticeState, action: int, theta_goal: float) -> bool:
         try:

@@ -991,8 +991,7 @@ def lift_select(
     lift3: np.ndarray, lift2: np.ndarray, rows: np.ndarray, contact: np.ndarray, clear: np.ndarray, rest: np.ndarray,
     detach_cost: float, values: np.ndarray, by_slot: np.ndarray, node: np.ndarray, pos: np.ndarray, length: np.ndarray,
     pair_out_cost: np.ndarray, n_samples: int, d: int, take: int, tight: bool, group_start: np.ndarray,
-    group_s0: np.ndarray,
-    group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray, repark: bool,
+    group_s0: np.ndarray, group_s1: np.ndarray, group_s2_min: np.ndarray, group_extra: np.ndarray, repark: bool,
     accessible: np.ndarray, clear_rest: np.ndarray, gr: HeldGraph, gt: GaitTable, memo: Dict,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """The ``take`` lift states of least ``f`` bound from one resting start, in one pass:

@@ -265,21 +265,18 @@ def replay_cost(rules: LatticeRules, start: LatticeState, actions: list[int], th
     searches make them, and the closing rotation toward the goal ends where
     :meth:`~micromanip_env.lattice.LatticeRules.rotate_toward` ends it. A plan with a rotation
     toward the goal before its last action goes through :func:`replay`."""
-    n = rules.n_samples
     contacts, parks = list(start.contacts), list(start.parks)
     resting, k, theta = start.resting, start.k, start.theta
+
+    def state() -> LatticeState:
+        return LatticeState(k, tuple(contacts), tuple(parks), resting, theta)  # type: ignore[arg-type]
+
     last = len(actions) - 1
     cost = 0.0
     for i, a in enumerate(actions):
         if a >= ATTACH:
-            finger, sample = divmod(a - ATTACH, n)
-            row = rules.park_row(finger, parks[finger])
-            if rules.finger_detours:
-                places = [j if j is not None else n + rules.park_row(f, parks[f])
-                          for f, j in enumerate(contacts) if f != finger]
-                c = rules.exact_attach_cost(resting, row, sample, places[0], places[1])
-            else:
-                c = float((rules.attach_cost_resting if resting else rules.attach_cost_held)[row, sample])
+            finger, sample = divmod(a - ATTACH, rules.n_samples)
+            c = rules.attach_cost(state(), finger, sample)
             if not math.isfinite(c):
                 return math.inf
             contacts[finger], parks[finger] = sample, None
@@ -293,8 +290,7 @@ def replay_cost(rules: LatticeRules, start: LatticeState, actions: list[int], th
             # grasp's last step where the goal lies a rounding error past it)
             if i != last:
                 return replay(rules, start, actions, theta_goal)[1]
-            state = LatticeState(k, tuple(contacts), tuple(parks), resting, theta)  # type: ignore[arg-type]
-            end = rules.rotate_toward(state, theta_goal)
+            end = rules.rotate_toward(state(), theta_goal)
             if end is None:
                 return math.inf
             c = rules.rotation_cost(end.theta - theta)

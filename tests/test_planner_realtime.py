@@ -528,13 +528,9 @@ def test_lift_select_kernel_matches_seed_orders(model, tight):
 
 def _gait_args(gait, graph) -> tuple:
     """:func:`planner._search_kernels.lift_select`'s graph and gait-table arguments."""
-    from planner import _search_kernels as kernels
     from planner.held import lookahead_memo
 
-    return graph.kernel_arrays, kernels.GaitTable(use_gait=True, tri=gait.tri, pair=gait.pair,
-                                                  pair_index=gait.pair_index, pair_stop=gait.pair_stop,
-                                                  pair_run=gait.pair_run, offset_lo=int(gait.offset_lo)), \
-        lookahead_memo(graph, gait)
+    return graph.kernel_arrays, gait.kernel_table, lookahead_memo(graph, gait)
 
 
 def _pair_part(gait, graph, part: float, node: int, park: int, pos: int, d: int) -> float:
