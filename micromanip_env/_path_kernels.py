@@ -955,25 +955,49 @@ def _improve(keys, vals, size, edges, radius, floor, use_floor, centres, limit2,
 
 
 @njit
+def _mark_met(centres, limit2, ax, ay, via, bx, by, used):
+    """Mark in ``used`` every centre the polyline ``A, via…, B`` passes within ``2r`` of
+    (squared distance below ``limit2``); returns how many were newly marked."""
+    added = 0
+    for c in range(centres.shape[0]):
+        if used[c]:
+            continue
+        one = centres[c:c + 1]
+        x, y = ax, ay
+        for k in range(via.shape[0] + 1):
+            nx, ny = (via[k, 0], via[k, 1]) if k < via.shape[0] else (bx, by)
+            if not _clear_of(one, limit2, x, y, nx, ny):
+                used[c] = True
+                added += 1
+                break
+            x, y = nx, ny
+    return added
+
+
+@njit
 def finger_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
                 ax, ay, bx, by, centres, step):
-    """:func:`detour_path` where the part-only path passes within ``2r`` of one of ``centres``;
-    the part-only path (it is then the shortest) where it keeps that distance."""
+    """The shortest path from ``A`` to ``B`` that keeps the part rule and ``2r`` from every one of
+    ``centres``: the part-only path where it keeps that distance, else :func:`detour_path` around
+    the fingers that path meets, and again around those and the ones each new path meets, until
+    a path keeps clear of all of them. A path around some of the fingers is no longer than the
+    shortest around all of them (fewer obstacles), so the first one that keeps clear of the rest
+    is that shortest path. Most detours meet one finger and are searched around its polygon
+    alone (``micromanip bench model``: 0.50 against 0.69 ms per held attach of c)."""
     none = np.zeros((0, 2))
     via, length = detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
                               ax, ay, bx, by, none, step)
-    if length == np.inf or centres.shape[0] == 0:
+    n = centres.shape[0]
+    if length == np.inf or n == 0:
         return via, length
     limit2 = (2.0 * radius - TOL) * (2.0 * radius - TOL)
-    x, y = ax, ay
-    clear = True
-    for k in range(via.shape[0] + 1):
-        nx, ny = (via[k, 0], via[k, 1]) if k < via.shape[0] else (bx, by)
-        if not _clear_of(centres, limit2, x, y, nx, ny):
-            clear = False
-            break
-        x, y = nx, ny
-    if clear:
-        return via, length
-    return detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
-                       ax, ay, bx, by, centres, step)
+    used = np.zeros(n, np.bool_)
+    while _mark_met(centres, limit2, ax, ay, via, bx, by, used) > 0:
+        if used.all():
+            return detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
+                               ax, ay, bx, by, centres, step)
+        via, length = detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor,
+                                  use_floor, ax, ay, bx, by, centres[used], step)
+        if length == np.inf:  # none around some of the fingers: none around all of them
+            return via, length
+    return via, length

@@ -371,6 +371,27 @@ def test_detour_around_one_finger_in_the_open_is_exact():
         paths.path(a, b, False, np.array([1.0, 2.0, 3.0]))
 
 
+def test_a_detour_around_one_finger_that_meets_another_goes_around_both():
+    """The part-only path meets one finger (A, 5 µm above the line a → b); the way round it
+    below passes 17 µm from a second (B, under A, the two too close to pass between). The
+    search is first run around A alone and must then add B: the path goes round above A, as
+    long as Dijkstra's over every free segment with both fingers, clear of both, in either
+    order of the fingers."""
+    sq = PlanarObject.from_vertices([[0, 0], [20, 0], [20, 20], [0, 20]])
+    paths = FingerPaths(sq, 10.0)
+    a, b = np.array([-100.0, 300.0]), np.array([100.0, 300.0])
+    A, B = np.array([0.0, 305.0]), np.array([0.0, 268.0])
+    around_a, length_a = paths.path(a, b, False, A[None])
+    assert path_clearance_to_fingers(around_a, B[None]) == pytest.approx(17.0)  # below A, into B
+    path, length = paths.path(a, b, False, np.array([A, B]))
+    assert length == pytest.approx(_dense_detour(paths, a, b, False, np.array([A, B])), rel=1e-9)
+    assert length > length_a + 1.0
+    assert path[:, 1].max() == pytest.approx(325.0)  # over the top of A
+    assert path_clearance_to_fingers(path, np.array([A, B])) >= 20.0 - 1e-6
+    assert polyline_length(path) == pytest.approx(length, rel=1e-12)
+    assert paths.path(a, b, False, np.array([B, A]))[1] == length
+
+
 @pytest.mark.parametrize("name", ["a", "c"])
 def test_path_polylines_keep_the_rule_and_have_the_tabulated_length(models, name):
     model = models[name]
