@@ -312,6 +312,26 @@ class LatticeRules:
                 priced=self.priced, detours=self.detours)
         return dm
 
+    def load_pricing_kernels(self) -> None:
+        """Bind the entry points of the kernels that price attaches around the other fingers
+        (:meth:`exact_attach_cost`, :meth:`attach_possible`, :meth:`attach_costs`, the masks)
+        now: numba loads each from its cache on its first call in a process (1–25 ms), which
+        would otherwise fall to the first query or mask that prices an attach. Each is called
+        where it returns at once, on an attach no finger at place 0 blocks (or an empty list of
+        samples): nothing is priced and :attr:`priced` is unchanged."""
+        if not self.finger_detours:
+            return
+        none = np.zeros(0, dtype=np.int64)
+        for resting in (False, True):
+            dm = self.detour_model(resting)
+            self._detour_call(_path_kernels.price_many, resting, 0, none, 0, 0)
+            self._detour_call(_path_kernels.attach_possible_many, resting, 0, none, 0, 0)
+            clear = np.argwhere((dm.blocks[..., 0] & np.uint64(1)) == 0) if dm.blocks.size else np.zeros((0, 2))
+            if len(clear):
+                row, sample = (int(x) for x in clear[0])
+                self._detour_call(_path_kernels.price_attach, resting, row, sample, 0, 0)
+                self._detour_call(_path_kernels.attach_possible, resting, row, sample, 0, 0)
+
     def detour_key(self, resting: bool, row: int, sample: int, place_a: int, place_b: int) -> int:
         """The key of an attach in :attr:`detours`."""
         return int(_path_kernels.detour_key(int(resting), row, sample, place_a, place_b, len(self.park_points),

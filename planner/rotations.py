@@ -157,9 +157,8 @@ class StableRotationPlanner(PlannerSettings):
         t0 = time.perf_counter()
         read_clock()  # the search's budget clock, compiled once per process
         memory_rates()  # what the held search keeps in hand before its deadline, measured once
-        if self.rules.finger_detours:  # the block tables of the attach paths
-            self.rules.detour_model(False)
-            self.rules.detour_model(True)
+        if self.rules.finger_detours:  # the block tables of the attach paths, and the kernels that price them
+            self.rules.load_pricing_kernels()
         _ = self.graph
         if self.heuristic:
             _ = self.gait
@@ -178,7 +177,20 @@ class StableRotationPlanner(PlannerSettings):
                         lift_gait_row(self.graph, self.gait, d)
                     lookahead_memo(self.graph, self.gait)  # made now, not in the first query
             self._warm_other_start(float(warm_up[0]))
+        if self.query_type is CompiledSearch:
+            self._load_resting_path_kernels()
         return time.perf_counter() - t0
+
+    def _load_resting_path_kernels(self) -> None:
+        """Bind the kernels of the search of a lift state's resting moves with the obstacles
+        (:class:`~planner.resting.CompiledRestingPath`: its heuristic, its A* and its open
+        bound) now, on a path from the rest start to itself: numba loads them from its cache
+        on their first call in a process (about 20 ms), which would otherwise fall to the first
+        query that needs one. The planner keeps nothing of it."""
+        root = resting_root(self.rules, self.rules.initial_state())
+        path = CompiledRestingPath(self.rules, root, root)
+        _ = path.bound
+        path.advance(1)
 
     def _warm_other_start(self, theta_goal: float) -> None:
         """Plan ``theta_goal`` once from a resting start other than the rest start (a finger on the

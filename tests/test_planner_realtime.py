@@ -782,3 +782,27 @@ def test_bench_planners_runs_the_rules_it_is_given(tmp_path):
         rotation, grasp = planners[f"b:detours={detours}"]
         assert rotation.rules.finger_detours is detours and grasp.rules.finger_detours is detours
         assert row["median_cost"] == pytest.approx(645.49, abs=0.01)  # b's plan keeps clear of the fingers
+
+
+def test_prepare_binds_the_kernels_only_some_queries_call(models):
+    """``prepare`` binds the kernels that price attaches around the other fingers and those of
+    the search of a lift state's resting moves with the obstacles (numba loads each on its
+    first call in a process, 3–25 ms, which fell to the first query that needed one), and
+    prices nothing doing it; rules without detours bind none of the pricing kernels."""
+    from micromanip_env import _kernels
+
+    def bound() -> set[str]:
+        return {kernel.__name__ for kernel, _ in _kernels._ENTRIES}
+
+    pricing = {"price_attach", "attach_possible", "price_many", "attach_possible_many"}
+    _kernels._ENTRIES.clear()
+    LatticeRules(models["b"], detours=False).load_pricing_kernels()
+    assert not bound() & pricing
+    planner = StableRotationPlanner(models["b"], time_budget=60.0)
+    before = dict(planner.rules.priced)
+    planner.rules.load_pricing_kernels()
+    assert pricing <= bound()
+    assert dict(planner.rules.priced) == before
+    _kernels._ENTRIES.clear()
+    planner.prepare(warm_up=(math.pi,))
+    assert pricing | {"path_h", "path_advance", "frontier", "held_search", "lift_select"} <= bound()
