@@ -308,7 +308,7 @@ class StableRotationPlanner(PlannerSettings):
                 return None  # the lower bounds are far off here: the resting phase state by state
             if path is None:
                 path = lifts.paths[row] = CompiledRestingPath(self.rules, root, lifts.key_of(row))
-                chunk = 64
+                chunk = 16
             else:
                 chunk = 4 * path.counter + 64
             settled = path.expansions
