@@ -27,7 +27,7 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-from micromanip_env._path_kernels import DetourModel, attach_blocked, model_key, price_attach
+from micromanip_env._path_kernels import DetourModel, blocked_by, detour_key, price_attach
 
 from ._kernels import JIT, finger_costs, lift2_costs, lift3_cost, pair_lookahead, seed_bound
 
@@ -394,6 +394,10 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
     tri_length, pair_length, attach_held = gr.tri_length, gr.pair_length, gr.attach_held
     a_lo, a_hi = gr.a_lo, gr.a_hi
     use_detours = hq.detours
+    # what the attach loops read of the detour model, as locals: a helper given the whole record
+    # once per edge cost about 0.2 µs an edge (0.25 ms per expansion of a 2-finger lift state on c)
+    dm_blocks, dm_priced, dm_detours = dm.blocks, dm.priced, dm.detours
+    dm_dims = np.array([1 if dm.resting else 0, dm.table.shape[0], dm.table.shape[1], dm.places.shape[0]], np.int64)
     d_start, d_q, d_chain, d_pos, d_park = gr.d_start, gr.d_q, gr.d_chain, gr.d_pos, gr.d_park
     a_start, a_q, a_sample, a_chain, a_pos = gr.a_start, gr.a_q, gr.a_sample, gr.a_chain, gr.a_pos
     use_gait, gait_tri, offset_lo = gt.use_gait, gt.tri, gt.offset_lo
@@ -698,10 +702,12 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
             if not c < offered[off + e - a]:
                 continue
             offered[off + e - a] = c
-            if use_detours and len(dm.detours) > 0:  # its exact cost where known to be dearer
-                key = model_key(dm, park, a_sample[e], a_lo[e], a_hi[e])
-                if key in dm.detours:
-                    c += dm.detours[key] - base
+            # its exact cost where known to be dearer (only an attach whose path passes a contact
+            # finger can be)
+            if use_detours and len(dm_detours) > 0 and _blocked(dm_blocks, park, a_sample[e], a_lo[e], a_hi[e]):
+                key = _held_key(dm_dims, park, a_sample[e], a_lo[e], a_hi[e])
+                if key in dm_detours:
+                    c += dm_detours[key] - base
                     if c == inf:
                         continue
             edge_idx[n_better] = e
@@ -741,7 +747,8 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
                 b_i[n_b + r, 0], b_i[n_b + r, 1] = a_q[e], a_sample[e]
                 b_i[n_b + r, 2], b_i[n_b + r, 3] = a_chain[e], a_pos[e]
                 b_i[n_b + r, 4] = e
-                b_i[n_b + r, 5] = 0 if use_detours and _unpriced(dm, park, a_sample[e], a_lo[e], a_hi[e]) else 1
+                unpriced = use_detours and _unpriced(dm_blocks, dm_priced, dm_dims, park, a_sample[e], a_lo[e], a_hi[e])
+                b_i[n_b + r, 5] = 0 if unpriced else 1
             batches = _grow_rows(batches, n_batches)
             fronts = _grow_rows(fronts, n_batches)
             batches[n_batches, 0], batches[n_batches, 1], batches[n_batches, 2] = s, n_b, n_keep
@@ -759,7 +766,7 @@ def held_search(gr: HeldGraph, gt: GaitTable, hq: HeldQuery, sd: LiftSeeds, dm: 
             c = edge_cost[r]
             qq, j, chain, pos = a_q[e], a_sample[e], a_chain[e], a_pos[e]
             nk0 = k0 + qq - pos
-            if use_detours and _unpriced(dm, park, j, a_lo[e], a_hi[e]):
+            if use_detours and _unpriced(dm_blocks, dm_priced, dm_dims, park, j, a_lo[e], a_hi[e]):
                 # at its tabulated cost, a batch of its own: priced when the open list reaches it
                 h = _tri_h(chain, nk0, k0 + qq, gr, gt, hq)
                 if h == inf:
@@ -828,10 +835,25 @@ def _one_edge_batch(b_f, b_i, batches, fronts, heap, counter, bucket, n_b, n_bat
 
 
 @njit
-def _unpriced(dm, row, sample, lo, hi):
+def _blocked(blocks, row, sample, lo, hi):
+    """:func:`~micromanip_env._path_kernels.attach_blocked` on the detour model's block bits."""
+    bits = blocks[row, sample]
+    return blocked_by(bits, lo) or blocked_by(bits, hi)
+
+
+@njit
+def _held_key(dims, row, sample, lo, hi):
+    """:func:`~micromanip_env._path_kernels.model_key` from the detour model's ``dims``: its resting
+    flag, rows, samples and places."""
+    return detour_key(dims[0], row, sample, lo, hi, dims[1], dims[2], dims[3])
+
+
+@njit
+def _unpriced(blocks, priced, dims, row, sample, lo, hi):
     """The held attach's tabulated path passes within ``2r`` of a contact finger and its exact
-    cost is not priced yet."""
-    return attach_blocked(dm, row, sample, lo, hi) and model_key(dm, row, sample, lo, hi) not in dm.priced
+    cost is not priced yet (the detour model's block bits, ``priced`` dict and ``dims``, not
+    the record: see :func:`held_search`)."""
+    return _blocked(blocks, row, sample, lo, hi) and _held_key(dims, row, sample, lo, hi) not in priced
 
 
 @njit
