@@ -203,7 +203,9 @@ class CompiledSearch(SearchQuery):
         super().__init__(rules, graph, bounds, use_heuristic=use_heuristic, max_expansions=max_expansions,
                          time_budget=time_budget, gait=gait)
         self.runs = 0
-        self.lift_take = 64  #: lift states of a closed-form resting phase given to the kernel
+        #: lift states of a closed-form resting phase given to the kernel first (8× more each time
+        #: its open list reaches the next one's bound); most resting queries use the first few
+        self.lift_take = 16
         self.cost_only = False  #: :meth:`run` returns the cost alone (no labelled actions)
         self.lift_rows = np.zeros(0, dtype=np.int64)  #: the lift states given to the kernel (rows)
         self.seed_row = -1
