@@ -982,8 +982,11 @@ def finger_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
     the fingers that path meets, and again around those and the ones each new path meets, until
     a path keeps clear of all of them. A path around some of the fingers is no longer than the
     shortest around all of them (fewer obstacles), so the first one that keeps clear of the rest
-    is that shortest path. Most detours meet one finger and are searched around its polygon
-    alone (``micromanip bench model``: 0.50 against 0.69 ms per held attach of c)."""
+    is that shortest path, up to the search's own rounding where a finger's circle nearly meets
+    the part (the nodes that bend anywhere there, ``NEAR_GAP``, are those of the fingers
+    searched around). Most detours meet one finger and are searched around its polygon alone
+    (``micromanip bench model``: 0.50 against 0.69 ms per held attach of c; bit-identical
+    lengths on 7,376 attaches of a, b and c)."""
     none = np.zeros((0, 2))
     via, length = detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
                               ax, ay, bx, by, none, step)

@@ -315,7 +315,7 @@ class LatticeRules:
     def load_pricing_kernels(self) -> None:
         """Bind the entry points of the kernels that price attaches around the other fingers
         (:meth:`exact_attach_cost`, :meth:`attach_possible`, :meth:`attach_costs`, the masks)
-        now: numba loads each from its cache on its first call in a process (1–25 ms), which
+        now: numba loads each from its cache on its first call in a process (3–25 ms), which
         would otherwise fall to the first query or mask that prices an attach. Each is called
         where it returns at once, on an attach no finger at place 0 blocks (or an empty list of
         samples): nothing is priced and :attr:`priced` is unchanged."""

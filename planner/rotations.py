@@ -177,16 +177,16 @@ class StableRotationPlanner(PlannerSettings):
                         lift_gait_row(self.graph, self.gait, d)
                     lookahead_memo(self.graph, self.gait)  # made now, not in the first query
             self._warm_other_start(float(warm_up[0]))
-        if self.query_type is CompiledSearch:
-            self._load_resting_path_kernels()
+        if self.heuristic and self.query_type is CompiledSearch and self.graph.resting_detach_useless:
+            self._load_resting_path_kernels()  # what _bounded_query runs
         return time.perf_counter() - t0
 
     def _load_resting_path_kernels(self) -> None:
         """Bind the kernels of the search of a lift state's resting moves with the obstacles
         (:class:`~planner.resting.CompiledRestingPath`: its heuristic, its A* and its open
         bound) now, on a path from the rest start to itself: numba loads them from its cache
-        on their first call in a process (about 20 ms), which would otherwise fall to the first
-        query that needs one. The planner keeps nothing of it."""
+        on their first call in a process (about 25 ms for the three), which would otherwise fall
+        to the first query that needs one. The planner keeps nothing of it."""
         root = resting_root(self.rules, self.rules.initial_state())
         path = CompiledRestingPath(self.rules, root, root)
         _ = path.bound

@@ -795,6 +795,7 @@ def test_prepare_binds_the_kernels_only_some_queries_call(models):
         return {kernel.__name__ for kernel, _ in _kernels._ENTRIES}
 
     pricing = {"price_attach", "attach_possible", "price_many", "attach_possible_many"}
+    resting_path = {"path_h", "path_advance", "frontier"}
     _kernels._ENTRIES.clear()
     LatticeRules(models["b"], detours=False).load_pricing_kernels()
     assert not bound() & pricing
@@ -804,5 +805,9 @@ def test_prepare_binds_the_kernels_only_some_queries_call(models):
     assert pricing <= bound()
     assert dict(planner.rules.priced) == before
     _kernels._ENTRIES.clear()
-    planner.prepare(warm_up=(math.pi,))
-    assert pricing | {"path_h", "path_advance", "frontier", "held_search", "lift_select"} <= bound()
+    planner.prepare()  # no goal planned: the binding alone
+    assert pricing | resting_path <= bound()
+    assert dict(planner.rules.priced) == before
+    _kernels._ENTRIES.clear()
+    StableRotationPlanner(models["b"], heuristic=False).prepare()  # no query of it runs that path
+    assert not bound() & resting_path
