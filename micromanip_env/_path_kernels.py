@@ -990,15 +990,11 @@ def finger_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius
     none = np.zeros((0, 2))
     via, length = detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
                               ax, ay, bx, by, none, step)
-    n = centres.shape[0]
-    if length == np.inf or n == 0:
+    if length == np.inf or centres.shape[0] == 0:
         return via, length
     limit2 = (2.0 * radius - TOL) * (2.0 * radius - TOL)
-    used = np.zeros(n, np.bool_)
-    while _mark_met(centres, limit2, ax, ay, via, bx, by, used) > 0:
-        if used.all():
-            return detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor, use_floor,
-                               ax, ay, bx, by, centres, step)
+    used = np.zeros(centres.shape[0], np.bool_)
+    while _mark_met(centres, limit2, ax, ay, via, bx, by, used) > 0:  # a path around all of them meets none
         via, length = detour_path(edges, frame, adj_start, adj_dst, adj_len, node_ok, apsp, radius, floor,
                                   use_floor, ax, ay, bx, by, centres[used], step)
         if length == np.inf:  # none around some of the fingers: none around all of them

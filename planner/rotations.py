@@ -78,6 +78,9 @@ def _compiled_search() -> None:
 _WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
 _KEPT_TREES = 32  #: resting trees kept per planner (the rest start and recent resting starts)
 _MAX_RESTING_PATHS = 16  #: lift states searched with the obstacles before a query turns to the resting tree
+#: expansions of a lift state's resting path the first time it is searched (most are asked once:
+#: their first chunk lifts the bound past another lift state's)
+_FIRST_PATH_CHUNK = 16
 
 
 class StableRotationPlanner(PlannerSettings):
@@ -177,9 +180,15 @@ class StableRotationPlanner(PlannerSettings):
                         lift_gait_row(self.graph, self.gait, d)
                     lookahead_memo(self.graph, self.gait)  # made now, not in the first query
             self._warm_other_start(float(warm_up[0]))
-        if self.heuristic and self.query_type is CompiledSearch and self.graph.resting_detach_useless:
-            self._load_resting_path_kernels()  # what _bounded_query runs
+        if self._runs_bounded_queries():
+            self._load_resting_path_kernels()
         return time.perf_counter() - t0
+
+    def _runs_bounded_queries(self) -> bool:
+        """Resting starts go through the search over lower bounds of their resting phase
+        (:meth:`_bounded_query`): the compiled search with the gait table, where resting detaches
+        never pay."""
+        return bool(self.heuristic and self.query_type is CompiledSearch and self.graph.resting_detach_useless)
 
     def _load_resting_path_kernels(self) -> None:
         """Bind the kernels of the search of a lift state's resting moves with the obstacles
@@ -262,7 +271,7 @@ class StableRotationPlanner(PlannerSettings):
         straight moves are far from its resting costs). With ``cost_only`` the
         actions are not built (``[]``)."""
         graph = self.graph
-        if not (self.heuristic and self.query_type is CompiledSearch and graph.resting_detach_useless):
+        if not self._runs_bounded_queries():
             return None
         root = resting_root(self.rules, start)
         if graph.resting_is_simple(root) and not self.rules.finger_detours:
@@ -308,7 +317,7 @@ class StableRotationPlanner(PlannerSettings):
                 return None  # the lower bounds are far off here: the resting phase state by state
             if path is None:
                 path = lifts.paths[row] = CompiledRestingPath(self.rules, root, lifts.key_of(row))
-                chunk = 16
+                chunk = _FIRST_PATH_CHUNK
             else:
                 chunk = 4 * path.counter + 64
             settled = path.expansions
