@@ -77,7 +77,11 @@ def _compiled_search() -> None:
 
 _WARM_UP_MARGIN = 1.25  #: the rest start's resting tree is grown to this times the warm-up's costliest plan
 _KEPT_TREES = 32  #: resting trees kept per planner (the rest start and recent resting starts)
-_MAX_RESTING_PATHS = 16  #: lift states searched with the obstacles before a query turns to the resting tree
+#: lift states searched with the obstacles before a query turns to the resting tree: about 0.7 ms
+#: each where the lower bounds are far off (the L from three resting fingers: 12–18 ms for 16,
+#: 16–27 ms for 24), while the resting tree of a start that needs 17 of them takes 0.5 s
+#: (22,779 states; a random-walk start of a)
+_MAX_RESTING_PATHS = 24
 #: expansions of a lift state's resting path the first time it is searched (most are asked once:
 #: their first chunk lifts the bound past another lift state's)
 _FIRST_PATH_CHUNK = 16

@@ -19,6 +19,7 @@ from planner import StableGraspPlanner, StableRotationPlanner
 from planner.bench import random_walk_starts as random_walk_states
 from planner.graph import StableRotationGraph
 from planner.plan import labelled_actions, replay, replay_cost
+from planner.rotations import _MAX_RESTING_PATHS
 from planner.resting import (
     CompiledRestingPath,
     CompiledRestingTree,
@@ -731,7 +732,7 @@ def test_a_resting_start_without_a_plan_is_settled_in_one_search(models):
 def test_bounded_search_hands_far_off_starts_to_the_resting_tree(models):
     """On the L, from all three fingers resting on 50, 71 and 90 (and from the first of them
     parked behind 50), the straight moves of lift state after lift state have no legal order
-    with the fingers as obstacles: past 16 of them the bounded search hands the query to the
+    with the fingers as obstacles: past 24 of them the bounded search hands the query to the
     resting tree (it once searched one lift state after another until its budget ran out). Same
     costs as the planner without the gait table (the resting phase state by state, Dijkstra),
     in plan() and in the oracle."""
@@ -743,15 +744,30 @@ def test_bounded_search_hands_far_off_starts_to_the_resting_tree(models):
               LatticeState(0, (None, 71, 90), (50, None, None), True, 0.0)]
     for start in starts:
         plan = planner.plan(goal, start=start)
-        assert plan.found and plan.stats["bounded_search"].startswith("over 16 lift states")
-        assert plan.stats["resting_paths"] == 16
+        assert plan.found and plan.stats["bounded_search"].startswith(f"over {_MAX_RESTING_PATHS} lift states")
+        assert plan.stats["resting_paths"] == _MAX_RESTING_PATHS
         want = reference.plan(goal, start=start)
         assert plan.cost == pytest.approx(want.cost, rel=1e-9)
         assert planner.cost_to_go([start], goal)[0] == pytest.approx(want.cost, rel=1e-9)
     for other in (-1.5, 2.2):  # the start's lift states searched for the first goal are kept; the cap is per query
         plan = planner.plan(other, start=starts[0])
         assert plan.cost == pytest.approx(reference.plan(other, start=starts[0]).cost, rel=1e-9)
-        assert plan.stats.get("resting_paths", 0) <= 16
+        assert plan.stats.get("resting_paths", 0) <= _MAX_RESTING_PATHS
+
+
+def test_bounded_search_answers_a_start_past_16_lift_states(models):
+    """A random-walk start of a (the first finger parked behind sample 133, the others resting on
+    67 and 84) whose bounded search finds a legal order at its 17th lift state searched with the
+    obstacles: it answers there, at the cost of the planner without the gait table, where a cap
+    of 16 handed it to a resting tree of some 23,000 states."""
+    model = models["a"]
+    start = LatticeState(0, (None, 67, 84), (133, None, None), True, 0.0)
+    goal = 2.3319360529022024
+    plan = StableRotationPlanner(model).plan(goal, start=start)
+    assert plan.found and plan.stats["bounded_search"] == "optimal"
+    assert 16 < plan.stats["resting_paths"] <= _MAX_RESTING_PATHS
+    want = StableRotationPlanner(model, heuristic=False, time_budget=120).plan(goal, start=start)
+    assert plan.cost == pytest.approx(want.cost, rel=1e-9)
 
 
 def test_bench_planners_runs_the_rules_it_is_given(tmp_path):
