@@ -741,6 +741,11 @@ class RestingLifts:
         self.selected: dict[tuple[int, int, bool], tuple] = {}
         #: their searches, kept to run on
         self.paths: dict[int, RestingPath] = {}
+        #: per lift state row asked so far, its fingers' chains of straight moves and their legal
+        #: order (``None``: none); they depend on the row alone (the bounded query asks for each
+        #: plan's row, and the plan's actions ask again)
+        self._chain_memo: dict[int, list[list[tuple]]] = {}
+        self._legal: dict[int, list[tuple] | None] = {}
         present, parks = root
         self._rows = np.array([*present, *parks], dtype=np.int64)
         self._contact = np.array([True] * len(present) + [False] * len(parks))
@@ -896,7 +901,7 @@ class RestingLifts:
         back-off there), the fingers' moves interleaved in a legal order (:meth:`_legal_order`;
         the chains one after the other when none is: the replay then refuses them)."""
         order = self.legal_moves_from(row)
-        return order if order is not None else [move for ch in self._chains(row) for move in ch]
+        return order if order is not None else [move for ch in self._row_chains(row) for move in ch]
 
     def legal_moves_from(self, row: int) -> list[tuple] | None:
         """:meth:`moves_from` where its moves have a legal order with the fingers as obstacles
@@ -904,7 +909,17 @@ class RestingLifts:
         known = self.overrides.get(row)
         if known is not None:  # its least cost with the obstacles, searched (or a bound only)
             return list(known[1]) if known[1] is not None else None
-        return self._legal_order(self._chains(row))
+        if row not in self._legal:
+            self._legal[row] = self._legal_order(self._row_chains(row))
+        order = self._legal[row]
+        return None if order is None else list(order)
+
+    def _row_chains(self, row: int) -> list[list[tuple]]:
+        """:meth:`_chains`, once per row."""
+        chains = self._chain_memo.get(row)
+        if chains is None:
+            chains = self._chain_memo[row] = self._chains(row)
+        return chains
 
     def _chains(self, row: int) -> list[list[tuple]]:
         """Per finger that moves, its chain of resting moves to lift state ``row``."""
