@@ -225,7 +225,13 @@ def multiturn_goal(turns: int, dtheta: float) -> float:
 
 def multiturn_row(planner: StableRotationPlanner, name: str, turns: int) -> dict[str, Any]:
     """Latency of plans from the rest start to ``±turns`` turns (two goals each, a third of a
-    lattice step off the lattice, as the planner table's goals; :func:`multiturn_goal`)."""
+    lattice step off the lattice, as the planner table's goals; :func:`multiturn_goal`), after
+    :meth:`~StableRotationPlanner.prepare` with the warm-up goals ``±π`` (untimed) and with the
+    model's price memo emptied first: on a new planner a row's figures depend on its amplitude
+    alone, not on the rows or sections run before it in the process."""
+    planner.rules.priced.clear()  # shared by the model's planners in this process
+    planner.rules.detours.clear()
+    planner.prepare(warm_up=(math.pi, -math.pi))
     times, costs, budget = [], [], 0
     for sign in (1, -1):
         goal = sign * multiturn_goal(turns, planner.rules.dtheta)

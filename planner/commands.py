@@ -206,7 +206,7 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
     """The real-time sections: mid-episode starts, multi-turn goals, oracle and reward throughput."""
     from micromanip_env.hand import HandModel
 
-    from .bench import midepisode_row, multiturn_goal, multiturn_row, oracle_row, reward_row
+    from .bench import midepisode_row, multiturn_row, oracle_row, reward_row
     from .rotations import StableRotationPlanner
 
     out: dict[str, Any] = {"midepisode": [], "multiturn": [], "oracle": [], "reward": []}
@@ -216,13 +216,12 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
                                         detours=args.detours)
         if args.starts:
             out["midepisode"].append(midepisode_row(planner, name, args.starts, seed=args.start_seed))
-        if args.turns:  # untimed: the rest start's resting tree grown for the widest goals
-            widest = multiturn_goal(max(args.turns), model.dtheta)
-            planner.prepare(warm_up=(widest, -widest))
-        for turns in args.turns:
-            out["multiturn"].append(multiturn_row(planner, name, turns))
         if args.oracle_starts:
             out["oracle"].append(oracle_row(planner, name, args.oracle_starts))
         if args.reward_steps:
             out["reward"].append(reward_row(name, args.reward_steps, args.vector_envs, detours=args.detours))
+        for turns in args.turns:  # each row on a planner of its own, nothing priced: the list does not matter
+            fresh = StableRotationPlanner(model, w_rot=args.w_rot, time_budget=args.rotation_budget,
+                                          detours=args.detours)
+            out["multiturn"].append(multiturn_row(fresh, name, turns))
     return out
