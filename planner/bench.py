@@ -17,6 +17,7 @@ labels kept as the paper's configurations ``(θ, d1, d2, d3)`` do):
 
 from __future__ import annotations
 
+import gc
 import math
 import statistics
 import time
@@ -187,27 +188,96 @@ def random_walk_starts(rules: Any, rng: np.random.Generator, episodes: int, step
     return out
 
 
+#: where the mid-episode starts come from: a uniform masked random policy, or a learner's stand-in
+START_POLICIES = ("random", "expert")
+EXPERT_EPSILON = 0.25  #: share of random actions of the ``expert`` start policy
+
+
+def expert_mix_starts(planner: StableRotationPlanner, rng: np.random.Generator, episodes: int, steps: int = 30,
+                      epsilon: float = EXPERT_EPSILON, goal_range: float = math.pi) -> list[tuple[Any, float]]:
+    """The states a policy part way through learning visits, in the convention of DAgger's mixed
+    policy (the expert's action with probability ``1 − epsilon``, else a uniform legal one):
+    ``episodes`` episodes of at most ``steps`` steps from the rest start, each with its goal
+    (uniform in ``±goal_range``), the expert being the first action of ``planner``'s plan from
+    the current state (a uniform legal action where it has none); an episode ends as in
+    :func:`random_walk_starts`. ``planner`` plans from every state it visits: time the starts
+    with another planner, its model's price memo emptied first (:func:`midepisode_row`)."""
+    if not (isinstance(epsilon, int | float) and 0.0 <= epsilon <= 1.0):
+        raise ValueError(f"epsilon must be a share in [0, 1], got {epsilon!r}")
+    rules = planner.rules
+    out = []
+    for _ in range(episodes):
+        state = rules.initial_state()
+        goal = float(rng.uniform(-goal_range, goal_range))
+        for _ in range(steps):
+            legal = np.flatnonzero(rules.action_mask(state, goal))
+            if not len(legal):
+                break
+            action = None
+            if rng.random() >= epsilon:
+                plan = planner.plan(goal, start=state)
+                if plan.found and plan.actions:
+                    action = int(plan.actions[0])
+            if action is None:
+                action = int(rng.choice(legal))
+            state, _ = rules.apply(state, action, goal)
+            if not state.resting and not rules.model._stable(tuple(j for j in state.contacts if j is not None)):
+                break
+            if abs(state.theta - state.k * rules.dtheta) > 1e-9:  # ended at the goal, off the lattice
+                break
+            out.append((state, goal))
+    return out
+
+
 def _percentiles(times: list[float]) -> dict[str, float]:
     ms = np.asarray(times) * 1e3
     return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
             "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
 
 
-def midepisode_row(planner: StableRotationPlanner, name: str, n_starts: int = 200, seed: int = 0) -> dict[str, Any]:
-    """Latency of :meth:`~StableRotationPlanner.plan` from the states a uniform masked random
-    policy visits (40 episodes × ≤ 12 steps, goals in ±π; the first ``n_starts``), no-plan
-    verdicts included; the planner is prepared first (untimed)."""
+def midepisode_row(planner: StableRotationPlanner, name: str, n_starts: int = 200, seed: int = 0,
+                   policy: str = "random", epsilon: float = EXPERT_EPSILON, freeze_gc: bool = True) -> dict[str, Any]:
+    """Latency of :meth:`~StableRotationPlanner.plan` from the states a policy visits (goals in
+    ±π; the first ``n_starts``), no-plan verdicts included; the planner is prepared first
+    (untimed). ``policy``: ``"random"``, a uniform masked random policy (40+ episodes × ≤ 12
+    steps, :func:`random_walk_starts`), or ``"expert"``, a learner's stand-in
+    (:func:`expert_mix_starts` with ``epsilon``: ≤ 30 steps, its expert another planner of the
+    same settings, and the model's price memo emptied before the timed queries).
+
+    With ``freeze_gc`` the objects alive once the planner is prepared are moved out of the
+    cyclic collector's reach for the timed queries (``gc.freeze()``, undone after them), as a
+    control loop or a learner's process should do once its models are made: else a full
+    collection over everything the process holds (torch's modules, other planners) lands in
+    whichever query allocates at the wrong moment, 35–60 ms in a process of ``bench planners``."""
+    if policy not in START_POLICIES:
+        raise ValueError(f"policy must be one of {START_POLICIES}, got {policy!r}")
     rng = np.random.default_rng(seed)
-    starts = random_walk_starts(planner.rules, rng, episodes=max(40, n_starts // 4))[:n_starts]
+    episodes = max(40, n_starts // 4)
+    if policy == "random":
+        starts = random_walk_starts(planner.rules, rng, episodes=episodes)[:n_starts]
+    else:
+        expert = StableRotationPlanner(planner.rules.model, w_rot=planner.w_rot, time_budget=planner.time_budget,
+                                       detours=planner.rules.finger_detours)
+        starts = expert_mix_starts(expert, rng, episodes, epsilon=epsilon)[:n_starts]
+        planner.rules.priced.clear()  # what the expert priced: shared by the model's planners
+        planner.rules.detours.clear()
     planner.prepare(warm_up=(math.pi, -math.pi))
+    if freeze_gc:
+        gc.collect()
+        gc.freeze()
     times, found, budget, resting = [], 0, 0, 0
-    for state, goal in starts:
-        plan = planner.plan(goal, start=state)
-        times.append(plan.stats.get("seconds", 0.0) if plan.found else _query_seconds(plan))
-        found += plan.found
-        budget += "budget" in plan.reason
-        resting += state.resting
-    return {"object": name, "starts": len(starts), "seed": seed, "resting_starts": resting,
+    try:
+        for state, goal in starts:
+            plan = planner.plan(goal, start=state)
+            times.append(plan.stats.get("seconds", 0.0) if plan.found else _query_seconds(plan))
+            found += plan.found
+            budget += "budget" in plan.reason
+            resting += state.resting
+    finally:
+        if freeze_gc:
+            gc.unfreeze()
+    return {"object": name, "policy": policy, "epsilon": epsilon if policy == "expert" else None,
+            "gc_frozen": freeze_gc, "starts": len(starts), "seed": seed, "resting_starts": resting,
             "no_plan": len(starts) - found, "budget_hits": budget} | _percentiles(times)
 
 

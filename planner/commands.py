@@ -13,11 +13,23 @@ from typing import Any
 from micromanip_env.commands import add_model_options, model_config
 from micromanip_env.lattice import GOAL_LIMIT, check_goal
 
+from .bench import EXPERT_EPSILON, START_POLICIES
 from .distributed import add_ray_option, available_cpus
 
 __all__ = ["register"]
 
 _AMPLITUDES = sorted([float(a) for a in range(30, 361, 30)] + [257.0])  # 257°: the paper's ratio
+
+
+def _share(text: str) -> float:
+    """An argparse type: a share in [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {value}")
+    return value
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -58,7 +70,15 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--starts", type=int, default=200,
                    help="mid-episode starts per object (states of a uniform masked random policy; 0: skip)")
     b.add_argument("--start-seed", type=int, default=0,
-                   help="seed of the random policy whose states are the mid-episode starts (default 0)")
+                   help="seed of the policies whose states are the mid-episode starts (default 0)")
+    b.add_argument("--start-policies", nargs="+", choices=START_POLICIES, default=list(START_POLICIES),
+                   help="whose states the mid-episode starts are: a uniform masked random policy and/or a "
+                        "learner's stand-in, the expert with a share of random actions (default: both)")
+    b.add_argument("--gc-freeze", action=argparse.BooleanOptionalAction, default=True,
+                   help="time the mid-episode starts with the objects alive after prepare out of the cyclic "
+                        "collector's reach (gc.freeze(), as a real-time loop should; default)")
+    b.add_argument("--expert-epsilon", type=_share, default=EXPERT_EPSILON,
+                   help=f"share of random actions of the 'expert' start policy, in [0, 1] (default {EXPERT_EPSILON})")
     b.add_argument("--turns", nargs="*", type=int, default=list(range(1, 11)),
                    help="multi-turn amplitudes from rest, turns (none: skip)")
     b.add_argument("--oracle-starts", type=int, default=400,
@@ -214,8 +234,11 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
         model = HandModel(name, progress=False)
         planner = StableRotationPlanner(model, w_rot=args.w_rot, time_budget=args.rotation_budget,
                                         detours=args.detours)
-        if args.starts:
-            out["midepisode"].append(midepisode_row(planner, name, args.starts, seed=args.start_seed))
+        for i, policy in enumerate(args.start_policies if args.starts else ()):
+            timed = planner if i == 0 else StableRotationPlanner(  # each policy's starts on a planner of its own
+                model, w_rot=args.w_rot, time_budget=args.rotation_budget, detours=args.detours)
+            out["midepisode"].append(midepisode_row(timed, name, args.starts, seed=args.start_seed, policy=policy,
+                                                    epsilon=args.expert_epsilon, freeze_gc=args.gc_freeze))
         if args.oracle_starts:
             out["oracle"].append(oracle_row(planner, name, args.oracle_starts))
         if args.reward_steps:

@@ -15,12 +15,20 @@ def realtime_markdown(report: dict[str, Any], rules: bool = True) -> list[str]:
     lines: list[str] = ["", f"Rules: {rules_line(report)}."] if rules else []
     if report.get("midepisode"):
         seed = report["midepisode"][0].get("seed", 0)
-        lines += ["", "Mid-episode starts (uniform masked random policy, 40+ episodes × ≤ 12 steps, goals in ±π, "
-                  f"seed {seed}; no-plan verdicts included):", "",
-                  "| object | starts | resting | no plan | over budget | median ms | p95 ms | p99 ms | max ms |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+        lines += ["", "Mid-episode starts (goals in ±π, "
+                  f"seed {seed}; no-plan verdicts included). Policy `random`: uniform masked random, 40+ episodes × "
+                  "≤ 12 steps; `expert ε`: the planner's next action, a uniform legal one with probability ε "
+                  "(DAgger's mixed policy, a learner's stand-in), ≤ 30 steps; "
+                  + ("`gc.freeze()` after prepare" if report["midepisode"][0].get("gc_frozen") else
+                     "the cyclic collector as it is") + ":", "",
+                  "| object | policy | starts | resting | no plan | over budget | median ms | p95 ms | p99 ms | "
+                  "max ms |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for r in report["midepisode"]:
-            lines.append(f"| {r['object']} | {r['starts']} | {r['resting_starts']} | {r['no_plan']} | "
+            policy = r.get("policy", "random")
+            if policy == "expert":
+                policy = f"expert {r['epsilon']:g}"
+            lines.append(f"| {r['object']} | {policy} | {r['starts']} | {r['resting_starts']} | {r['no_plan']} | "
                          f"{r['budget_hits']} | {r['median_ms']:.2f} | {r['p95_ms']:.2f} | {r['p99_ms']:.2f} | "
                          f"{r['max_ms']:.1f} |")
     if report.get("multiturn"):

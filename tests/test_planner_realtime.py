@@ -19,7 +19,6 @@ from planner import StableGraspPlanner, StableRotationPlanner
 from planner.bench import random_walk_starts as random_walk_states
 from planner.graph import StableRotationGraph
 from planner.plan import labelled_actions, replay, replay_cost
-from planner.rotations import _MAX_RESTING_PATHS
 from planner.resting import (
     CompiledRestingPath,
     CompiledRestingTree,
@@ -31,6 +30,7 @@ from planner.resting import (
     straight_cost,
     straight_costs,
 )
+from planner.rotations import _MAX_RESTING_PATHS
 
 from strategies import random_planar_object, small_model
 
@@ -770,10 +770,40 @@ def test_bounded_search_answers_a_start_past_16_lift_states(models):
     assert plan.cost == pytest.approx(want.cost, rel=1e-9)
 
 
+def test_expert_mix_starts_follow_the_planner_and_the_seed(models):
+    """The learner's stand-in of the mid-episode starts: with no random actions every step is
+    the first action of the planner's plan from the state before it; the same seed gives the
+    same states; a share outside [0, 1] and an unknown policy are refused, also on the command
+    line."""
+    from agents.cli import main
+    from planner.bench import expert_mix_starts, midepisode_row
+
+    planner = StableRotationPlanner(models["b"])
+    rules = planner.rules
+    starts = expert_mix_starts(planner, np.random.default_rng(3), episodes=1, epsilon=0.0)
+    assert len(starts) >= 3  # one episode of the plan's steps, up to the last before the goal
+    state = rules.initial_state()
+    for got, goal in starts:
+        want, _ = rules.apply(state, int(planner.plan(goal, start=state).actions[0]), goal)
+        assert want == got
+        state = got
+    mixed = [expert_mix_starts(planner, np.random.default_rng(4), episodes=3, epsilon=0.5) for _ in range(2)]
+    assert mixed[0] == mixed[1]
+    for bad in (-0.1, 1.5, math.nan):
+        with pytest.raises(ValueError, match=r"epsilon must be a share in \[0, 1\]"):
+            expert_mix_starts(planner, np.random.default_rng(0), episodes=1, epsilon=bad)
+    with pytest.raises(ValueError, match="policy must be one of"):
+        midepisode_row(planner, "b", 4, policy="learner")
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "planners", "--realtime-only", "--expert-epsilon", "1.5"])
+    assert exc.value.code == 2
+
+
 def test_bench_planners_runs_the_rules_it_is_given(tmp_path):
     """`bench planners --no-detours` runs every section with the part-only paths and says so;
     the default runs the paths around the other fingers; the mid-episode starts follow
-    `--start-seed` (another seed, other starts)."""
+    `--start-seed` (another seed, other starts), come from both start policies, and are timed
+    with the heap frozen (`--no-gc-freeze`: not), thawed after."""
     import json
 
     from agents.cli import main
@@ -782,7 +812,7 @@ def test_bench_planners_runs_the_rules_it_is_given(tmp_path):
     common = ["bench", "planners", "--realtime-only", "--objects", "b", "--starts", "12", "--turns",
               "--oracle-starts", "12", "--reward-steps", "0"]
     reports = {}
-    for name, extra in (("default", []), ("part", ["--no-detours"]), ("seed", ["--start-seed", "5"])):
+    for name, extra in (("default", []), ("part", ["--no-detours"]), ("seed", ["--start-seed", "5", "--no-gc-freeze"])):
         assert main([*common, *extra, "--out", str(tmp_path / name)]) == 0
         reports[name] = (json.loads((tmp_path / name / "planners.json").read_text()),
                          (tmp_path / name / "planners.md").read_text())
@@ -791,6 +821,16 @@ def test_bench_planners_runs_the_rules_it_is_given(tmp_path):
     rows = {name: r[0]["midepisode"][0] for name, r in reports.items()}
     assert rows["default"]["seed"] == 0 and rows["seed"]["seed"] == 5 and "seed 5;" in reports["seed"][1]
     assert rows["default"]["starts"] == rows["part"]["starts"] == 12
+    # both start policies by default, the learner's stand-in with its share of random actions
+    assert [r["policy"] for r in reports["default"][0]["midepisode"]] == ["random", "expert"]
+    expert = reports["default"][0]["midepisode"][1]
+    assert expert["epsilon"] == 0.25 and expert["starts"] == 12 and "| b | expert 0.25 | 12 |" in reports["default"][1]
+    # timed with the heap frozen by default, and thawed after each row
+    import gc
+
+    assert rows["default"]["gc_frozen"] is True and "`gc.freeze()` after prepare" in reports["default"][1]
+    assert rows["seed"]["gc_frozen"] is False and "the cyclic collector as it is" in reports["seed"][1]
+    assert gc.get_freeze_count() == 0
     planners: dict = {}
     for detours in (True, False):
         row = time_row("b", 229.0, 1, w_rot=0.01, baseline_goals=0, baseline_budget=1.0, rotation_budget=5.0,
