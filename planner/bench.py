@@ -194,19 +194,25 @@ EXPERT_EPSILON = 0.25  #: share of random actions of the ``expert`` start policy
 
 
 def expert_mix_starts(planner: StableRotationPlanner, rng: np.random.Generator, episodes: int, steps: int = 30,
-                      epsilon: float = EXPERT_EPSILON, goal_range: float = math.pi) -> list[tuple[Any, float]]:
+                      epsilon: float = EXPERT_EPSILON, goal_range: float = math.pi,
+                      max_states: int | None = None) -> list[tuple[Any, float]]:
     """The states a policy part way through learning visits, in the convention of DAgger's mixed
     policy (the expert's action with probability ``1 − epsilon``, else a uniform legal one):
     ``episodes`` episodes of at most ``steps`` steps from the rest start, each with its goal
     (uniform in ``±goal_range``), the expert being the first action of ``planner``'s plan from
     the current state (a uniform legal action where it has none); an episode ends as in
-    :func:`random_walk_starts`. ``planner`` plans from every state it visits: time the starts
-    with another planner, its model's price memo emptied first (:func:`midepisode_row`)."""
-    if not (isinstance(epsilon, int | float) and 0.0 <= epsilon <= 1.0):
+    :func:`random_walk_starts`; with ``max_states``, the walk stops once it has that many
+    (the same first states). ``planner`` plans from every state it visits: time the starts with
+    another planner, its model's price memo emptied first (:func:`midepisode_row`). The same
+    seed gives the same states wherever no plan runs out of ``planner``'s time budget (one that
+    does takes a random action instead)."""
+    if isinstance(epsilon, bool) or not (isinstance(epsilon, int | float) and 0.0 <= epsilon <= 1.0):
         raise ValueError(f"epsilon must be a share in [0, 1], got {epsilon!r}")
     rules = planner.rules
-    out = []
+    out: list[tuple[Any, float]] = []
     for _ in range(episodes):
+        if max_states is not None and len(out) >= max_states:
+            break
         state = rules.initial_state()
         goal = float(rng.uniform(-goal_range, goal_range))
         for _ in range(steps):
@@ -226,7 +232,18 @@ def expert_mix_starts(planner: StableRotationPlanner, rng: np.random.Generator, 
             if abs(state.theta - state.k * rules.dtheta) > 1e-9:  # ended at the goal, off the lattice
                 break
             out.append((state, goal))
+            if max_states is not None and len(out) >= max_states:
+                break
     return out
+
+
+def _forget_prices(planner: StableRotationPlanner) -> None:
+    """Empty the price memo of ``planner``'s model (shared by the model's planners in the
+    process): a row that starts so does not depend on the rows run before it. Every price is a
+    fixed value of the geometry and the searches read a missing one as unknown, so the planners
+    alive lose nothing but the time to price again."""
+    planner.rules.priced.clear()
+    planner.rules.detours.clear()
 
 
 def _percentiles(times: list[float]) -> dict[str, float]:
@@ -242,26 +259,30 @@ def midepisode_row(planner: StableRotationPlanner, name: str, n_starts: int = 20
     (untimed). ``policy``: ``"random"``, a uniform masked random policy (40+ episodes × ≤ 12
     steps, :func:`random_walk_starts`), or ``"expert"``, a learner's stand-in
     (:func:`expert_mix_starts` with ``epsilon``: ≤ 30 steps, its expert another planner of the
-    same settings, and the model's price memo emptied before the timed queries).
+    same settings). The model's price memo is emptied first, and again before the timed queries.
 
     With ``freeze_gc`` the objects alive once the planner is prepared are moved out of the
     cyclic collector's reach for the timed queries (``gc.freeze()``, undone after them), as a
     control loop or a learner's process should do once its models are made: else a full
     collection over everything the process holds (torch's modules, other planners) lands in
-    whichever query allocates at the wrong moment, 35–60 ms in a process of ``bench planners``."""
+    whichever query allocates at the wrong moment, 35–60 ms in a process of ``bench planners``.
+    A process whose heap is frozen already is left as it is."""
     if policy not in START_POLICIES:
         raise ValueError(f"policy must be one of {START_POLICIES}, got {policy!r}")
     rng = np.random.default_rng(seed)
     episodes = max(40, n_starts // 4)
+    _forget_prices(planner)
     if policy == "random":
         starts = random_walk_starts(planner.rules, rng, episodes=episodes)[:n_starts]
     else:
-        expert = StableRotationPlanner(planner.rules.model, w_rot=planner.w_rot, time_budget=planner.time_budget,
-                                       detours=planner.rules.finger_detours)
-        starts = expert_mix_starts(expert, rng, episodes, epsilon=epsilon)[:n_starts]
-        planner.rules.priced.clear()  # what the expert priced: shared by the model's planners
-        planner.rules.detours.clear()
+        expert = type(planner)(planner.rules.model, w_rot=planner.w_rot, max_expansions=planner.max_expansions,
+                               time_budget=planner.time_budget, heuristic=planner.heuristic,
+                               gait_goal=planner.gait_goal, detours=planner.rules.finger_detours)
+        starts = expert_mix_starts(expert, rng, episodes, epsilon=epsilon, max_states=n_starts)
+        del expert  # not held (nor frozen) through the timed queries
+        _forget_prices(planner)  # what the expert priced
     planner.prepare(warm_up=(math.pi, -math.pi))
+    freeze_gc = freeze_gc and gc.get_freeze_count() == 0
     if freeze_gc:
         gc.collect()
         gc.freeze()
@@ -299,8 +320,7 @@ def multiturn_row(planner: StableRotationPlanner, name: str, turns: int) -> dict
     :meth:`~StableRotationPlanner.prepare` with the warm-up goals ``±π`` (untimed) and with the
     model's price memo emptied first: on a new planner a row's figures depend on its amplitude
     alone, not on the rows or sections run before it in the process."""
-    planner.rules.priced.clear()  # shared by the model's planners in this process
-    planner.rules.detours.clear()
+    _forget_prices(planner)
     planner.prepare(warm_up=(math.pi, -math.pi))
     times, costs, budget = [], [], 0
     for sign in (1, -1):
@@ -316,11 +336,13 @@ def multiturn_row(planner: StableRotationPlanner, name: str, turns: int) -> dict
 
 def oracle_row(planner: StableRotationPlanner, name: str, n_starts: int = 400, seed: int = 1) -> dict[str, Any]:
     """Throughput of the cost-to-go oracle, states/s: one batched call over distinct random-policy
-    starts (cold: none memoised), then the same call again (every answer memoised)."""
+    starts (cold: none memoised, the model's price memo emptied first), then the same call again
+    (every answer memoised)."""
     rng = np.random.default_rng(seed)
     starts = random_walk_starts(planner.rules, rng, episodes=max(40, n_starts // 4))[:n_starts]
     states, goals = [s for s, _ in starts], np.array([g for _, g in starts])
     planner._oracle_cache.clear()
+    _forget_prices(planner)
     t0 = time.perf_counter()
     cost = planner.cost_to_go(states, goals)
     cold = time.perf_counter() - t0

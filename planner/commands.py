@@ -68,7 +68,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--amplitudes", nargs="+", type=float, default=_AMPLITUDES, help="degrees")
     b.add_argument("--goals", type=int, default=10, help="goals per amplitude (stable-rotation)")
     b.add_argument("--starts", type=int, default=200,
-                   help="mid-episode starts per object (states of a uniform masked random policy; 0: skip)")
+                   help="mid-episode starts per object and start policy (see --start-policies; 0: skip)")
     b.add_argument("--start-seed", type=int, default=0,
                    help="seed of the policies whose states are the mid-episode starts (default 0)")
     b.add_argument("--start-policies", nargs="+", choices=START_POLICIES, default=list(START_POLICIES),
@@ -223,7 +223,9 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
-    """The real-time sections: mid-episode starts, multi-turn goals, oracle and reward throughput."""
+    """The real-time sections, per object in this order: mid-episode starts (per start policy),
+    oracle and reward throughput, multi-turn goals; each row but the reward's starts with the
+    model's price memo emptied."""
     from micromanip_env.hand import HandModel
 
     from .bench import midepisode_row, multiturn_row, oracle_row, reward_row

@@ -763,7 +763,10 @@ def test_bounded_search_answers_a_start_past_16_lift_states(models):
     model = models["a"]
     start = LatticeState(0, (None, 67, 84), (133, None, None), True, 0.0)
     goal = 2.3319360529022024
-    plan = StableRotationPlanner(model).plan(goal, start=start)
+    planner = StableRotationPlanner(model)
+    planner.rules.priced.clear()  # the lift states it visits as from a new process, whatever ran before
+    planner.rules.detours.clear()
+    plan = planner.plan(goal, start=start)
     assert plan.found and plan.stats["bounded_search"] == "optimal"
     assert 16 < plan.stats["resting_paths"] <= _MAX_RESTING_PATHS
     want = StableRotationPlanner(model, heuristic=False, time_budget=120).plan(goal, start=start)
@@ -775,6 +778,8 @@ def test_expert_mix_starts_follow_the_planner_and_the_seed(models):
     the first action of the planner's plan from the state before it; the same seed gives the
     same states; a share outside [0, 1] and an unknown policy are refused, also on the command
     line."""
+    import gc
+
     from agents.cli import main
     from planner.bench import expert_mix_starts, midepisode_row
 
@@ -789,7 +794,15 @@ def test_expert_mix_starts_follow_the_planner_and_the_seed(models):
         state = got
     mixed = [expert_mix_starts(planner, np.random.default_rng(4), episodes=3, epsilon=0.5) for _ in range(2)]
     assert mixed[0] == mixed[1]
-    for bad in (-0.1, 1.5, math.nan):
+    assert expert_mix_starts(planner, np.random.default_rng(4), episodes=3, epsilon=0.5, max_states=5) == mixed[0][:5]
+    # a heap frozen already is left frozen (and the row says it did not freeze it)
+    gc.freeze()
+    try:
+        row = midepisode_row(planner, "b", 4, policy="random")
+        assert row["gc_frozen"] is False and gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+    for bad in (-0.1, 1.5, math.nan, True):
         with pytest.raises(ValueError, match=r"epsilon must be a share in \[0, 1\]"):
             expert_mix_starts(planner, np.random.default_rng(0), episodes=1, epsilon=bad)
     with pytest.raises(ValueError, match="policy must be one of"):
