@@ -21,6 +21,7 @@ import gc
 import math
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -165,27 +166,41 @@ def time_row(
 
 
 # -- real time: mid-episode starts, multi-turn goals, the cost-to-go oracle, the planner reward ----
-def random_walk_starts(rules: Any, rng: np.random.Generator, episodes: int, steps: int = 12,
-                       goal_range: float = math.pi) -> list[tuple[Any, float]]:
-    """The states a uniform masked random policy visits, each with its episode's goal (uniform in
-    ``±goal_range``): ``episodes`` episodes of at most ``steps`` steps from the rest start, over
-    the lattice rules (the environment's transitions without its disturbances); an episode ends
-    where the object is dropped or the goal is reached."""
-    out = []
+def _walk(rules: Any, rng: np.random.Generator, episodes: int, steps: int, goal_range: float,
+          choose: Callable[[Any, float, np.ndarray], int], max_states: int | None = None) -> list[tuple[Any, float]]:
+    """The states a policy visits over the lattice rules (the environment's transitions without
+    its disturbances), each with its episode's goal (uniform in ``±goal_range``): ``episodes``
+    episodes of at most ``steps`` steps from the rest start, ``choose(state, goal, legal)`` the
+    policy's action among the legal ones. An episode ends where the object is dropped or the goal
+    is reached; with ``max_states`` the walk stops once it has that many."""
+    out: list[tuple[Any, float]] = []
     for _ in range(episodes):
+        if max_states is not None and len(out) >= max_states:
+            break
         state = rules.initial_state()
         goal = float(rng.uniform(-goal_range, goal_range))
         for _ in range(steps):
             legal = np.flatnonzero(rules.action_mask(state, goal))
             if not len(legal):
                 break
-            state, _ = rules.apply(state, int(rng.choice(legal)), goal)
+            state, _ = rules.apply(state, choose(state, goal, legal), goal)
             if not state.resting and not rules.model._stable(tuple(j for j in state.contacts if j is not None)):
                 break
             if abs(state.theta - state.k * rules.dtheta) > 1e-9:  # ended at the goal, off the lattice
                 break
             out.append((state, goal))
+            if max_states is not None and len(out) >= max_states:
+                break
     return out
+
+
+def random_walk_starts(rules: Any, rng: np.random.Generator, episodes: int, steps: int = 12,
+                       goal_range: float = math.pi) -> list[tuple[Any, float]]:
+    """The states a uniform masked random policy visits, each with its episode's goal (uniform in
+    ``±goal_range``): ``episodes`` episodes of at most ``steps`` steps from the rest start, over
+    the lattice rules (the environment's transitions without its disturbances); an episode ends
+    where the object is dropped or the goal is reached."""
+    return _walk(rules, rng, episodes, steps, goal_range, lambda state, goal, legal: int(rng.choice(legal)))
 
 
 #: where the mid-episode starts come from: a uniform masked random policy, or a learner's stand-in
@@ -208,33 +223,15 @@ def expert_mix_starts(planner: StableRotationPlanner, rng: np.random.Generator, 
     does takes a random action instead)."""
     if isinstance(epsilon, bool) or not (isinstance(epsilon, int | float) and 0.0 <= epsilon <= 1.0):
         raise ValueError(f"epsilon must be a share in [0, 1], got {epsilon!r}")
-    rules = planner.rules
-    out: list[tuple[Any, float]] = []
-    for _ in range(episodes):
-        if max_states is not None and len(out) >= max_states:
-            break
-        state = rules.initial_state()
-        goal = float(rng.uniform(-goal_range, goal_range))
-        for _ in range(steps):
-            legal = np.flatnonzero(rules.action_mask(state, goal))
-            if not len(legal):
-                break
-            action = None
-            if rng.random() >= epsilon:
-                plan = planner.plan(goal, start=state)
-                if plan.found and plan.actions:
-                    action = int(plan.actions[0])
-            if action is None:
-                action = int(rng.choice(legal))
-            state, _ = rules.apply(state, action, goal)
-            if not state.resting and not rules.model._stable(tuple(j for j in state.contacts if j is not None)):
-                break
-            if abs(state.theta - state.k * rules.dtheta) > 1e-9:  # ended at the goal, off the lattice
-                break
-            out.append((state, goal))
-            if max_states is not None and len(out) >= max_states:
-                break
-    return out
+
+    def choose(state: Any, goal: float, legal: np.ndarray) -> int:
+        if rng.random() >= epsilon:
+            plan = planner.plan(goal, start=state)
+            if plan.found and plan.actions:
+                return int(plan.actions[0])
+        return int(rng.choice(legal))
+
+    return _walk(planner.rules, rng, episodes, steps, goal_range, choose, max_states)
 
 
 def _forget_prices(planner: StableRotationPlanner) -> None:
