@@ -175,8 +175,6 @@ def _walk(rules: Any, rng: np.random.Generator, episodes: int, steps: int, goal_
     is reached; with ``max_states`` the walk stops once it has that many."""
     out: list[tuple[Any, float]] = []
     for _ in range(episodes):
-        if max_states is not None and len(out) >= max_states:
-            break
         state = rules.initial_state()
         goal = float(rng.uniform(-goal_range, goal_range))
         for _ in range(steps):
@@ -190,7 +188,7 @@ def _walk(rules: Any, rng: np.random.Generator, episodes: int, steps: int, goal_
                 break
             out.append((state, goal))
             if max_states is not None and len(out) >= max_states:
-                break
+                return out
     return out
 
 
@@ -234,6 +232,13 @@ def expert_mix_starts(planner: StableRotationPlanner, rng: np.random.Generator, 
     return _walk(planner.rules, rng, episodes, steps, goal_range, choose, max_states)
 
 
+def planner_like(planner: StableRotationPlanner) -> StableRotationPlanner:
+    """A new planner of ``planner``'s class, model and settings, with none of its trees."""
+    return type(planner)(planner.rules.model, w_rot=planner.w_rot, max_expansions=planner.max_expansions,
+                         time_budget=planner.time_budget, heuristic=planner.heuristic, gait_goal=planner.gait_goal,
+                         detours=planner.rules.finger_detours)
+
+
 def _forget_prices(planner: StableRotationPlanner) -> None:
     """Empty the price memo of ``planner``'s model (shared by the model's planners in the
     process): a row that starts so does not depend on the rows run before it. Every price is a
@@ -272,11 +277,8 @@ def midepisode_row(planner: StableRotationPlanner, name: str, n_starts: int = 20
     if policy == "random":
         starts = random_walk_starts(planner.rules, rng, episodes=episodes)[:n_starts]
     else:
-        expert = type(planner)(planner.rules.model, w_rot=planner.w_rot, max_expansions=planner.max_expansions,
-                               time_budget=planner.time_budget, heuristic=planner.heuristic,
-                               gait_goal=planner.gait_goal, detours=planner.rules.finger_detours)
-        starts = expert_mix_starts(expert, rng, episodes, epsilon=epsilon, max_states=n_starts)
-        del expert  # not held (nor frozen) through the timed queries
+        # the expert's planner is not held (nor frozen) through the timed queries
+        starts = expert_mix_starts(planner_like(planner), rng, episodes, epsilon=epsilon, max_states=n_starts)
         _forget_prices(planner)  # what the expert priced
     planner.prepare(warm_up=(math.pi, -math.pi))
     freeze_gc = freeze_gc and gc.get_freeze_count() == 0

@@ -228,7 +228,7 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
     model's price memo emptied."""
     from micromanip_env.hand import HandModel
 
-    from .bench import midepisode_row, multiturn_row, oracle_row, reward_row
+    from .bench import midepisode_row, multiturn_row, oracle_row, planner_like, reward_row
     from .rotations import StableRotationPlanner
 
     out: dict[str, Any] = {"midepisode": [], "multiturn": [], "oracle": [], "reward": []}
@@ -237,8 +237,7 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
         planner = StableRotationPlanner(model, w_rot=args.w_rot, time_budget=args.rotation_budget,
                                         detours=args.detours)
         for i, policy in enumerate(args.start_policies if args.starts else ()):
-            timed = planner if i == 0 else StableRotationPlanner(  # each policy's starts on a planner of its own
-                model, w_rot=args.w_rot, time_budget=args.rotation_budget, detours=args.detours)
+            timed = planner if i == 0 else planner_like(planner)  # each policy's starts on a planner of its own
             out["midepisode"].append(midepisode_row(timed, name, args.starts, seed=args.start_seed, policy=policy,
                                                     epsilon=args.expert_epsilon, freeze_gc=args.gc_freeze))
         if args.oracle_starts:
@@ -246,7 +245,5 @@ def _realtime(args: argparse.Namespace, tqdm: Any) -> dict[str, Any]:
         if args.reward_steps:
             out["reward"].append(reward_row(name, args.reward_steps, args.vector_envs, detours=args.detours))
         for turns in args.turns:  # each row on a planner of its own, nothing priced: the list does not matter
-            fresh = StableRotationPlanner(model, w_rot=args.w_rot, time_budget=args.rotation_budget,
-                                          detours=args.detours)
-            out["multiturn"].append(multiturn_row(fresh, name, turns))
+            out["multiturn"].append(multiturn_row(planner_like(planner), name, turns))
     return out
